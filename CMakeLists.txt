@@ -1,0 +1,47 @@
+cmake_minimum_required(VERSION 3.25)
+project(navlab VERSION 0.1.0 LANGUAGES CXX)
+
+# Options. Compiler flags for every target are set in one place:
+# navlab_target_options() in cmake/navlab.cmake.
+option(NAVLAB_WERROR "Treat compiler warnings as errors" OFF)
+option(NAVLAB_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(NAVLAB_NATIVE "Optimise for this machine's CPU (-march=native)" ON)
+option(NAVLAB_BUILD_TESTS "Build the test suite" ON)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+include(GNUInstallDirs)
+# Same layout in the build tree and the install tree, so the host finds its
+# plugins relative to its own location in both: bin/navlab and
+# lib/navlab/plugins/*.so.
+set(NAVLAB_PLUGIN_SUBDIR "${CMAKE_INSTALL_LIBDIR}/navlab/plugins")
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_BINDIR}")
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_LIBDIR}")
+set(NAVLAB_PLUGIN_OUTPUT_DIR "${PROJECT_BINARY_DIR}/${NAVLAB_PLUGIN_SUBDIR}")
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(Boost 1.74 REQUIRED)  # Boost.DLL is header-only
+find_package(tomlplusplus 3 REQUIRED)
+find_package(fmt 9 REQUIRED)
+find_package(Threads REQUIRED)
+
+include(cmake/navlab.cmake)
+
+if(NAVLAB_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+endif()
+
+add_subdirectory(framework)
+add_subdirectory(plugins)
+if(NAVLAB_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,57 @@
+# Compiler flags and helpers shared by the framework, the host and every
+# plugin. Every target goes through navlab_target_options(): a plugin built
+# with other ABI-relevant flags is refused at load (see navlab/plugin.h).
+
+function(navlab_target_options target)
+  target_compile_features(${target} PUBLIC cxx_std_20)
+  set_target_properties(${target} PROPERTIES
+    CXX_VISIBILITY_PRESET hidden
+    VISIBILITY_INLINES_HIDDEN ON
+    POSITION_INDEPENDENT_CODE ON)
+  target_compile_options(${target} PRIVATE
+    -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
+    -Wcast-align -Woverloaded-virtual -Wconversion -Wno-sign-conversion)
+  if(NAVLAB_WERROR)
+    target_compile_options(${target} PRIVATE -Werror)
+  endif()
+  if(NAVLAB_NATIVE)
+    target_compile_options(${target} PUBLIC -march=native)
+  endif()
+  # Reproducible floating point: no contraction across statements beyond
+  # what the compiler does by default, no fast-math.
+  target_compile_options(${target} PUBLIC -fno-fast-math)
+  if(NAVLAB_SANITIZE)
+    target_compile_options(${target} PUBLIC
+      -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+    target_link_options(${target} PUBLIC -fsanitize=address,undefined)
+  endif()
+endfunction()
+
+# navlab_add_plugin(NAME KIND env|encoder|agent SOURCES a.cc ... [TEST t.cc ...])
+#
+# Builds plugin NAME as the shared library navlab_<kind>_<NAME>.so into the
+# plugin folder, installs it, and (when tests are on) builds its unit test
+# as <NAME>_test, linked against the plugin's sources.
+function(navlab_add_plugin name)
+  cmake_parse_arguments(ARG "" "KIND" "SOURCES;TEST" ${ARGN})
+  set(lib navlab_${ARG_KIND}_${name})
+  add_library(${lib} MODULE ${ARG_SOURCES})
+  navlab_target_options(${lib})
+  target_link_libraries(${lib} PRIVATE navlab::framework)
+  set_target_properties(${lib} PROPERTIES
+    PREFIX ""
+    OUTPUT_NAME ${lib}
+    LIBRARY_OUTPUT_DIRECTORY "${NAVLAB_PLUGIN_OUTPUT_DIR}")
+  install(TARGETS ${lib} LIBRARY DESTINATION "${NAVLAB_PLUGIN_SUBDIR}")
+  set_property(GLOBAL APPEND PROPERTY NAVLAB_PLUGIN_TARGETS ${lib})
+  if(NAVLAB_BUILD_TESTS AND ARG_TEST)
+    # The test compiles the plugin's sources directly (minus the entry point
+    # file if the plugin keeps it apart) so it can reach internal classes.
+    add_executable(${name}_test ${ARG_TEST} ${ARG_SOURCES})
+    navlab_target_options(${name}_test)
+    target_include_directories(${name}_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+    target_link_libraries(${name}_test PRIVATE navlab::framework navlab::internal
+                          GTest::gtest GTest::gtest_main)
+    gtest_discover_tests(${name}_test DISCOVERY_TIMEOUT 60)
+  endif()
+endfunction()

@@ -1,0 +1,44 @@
+# The framework library: the public API plugins link against
+# (include/navlab/) and the private machinery of the host (src/).
+add_library(navlab_framework SHARED
+  src/error.cc
+  src/params.cc
+  src/plugin.cc
+  src/registry.cc
+  src/config.cc
+  src/runner.cc
+  src/output.cc
+  src/cli.cc
+)
+add_library(navlab::framework ALIAS navlab_framework)
+navlab_target_options(navlab_framework)
+target_include_directories(navlab_framework PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(navlab_framework
+  PUBLIC Eigen3::Eigen
+  PRIVATE Boost::headers tomlplusplus::tomlplusplus fmt::fmt Threads::Threads ${CMAKE_DL_LIBS})
+# Boost.DLL on std::filesystem: no Boost.Filesystem library needed.
+target_compile_definitions(navlab_framework PRIVATE BOOST_DLL_USE_STD_FS)
+target_compile_definitions(navlab_framework PRIVATE
+  NAVLAB_VERSION="${PROJECT_VERSION}"
+  NAVLAB_PLUGIN_SUBDIR="${NAVLAB_PLUGIN_SUBDIR}"
+  NAVLAB_BIN_SUBDIR="${CMAKE_INSTALL_BINDIR}")
+set_target_properties(navlab_framework PROPERTIES OUTPUT_NAME navlab)
+install(TARGETS navlab_framework LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY include/navlab DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+
+# Host-side headers (registry, config, runner) for the host and the tests;
+# plugins see only include/navlab/.
+add_library(navlab_internal INTERFACE)
+add_library(navlab::internal ALIAS navlab_internal)
+target_include_directories(navlab_internal INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(navlab_internal INTERFACE tomlplusplus::tomlplusplus fmt::fmt)
+
+# The host: thin; parses the command line and hands over to the framework.
+add_executable(navlab host/main.cc)
+navlab_target_options(navlab)
+target_link_libraries(navlab PRIVATE navlab::framework navlab::internal)
+set_target_properties(navlab PROPERTIES
+  INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
+install(TARGETS navlab RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
