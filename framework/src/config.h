@@ -1,0 +1,95 @@
+// Experiment files: TOML -> a list of trials.
+//
+// LoadExperiment reads an experiment file (and the files it `extends`),
+// applies `--set` overrides, expands [[variant]] x [sweep] x seeds into
+// trials, and checks everything that does not need the plugins (known
+// sections and keys of [experiment], value types of [experiment], sweep and
+// variant shapes). Plugin parameters are checked later, against each plugin's
+// declared specs, by ResolveTrial (runner.h), which uses the SourceLocation
+// kept with every value here.
+//
+// File reference: docs/experiments.md.
+#ifndef NAVLAB_SRC_CONFIG_H_
+#define NAVLAB_SRC_CONFIG_H_
+
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "navlab/error.h"
+#include "navlab/params.h"
+
+namespace navlab {
+
+// One plugin slot ([env], [agent], one [encoder] / [[encoder]] entry): the
+// plugin name and the user's values for its parameters (defaults are not
+// here; they come from the plugin's specs).
+struct ComponentConfig {
+  std::string plugin;
+  SourceLocation plugin_where;  // location of the `plugin = ...` value
+  SourceLocation table_where;   // location of the table itself
+  std::map<std::string, UserValue> params;
+};
+
+// The [experiment] table.
+struct ExperimentSettings {
+  std::string name;
+  std::string description;
+  std::vector<uint64_t> seeds = {0};
+  int64_t episodes = 100;
+  std::string output;  // "" -> runs/<name>; relative to the working directory
+  // Write trajectories.csv for every k-th episode (0: never). Episode 0 is
+  // always included when k > 0.
+  int64_t trajectory_every = 0;
+};
+
+// One run: a variant, a sweep point and a seed.
+struct TrialConfig {
+  std::string variant;  // "" when the file has no [[variant]]
+  // The sweep point: dotted key -> value, in the order the keys appear in
+  // [sweep]. Empty without a [sweep].
+  std::vector<std::pair<std::string, ParamValue>> sweep_point;
+  uint64_t seed = 0;
+  // Relative folder of the trial inside the output folder, from the parts
+  // that exist: "<variant>/<key=value,key=value>/seed_<seed>", e.g.
+  // "square/env.platform_radius=0.5/seed_3" or just "seed_3".
+  std::string id;
+
+  ExperimentSettings experiment;  // with this variant's overrides applied
+  ComponentConfig env;
+  std::vector<ComponentConfig> encoders;  // in chain order; may be empty
+  ComponentConfig agent;
+};
+
+struct Experiment {
+  std::filesystem::path file;     // the file given on the command line
+  ExperimentSettings settings;    // [experiment] after extends and --set
+  std::vector<std::string> variants;  // names, in file order; empty if none
+  std::vector<TrialConfig> trials;    // variant-major, then sweep, then seed
+  // The merged document (after extends and --set, before variants and
+  // sweeps) written back as TOML, for the output folder.
+  std::string merged_toml;
+};
+
+// Parses `overrides` ("dotted.key=value", value parsed as TOML, or taken as a
+// string when it is not valid TOML) and loads `file`. Throws ConfigError
+// (exit code 2) naming file, line, column and key on any problem: a TOML
+// syntax error, an unknown key or section (with "did you mean"), a wrong
+// type, a missing [env] or [agent] or plugin name, an `extends` cycle or a
+// missing base file, a sweep key that addresses no table, an empty sweep
+// list, duplicate variant names.
+Experiment LoadExperiment(const std::filesystem::path& file,
+                          const std::vector<std::string>& overrides = {});
+
+// Parses "key=value" overrides for a single component (the `replay`
+// command's --set radius=12): value parsed as TOML as above. The location is
+// "<--set>" with the argument's position as the column.
+std::map<std::string, UserValue> ParseParamOverrides(
+    const std::vector<std::string>& overrides);
+
+}  // namespace navlab
+
+#endif  // NAVLAB_SRC_CONFIG_H_
