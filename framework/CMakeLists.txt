@@ -2,6 +2,7 @@
 # (include/navlab/) and the private machinery of the host (src/).
 add_library(navlab_framework SHARED
   src/error.cc
+  src/io.cc
   src/params.cc
   src/plugin.cc
   src/registry.cc

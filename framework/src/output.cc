@@ -1,1 +1,64 @@
-// placeholder
+// What the runner writes: resolved.toml and the rows of episodes.csv.
+#include <fmt/format.h>
+
+#include "runner.h"
+
+namespace navlab {
+
+namespace {
+
+std::string Quoted(const std::string& s) { return FormatValue(ParamValue(s)); }
+
+void AppendComponent(std::string& out, const std::string& header,
+                     const ResolvedComponent& c) {
+  out += fmt::format("\n{}\nplugin = {}\n", header, Quoted(c.plugin));
+  for (const auto& [name, value] : c.params.values()) {
+    out += fmt::format("{} = {}\n", name, FormatValue(value));
+  }
+}
+
+}  // namespace
+
+std::string ResolvedToml(const ResolvedTrial& trial) {
+  const TrialConfig& t = trial.config;
+  std::string out = fmt::format(
+      "# Resolved configuration of trial \"{}\", written by navlab {}.\n"
+      "# Every parameter is listed, defaults included; `navlab run` on this\n"
+      "# file reruns exactly this trial.\n",
+      t.id, NAVLAB_VERSION);
+  if (!t.variant.empty()) out += fmt::format("# variant: {}\n", t.variant);
+  for (const auto& [key, value] : t.sweep_point) {
+    out += fmt::format("# sweep: {} = {}\n", key, FormatValue(value));
+  }
+  out += "\n[experiment]\n";
+  out += fmt::format("name = {}\n", Quoted(t.experiment.name));
+  if (!t.experiment.description.empty()) {
+    out += fmt::format("description = {}\n", Quoted(t.experiment.description));
+  }
+  out += fmt::format("seeds = [{}]\n", t.seed);
+  out += fmt::format("episodes = {}\n", t.experiment.episodes);
+  out += fmt::format("trajectory_every = {}\n", t.experiment.trajectory_every);
+  AppendComponent(out, "[env]", trial.env);
+  for (const auto& e : trial.encoders) AppendComponent(out, "[[encoder]]", e);
+  AppendComponent(out, "[agent]", trial.agent);
+  return out;
+}
+
+std::string EpisodesCsvHeader(const std::vector<std::string>& metric_names) {
+  std::string out =
+      "episode,steps,return,success,terminated,truncated,collisions,"
+      "path_length";
+  for (const auto& name : metric_names) out += "," + name;
+  return out + "\n";
+}
+
+std::string EpisodesCsvRow(const EpisodeStats& s) {
+  std::string out = fmt::format("{},{},{},{},{},{},{},{}", s.episode, s.steps,
+                                s.episode_return, s.success ? 1 : 0,
+                                s.terminated ? 1 : 0, s.truncated ? 1 : 0,
+                                s.collisions, s.path_length);
+  for (double v : s.agent_metrics) out += fmt::format(",{}", v);
+  return out + "\n";
+}
+
+}  // namespace navlab

@@ -1,1 +1,370 @@
-// placeholder
+#include "runner.h"
+
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <deque>
+#include <iostream>
+#include <mutex>
+#include <thread>
+
+#include "navlab/io.h"
+#include "navlab/random.h"
+
+namespace navlab {
+
+namespace fs = std::filesystem;
+
+ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial) {
+  ResolvedTrial out;
+  out.config = trial;
+  auto resolve = [&](const ComponentConfig& c, PluginKind kind) {
+    return ResolvedComponent{
+        c.plugin,
+        ResolvePluginParams(registry, c.plugin, kind, c.params, c.plugin_where)};
+  };
+  out.env = resolve(trial.env, PluginKind::kEnv);
+  for (const auto& e : trial.encoders) {
+    out.encoders.push_back(resolve(e, PluginKind::kEncoder));
+  }
+  out.agent = resolve(trial.agent, PluginKind::kAgent);
+  return out;
+}
+
+// --- TrialObjects -------------------------------------------------------------
+
+TrialObjects::TrialObjects(const Registry& registry, const ResolvedTrial& trial,
+                           int agent_threads) {
+  const uint64_t seed = trial.config.seed;
+  env_ = registry.MakeEnv(trial.env.plugin, trial.env.params,
+                          EnvContext{DeriveSeed(seed, "env")});
+  const EnvSpec& env_spec = env_->spec();
+  observation_spec_ = &env_spec.observation;
+  for (const auto& e : trial.encoders) {
+    EncoderContext context{*observation_spec_, &env_spec};
+    encoders_.push_back(registry.MakeEncoder(e.plugin, e.params, context));
+    observation_spec_ = &encoders_.back()->output_spec();
+    buffers_.emplace_back(static_cast<size_t>(observation_spec_->size()));
+  }
+  AgentContext context;
+  context.observation = *observation_spec_;
+  context.env = &env_spec;
+  context.seed = DeriveSeed(seed, "agent");
+  context.exploration_seed = DeriveSeed(seed, "exploration");
+  context.num_threads = agent_threads;
+  agent_ = registry.MakeAgent(trial.agent.plugin, trial.agent.params, context);
+}
+
+void TrialObjects::ResetEncoders() {
+  for (auto& e : encoders_) e->Reset();
+}
+
+std::span<const float> TrialObjects::Encode(std::span<const float> observation,
+                                            int previous_action) {
+  std::span<const float> input = observation;
+  for (size_t i = 0; i < encoders_.size(); ++i) {
+    encoders_[i]->Encode(input, previous_action, buffers_[i]);
+    input = buffers_[i];
+  }
+  return input;
+}
+
+// --- the episode loop -------------------------------------------------------------
+
+EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
+                        std::vector<TrajectoryPoint>* trajectory) {
+  Environment& env = objects.env();
+  Agent& agent = objects.agent();
+  auto& results = objects.scratch().results;
+  auto& encoded = objects.scratch().encoded;
+  const size_t obs_size = static_cast<size_t>(objects.observation_spec().size());
+  encoded[0].resize(obs_size);
+  encoded[1].resize(obs_size);
+
+  EpisodeStats stats;
+  stats.episode = episode;
+  env.Reset(seed, results[0]);
+  objects.ResetEncoders();
+  {
+    auto e = objects.Encode(results[0].observation, -1);
+    std::copy(e.begin(), e.end(), encoded[0].begin());
+  }
+  if (trajectory) {
+    trajectory->clear();
+    const StepInfo& i = results[0].info;
+    trajectory->push_back({0, i.x, i.y, i.heading, -1, 0.0});
+  }
+  agent.BeginEpisode(episode);
+  int cur = 0;
+  const int limit = env.spec().max_episode_steps;
+  while (true) {
+    StepResult& now = results[cur];
+    StepResult& next = results[1 - cur];
+    const int action = agent.Act(encoded[cur], now.info);
+    env.Step(action, next);
+    {
+      auto e = objects.Encode(next.observation, action);
+      std::copy(e.begin(), e.end(), encoded[1 - cur].begin());
+    }
+    ++stats.steps;
+    stats.episode_return += next.reward;
+    stats.collisions += next.info.collided ? 1 : 0;
+    stats.path_length += std::hypot(next.info.x - now.info.x,
+                                    next.info.y - now.info.y);
+    if (trajectory) {
+      trajectory->push_back({stats.steps, next.info.x, next.info.y,
+                             next.info.heading, action, next.reward});
+    }
+    Transition t;
+    t.observation = encoded[cur];
+    t.action = action;
+    t.reward = next.reward;
+    t.next_observation = encoded[1 - cur];
+    t.terminated = next.terminated;
+    t.truncated = next.truncated;
+    t.next_info = &next.info;
+    agent.Observe(t);
+    cur = 1 - cur;
+    if (next.done()) {
+      stats.terminated = next.terminated;
+      stats.truncated = next.truncated;
+      stats.success = next.terminated && next.info.on_platform;
+      break;
+    }
+    if (limit > 0 && stats.steps > 4 * limit) {
+      throw PluginError(fmt::format(
+          "environment `{}` did not end episode {} after {} steps although "
+          "its spec says at most {}",
+          env.spec().name, episode, stats.steps, limit));
+    }
+  }
+  agent.EndEpisode();
+  stats.agent_metrics.resize(agent.MetricNames().size());
+  agent.Metrics(stats.agent_metrics);
+  return stats;
+}
+
+// --- running trials -------------------------------------------------------------
+
+namespace {
+
+std::string TrajectoryRows(int episode, const std::vector<TrajectoryPoint>& t) {
+  std::string out;
+  for (const auto& p : t) {
+    out += fmt::format("{},{},{},{},{},{},{}\n", episode, p.step, p.x, p.y,
+                       p.heading, p.action, p.reward);
+  }
+  return out;
+}
+
+// Runs one trial into `dir` (which exists and is empty).
+void RunTrial(const Registry& registry, const ResolvedTrial& trial,
+              const fs::path& dir, int agent_threads, RunProgress& progress) {
+  TrialObjects objects(registry, trial, agent_threads);
+  WriteFileAtomic(dir / "resolved.toml", ResolvedToml(trial));
+
+  const auto metric_names = objects.agent().MetricNames();
+  std::string episodes_csv = EpisodesCsvHeader(metric_names);
+  const int64_t every = trial.config.experiment.trajectory_every;
+  std::unique_ptr<AtomicFileWriter> trajectories;
+  if (every > 0) {
+    trajectories = std::make_unique<AtomicFileWriter>(dir / "trajectories.csv");
+    trajectories->Write("episode,step,x,y,heading,action,reward\n");
+  }
+  std::vector<TrajectoryPoint> trajectory;
+  std::deque<bool> recent;
+  int recent_successes = 0;
+  auto last_flush = std::chrono::steady_clock::now();
+  const int episodes = static_cast<int>(trial.config.experiment.episodes);
+  for (int k = 0; k < episodes; ++k) {
+    const bool record = every > 0 && k % every == 0;
+    const EpisodeStats stats =
+        RunEpisode(objects, k, DeriveSeed(trial.config.seed, "env.episode",
+                                          static_cast<uint64_t>(k)),
+                   record ? &trajectory : nullptr);
+    episodes_csv += EpisodesCsvRow(stats);
+    if (record) trajectories->Write(TrajectoryRows(k, trajectory));
+
+    recent.push_back(stats.success);
+    recent_successes += stats.success ? 1 : 0;
+    if (recent.size() > 100) {
+      recent_successes -= recent.front() ? 1 : 0;
+      recent.pop_front();
+    }
+    progress.episodes_done.fetch_add(1, std::memory_order_relaxed);
+    progress.recent_success_x1000.store(
+        1000 * recent_successes / static_cast<int64_t>(recent.size()),
+        std::memory_order_relaxed);
+    // Long trials: keep a complete, readable episodes.csv on disk.
+    const auto now = std::chrono::steady_clock::now();
+    if (now - last_flush > std::chrono::seconds(30)) {
+      WriteFileAtomic(dir / "episodes.csv", episodes_csv);
+      last_flush = now;
+    }
+  }
+  WriteFileAtomic(dir / "episodes.csv", episodes_csv);
+  if (trajectories) trajectories->Commit();
+  objects.agent().Save(dir);
+}
+
+std::string FormatDuration(double seconds) {
+  if (!std::isfinite(seconds) || seconds < 0) return "?";
+  const int64_t s = static_cast<int64_t>(seconds + 0.5);
+  if (s >= 3600) return fmt::format("{}h{:02}m", s / 3600, (s / 60) % 60);
+  if (s >= 60) return fmt::format("{}m{:02}s", s / 60, s % 60);
+  return fmt::format("{}s", s);
+}
+
+// Prints a one-line progress report on stderr every half second until
+// `stop` is set.
+class ProgressLine {
+ public:
+  explicit ProgressLine(RunProgress& progress) : progress_(progress) {
+    thread_ = std::thread([this] { Loop(); });
+  }
+  ~ProgressLine() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+    Print();
+    std::fputc('\n', stderr);
+  }
+
+ private:
+  void Loop() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    while (!cv_.wait_for(lock, std::chrono::milliseconds(500),
+                         [this] { return stop_; })) {
+      Print();
+    }
+  }
+  void Print() {
+    const double elapsed =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_)
+            .count();
+    const int64_t done = progress_.episodes_done.load();
+    const int64_t total = progress_.episodes_total.load();
+    const double rate = elapsed > 0 ? static_cast<double>(done) / elapsed : 0.0;
+    const double eta =
+        rate > 0 ? static_cast<double>(total - done) / rate : NAN;
+    std::fprintf(stderr,
+                 "\r\033[K[%d/%d trials] %lld/%lld episodes  %.1f ep/s  "
+                 "success %.0f%% (last 100)  ETA %s",
+                 progress_.trials_done.load(), progress_.trials_total,
+                 static_cast<long long>(done), static_cast<long long>(total),
+                 rate, static_cast<double>(progress_.recent_success_x1000.load()) / 10.0,
+                 FormatDuration(eta).c_str());
+    std::fflush(stderr);
+  }
+
+  RunProgress& progress_;
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
+std::string TrialsCsv(const Experiment& experiment) {
+  std::vector<std::string> sweep_keys;
+  if (!experiment.trials.empty()) {
+    for (const auto& [k, v] : experiment.trials.front().sweep_point) {
+      sweep_keys.push_back(k);
+    }
+  }
+  std::string out = "trial,variant";
+  for (const auto& k : sweep_keys) out += "," + k;
+  out += ",seed,env,agent,path\n";
+  for (const auto& t : experiment.trials) {
+    out += fmt::format("{},{}", t.id, t.variant);
+    for (const auto& [k, v] : t.sweep_point) {
+      std::string s = FormatValue(v);
+      if (s.find_first_of(",\"") != std::string::npos) {
+        std::string quoted = "\"";
+        for (char c : s) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
+        s = quoted + "\"";
+      }
+      out += "," + s;
+    }
+    out += fmt::format(",{},{},{},{}/episodes.csv\n", t.seed, t.env.plugin,
+                       t.agent.plugin, t.id);
+  }
+  return out;
+}
+
+}  // namespace
+
+int RunExperiment(const Registry& registry, const Experiment& experiment,
+                  const RunOptions& options) {
+  // Resolve and build everything first: any bad value stops the run here,
+  // before a file is written.
+  std::vector<ResolvedTrial> trials;
+  for (const auto& t : experiment.trials) {
+    trials.push_back(ResolveTrial(registry, t));
+    TrialObjects check(registry, trials.back());
+  }
+
+  const fs::path& out = options.output;
+  std::error_code ec;
+  if (fs::exists(out, ec) && !fs::is_empty(out, ec)) {
+    if (!options.overwrite) {
+      throw UsageError(fmt::format(
+          "output folder {} exists and is not empty; nothing was run\n"
+          "  hint: pass --overwrite to replace it, or --out DIR for another "
+          "folder",
+          out.string()));
+    }
+    fs::remove_all(out);
+  }
+  fs::create_directories(out);
+  WriteFileAtomic(out / "experiment.toml", experiment.merged_toml);
+  WriteFileAtomic(out / "trials.csv", TrialsCsv(experiment));
+  for (const auto& t : trials) fs::create_directories(out / t.config.id);
+
+  const int hardware = std::max(1u, std::thread::hardware_concurrency());
+  int jobs = options.jobs > 0 ? options.jobs : hardware;
+  jobs = std::max(1, std::min<int>(jobs, static_cast<int>(trials.size())));
+  // With fewer trials than cores, the spare cores go to the agents.
+  const int agent_threads = std::max(1, hardware / jobs);
+
+  RunProgress progress;
+  progress.trials_total = static_cast<int>(trials.size());
+  for (const auto& t : trials) {
+    progress.episodes_total += t.config.experiment.episodes;
+  }
+  std::unique_ptr<ProgressLine> line;
+  if (options.progress) line = std::make_unique<ProgressLine>(progress);
+
+  std::atomic<size_t> next{0};
+  std::atomic<int> failed{0};
+  std::mutex error_mutex;
+  auto worker = [&] {
+    for (size_t i = next++; i < trials.size(); i = next++) {
+      try {
+        RunTrial(registry, trials[i], out / trials[i].config.id, agent_threads,
+                 progress);
+      } catch (const std::exception& e) {
+        ++failed;
+        std::lock_guard<std::mutex> lock(error_mutex);
+        std::cerr << fmt::format("\ntrial {} failed: {}\n",
+                                 trials[i].config.id, e.what());
+      }
+      ++progress.trials_done;
+    }
+  };
+  std::vector<std::thread> threads;
+  for (int j = 1; j < jobs; ++j) threads.emplace_back(worker);
+  worker();
+  for (auto& t : threads) t.join();
+  line.reset();
+  return failed.load();
+}
+
+}  // namespace navlab

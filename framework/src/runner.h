@@ -1,0 +1,144 @@
+// The runner: resolves trials against the plugins, runs them (in parallel
+// over trials) and writes their outputs.
+//
+//   Experiment (config.h) --ResolveTrial--> ResolvedTrial --Instantiate-->
+//   TrialObjects --RunTrial--> <out>/<trial id>/{resolved.toml,
+//   episodes.csv, trajectories.csv}
+//
+// The episode loop lives in RunEpisode, the single place that drives
+// environment, encoders and agent; later protocol phases (probe trials,
+// reversal, greedy evaluation) are sequences of RunEpisode calls with other
+// settings.
+#ifndef NAVLAB_SRC_RUNNER_H_
+#define NAVLAB_SRC_RUNNER_H_
+
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "config.h"
+#include "navlab/plugin.h"
+#include "registry.h"
+
+namespace navlab {
+
+// A plugin slot with its parameters resolved against the plugin's specs.
+struct ResolvedComponent {
+  std::string plugin;
+  ParamSet params;
+};
+
+struct ResolvedTrial {
+  TrialConfig config;
+  ResolvedComponent env;
+  std::vector<ResolvedComponent> encoders;
+  ResolvedComponent agent;
+};
+
+// Checks every plugin name and parameter of `trial`; throws ConfigError at
+// the offending value's location.
+ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial);
+
+// The live objects of one trial. The encoder chain's buffers are owned here
+// so that encoding does not allocate.
+class TrialObjects {
+ public:
+  // Creates env, encoders and agent with the trial's seed streams (see
+  // navlab/random.h). `agent_threads` is passed to the agent.
+  TrialObjects(const Registry& registry, const ResolvedTrial& trial,
+               int agent_threads = 1);
+
+  Environment& env() { return *env_; }
+  Agent& agent() { return *agent_; }
+  // The agent's observation layout (the chain's output).
+  const ObservationSpec& observation_spec() const { return *observation_spec_; }
+
+  // Resets every encoder (at an episode start).
+  void ResetEncoders();
+  // Runs the chain on `observation`; the result stays valid until the next
+  // call. Without encoders it is `observation` itself.
+  std::span<const float> Encode(std::span<const float> observation,
+                                int previous_action);
+
+  // Scratch space of the episode loop: two step results and two encoded
+  // observations, alternating, so that the agent sees o_t and o_{t+1} side by
+  // side without a copy or an allocation per step.
+  struct Scratch {
+    StepResult results[2];
+    std::vector<float> encoded[2];
+  };
+  Scratch& scratch() { return scratch_; }
+
+ private:
+  Scratch scratch_;
+  std::shared_ptr<Environment> env_;
+  std::vector<std::shared_ptr<ObservationEncoder>> encoders_;
+  std::vector<std::vector<float>> buffers_;
+  std::shared_ptr<Agent> agent_;
+  const ObservationSpec* observation_spec_ = nullptr;
+};
+
+// What one episode produced (a row of episodes.csv).
+struct EpisodeStats {
+  int episode = 0;
+  int steps = 0;  // Step calls
+  double episode_return = 0.0;
+  bool success = false;  // ended on the platform
+  bool terminated = false;
+  bool truncated = false;
+  int collisions = 0;
+  double path_length = 0.0;  // world units travelled
+  std::vector<double> agent_metrics;
+};
+
+// One step of a trajectory (a row of trajectories.csv). Step 0 is the start
+// pose, with action -1 and reward 0.
+struct TrajectoryPoint {
+  int step = 0;
+  double x = 0.0, y = 0.0, heading = 0.0;
+  int action = -1;
+  double reward = 0.0;
+};
+
+// Runs one episode. `seed` is the environment's reset seed. When
+// `trajectory` is non-null it receives every pose.
+EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
+                        std::vector<TrajectoryPoint>* trajectory);
+
+struct RunOptions {
+  std::filesystem::path output;  // the experiment's output folder
+  bool overwrite = false;
+  int jobs = 0;               // trials in parallel; 0: automatic
+  bool progress = false;      // a progress line on stderr
+};
+
+// Counters the progress line reads; updated by the trial threads.
+struct RunProgress {
+  std::atomic<int64_t> episodes_done{0};
+  std::atomic<int64_t> episodes_total{0};
+  std::atomic<int64_t> recent_success_x1000{0};  // last trial's success rate
+  std::atomic<int> trials_done{0};
+  int trials_total = 0;
+};
+
+// Resolves and instantiates every trial first (so a bad value anywhere stops
+// the run before anything is written), prepares the output folder, then runs
+// the trials. Returns the number of failed trials (0 on success).
+int RunExperiment(const Registry& registry, const Experiment& experiment,
+                  const RunOptions& options);
+
+// The resolved configuration of a trial as TOML: an experiment file that
+// reruns exactly this trial (`navlab run <trial>/resolved.toml`), every
+// parameter written out, defaults included.
+std::string ResolvedToml(const ResolvedTrial& trial);
+
+// The header of episodes.csv for `agent_metric_names`, and one row.
+std::string EpisodesCsvHeader(const std::vector<std::string>& agent_metric_names);
+std::string EpisodesCsvRow(const EpisodeStats& stats);
+
+}  // namespace navlab
+
+#endif  // NAVLAB_SRC_RUNNER_H_
