@@ -41,7 +41,9 @@ function(navlab_add_plugin name)
   set_target_properties(${lib} PROPERTIES
     PREFIX ""
     OUTPUT_NAME ${lib}
-    LIBRARY_OUTPUT_DIRECTORY "${NAVLAB_PLUGIN_OUTPUT_DIR}")
+    LIBRARY_OUTPUT_DIRECTORY "${NAVLAB_PLUGIN_OUTPUT_DIR}"
+    # lib/navlab/plugins/x.so finds lib/libnavlab.so once installed.
+    INSTALL_RPATH "$ORIGIN/../..")
   install(TARGETS ${lib} LIBRARY DESTINATION "${NAVLAB_PLUGIN_SUBDIR}")
   set_property(GLOBAL APPEND PROPERTY NAVLAB_PLUGIN_TARGETS ${lib})
   if(NAVLAB_BUILD_TESTS AND ARG_TEST)
@@ -51,7 +53,7 @@ function(navlab_add_plugin name)
     navlab_target_options(${name}_test)
     target_include_directories(${name}_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
     target_link_libraries(${name}_test PRIVATE navlab::framework navlab::internal
-                          GTest::gtest GTest::gtest_main)
+                          GTest::gtest GTest::gmock GTest::gtest_main)
     gtest_discover_tests(${name}_test DISCOVERY_TIMEOUT 60)
   endif()
 endfunction()

@@ -4,6 +4,7 @@ add_library(navlab_framework SHARED
   src/error.cc
   src/io.cc
   src/params.cc
+  src/maze.cc
   src/plugin.cc
   src/registry.cc
   src/config.cc

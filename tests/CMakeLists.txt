@@ -6,7 +6,7 @@ foreach(src ${navlab_tests})
   add_executable(${name} ${src})
   navlab_target_options(${name})
   target_link_libraries(${name} PRIVATE navlab::framework navlab::internal
-                        GTest::gtest GTest::gtest_main)
+                        GTest::gtest GTest::gmock GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
     NAVLAB_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     NAVLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
@@ -15,3 +15,32 @@ foreach(src ${navlab_tests})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
                        WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
 endforeach()
+
+# The conformance and CLI tests load the real plugins: build them first.
+get_property(plugin_targets GLOBAL PROPERTY NAVLAB_PLUGIN_TARGETS)
+foreach(t conformance_test cli_test)
+  if(TARGET ${t} AND plugin_targets)
+    add_dependencies(${t} ${plugin_targets} navlab)
+  endif()
+endforeach()
+
+# Deliberately broken plugins (gz-plugin's BadPluginAPIVersion style), each
+# in its own folder under test_plugins/ so that no default search finds them.
+set(broken_dir "${PROJECT_BINARY_DIR}/test_plugins")
+function(navlab_broken_plugin name src folder)
+  add_library(${name} MODULE broken_plugins/${src})
+  navlab_target_options(${name})
+  target_link_libraries(${name} PRIVATE navlab::framework)
+  set_target_properties(${name} PROPERTIES PREFIX "" OUTPUT_NAME ${name}
+    LIBRARY_OUTPUT_DIRECTORY "${broken_dir}/${folder}")
+  add_dependencies(plugins_test ${name})
+endfunction()
+navlab_broken_plugin(navlab_env_bad_api bad_api_version.cc bad_api)
+navlab_broken_plugin(navlab_env_no_entry no_entry_point.cc no_entry)
+navlab_broken_plugin(navlab_env_throwing throwing_factory.cc throwing)
+navlab_broken_plugin(navlab_env_bad_align bad_eigen_align.cc bad_align)
+target_compile_definitions(navlab_env_bad_align PRIVATE
+  EIGEN_MAX_ALIGN_BYTES=16 EIGEN_MAX_STATIC_ALIGN_BYTES=16)
+navlab_broken_plugin(navlab_env_dup_a duplicate_a.cc duplicate)
+navlab_broken_plugin(navlab_env_dup_b duplicate_b.cc duplicate)
+target_compile_definitions(plugins_test PRIVATE NAVLAB_BROKEN_PLUGIN_DIR="${broken_dir}")

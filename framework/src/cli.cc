@@ -1,1 +1,507 @@
-// placeholder
+#include "cli.h"
+
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <charconv>
+#include <fstream>
+#include <optional>
+#include <sstream>
+
+#include "config.h"
+#include "navlab/random.h"
+#include "registry.h"
+#include "runner.h"
+
+namespace navlab {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* kMainHelp = R"(navlab: navigation experiments with deep-RL agents
+
+usage: navlab [--plugin-path DIR]... COMMAND [ARGS]
+
+commands:
+  plugins [--kind env|encoder|agent] [--verbose]
+                     list the plugins found (with --verbose: their files)
+  describe NAME      print a plugin's parameters: type, default, unit, range, doc
+  validate FILE [--set KEY=VALUE]...
+                     check an experiment file against the plugins; run nothing
+  run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--overwrite] [--quiet]
+                     run every trial of an experiment file
+  replay ENV [--set KEY=VALUE]... [--seed N] --actions 3,3,1,... | --actions @FILE
+                     step an environment through actions, print a CSV trace
+
+options:
+  --plugin-path DIR  also load plugins from DIR (before the default folders;
+                     NAVLAB_PLUGIN_PATH adds more, colon-separated)
+  -h, --help         help for navlab or for a command (navlab run --help)
+  --version          print the version
+
+exit codes: 0 success, 1 runtime failure, 2 bad input (usage, file, parameter).
+docs: docs/experiments.md (file reference), docs/writing-plugins.md.
+)";
+
+constexpr const char* kPluginsHelp = R"(usage: navlab plugins [--kind env|encoder|agent] [--verbose]
+
+Lists the plugins found in the plugin folders: name, kind and summary.
+  --kind K     only plugins of kind K
+  --verbose    also print each plugin's library file, and files that failed
+               to load with the reason
+)";
+
+constexpr const char* kDescribeHelp = R"(usage: navlab describe NAME
+
+Prints plugin NAME's summary, its parameters (type, default, unit, allowed
+range or values, one-line doc) and its presets.
+)";
+
+constexpr const char* kValidateHelp = R"(usage: navlab validate FILE [--set KEY=VALUE]...
+
+Loads experiment FILE (with its `extends` and the --set overrides), checks
+every trial's plugins and parameters and prints the trials. Runs nothing and
+writes nothing. Exit code 2 and a message naming file, line and key on error.
+)";
+
+constexpr const char* kRunHelp = R"(usage: navlab run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--overwrite] [--quiet]
+
+Runs every trial (variant x sweep point x seed) of experiment FILE.
+  --set KEY=VALUE  override a value, e.g. --set env.platform_radius=1.0 or
+                   --set experiment.seeds=[0,1]; VALUE is read as TOML, or as
+                   a string when it is not valid TOML
+  --out DIR        output folder (default: [experiment].output, else
+                   runs/<name>)
+  --jobs N         trials run in parallel (default: one per core)
+  --overwrite      replace an existing, non-empty output folder
+  --quiet          no progress line (it is shown only on a terminal anyway)
+
+Writes DIR/experiment.toml, DIR/trials.csv and per trial DIR/<trial>/
+{resolved.toml, episodes.csv[, trajectories.csv]}. See docs/experiments.md.
+)";
+
+constexpr const char* kReplayHelp = R"(usage: navlab replay ENV [--set KEY=VALUE]... [--seed N] --actions LIST | --actions @FILE
+
+Resets environment plugin ENV with reset seed N (default 0; the platform is
+drawn from the same seed) and applies the actions, printing CSV
+  step,action,reward,terminated,truncated,x,y,heading,o0,...,o{n-1}
+Row 0 is the reset observation (action -1); then one row per action until the
+episode ends. LIST is comma- or whitespace-separated action ids; @FILE reads
+them from FILE.
+  --set KEY=VALUE  an environment parameter, e.g. --set dynamics=standard
+  --seed N         the seed (default 0)
+)";
+
+// Splits off the value of an option given as "--opt VALUE" or "--opt=VALUE".
+class ArgReader {
+ public:
+  explicit ArgReader(std::vector<std::string> args) : args_(std::move(args)) {}
+
+  bool Done() const { return i_ >= args_.size(); }
+  const std::string& Peek() const { return args_[i_]; }
+  std::string Next() { return args_[i_++]; }
+
+  // If the next argument is `name` (or `name=...`), consumes it and its value.
+  std::optional<std::string> Option(const std::string& name) {
+    const std::string& a = args_[i_];
+    if (a == name) {
+      if (i_ + 1 >= args_.size()) {
+        throw UsageError(fmt::format("option {} needs a value", name));
+      }
+      i_ += 2;
+      return args_[i_ - 1];
+    }
+    if (a.rfind(name + "=", 0) == 0) {
+      ++i_;
+      return a.substr(name.size() + 1);
+    }
+    return std::nullopt;
+  }
+  bool Flag(const std::string& name) {
+    if (args_[i_] == name) {
+      ++i_;
+      return true;
+    }
+    return false;
+  }
+
+ private:
+  std::vector<std::string> args_;
+  size_t i_ = 0;
+};
+
+int64_t ParseInt(const std::string& text, const std::string& what) {
+  int64_t v = 0;
+  const char* end = text.data() + text.size();
+  auto [ptr, ec] = std::from_chars(text.data(), end, v);
+  if (ec != std::errc() || ptr != end) {
+    throw UsageError(fmt::format("{} must be an integer, got \"{}\"", what, text));
+  }
+  return v;
+}
+
+[[noreturn]] void UnknownArgument(const std::string& command,
+                                  const std::string& arg) {
+  throw UsageError(fmt::format(
+      "unknown argument \"{}\" for `navlab {}`\n  hint: navlab {} --help",
+      arg, command, command));
+}
+
+bool IsHelp(const std::string& a) { return a == "-h" || a == "--help"; }
+
+// --- plugins / describe ---------------------------------------------------------
+
+std::optional<PluginKind> ParseKind(const std::string& text) {
+  if (text == "env") return PluginKind::kEnv;
+  if (text == "encoder") return PluginKind::kEncoder;
+  if (text == "agent") return PluginKind::kAgent;
+  throw UsageError(fmt::format(
+      "--kind must be env, encoder or agent, got \"{}\"", text));
+}
+
+int CmdPlugins(const Registry& registry, ArgReader& args, std::ostream& out) {
+  std::optional<PluginKind> kind;
+  bool verbose = false;
+  while (!args.Done()) {
+    if (auto k = args.Option("--kind")) {
+      kind = ParseKind(*k);
+    } else if (args.Flag("--verbose") || args.Flag("-v")) {
+      verbose = true;
+    } else {
+      UnknownArgument("plugins", args.Peek());
+    }
+  }
+  const auto plugins = registry.List(kind);
+  size_t width = 4;
+  for (const auto* p : plugins) width = std::max(width, p->descriptor->name.size());
+  out << fmt::format("{:<{}}  {:<7}  {}\n", "name", width, "kind", "summary");
+  for (const auto* p : plugins) {
+    out << fmt::format("{:<{}}  {:<7}  {}\n", p->descriptor->name, width,
+                       PluginKindName(p->descriptor->kind),
+                       p->descriptor->summary);
+    if (verbose) out << fmt::format("{:<{}}  {}\n", "", width + 9, p->file.string());
+  }
+  if (plugins.empty()) out << "(no plugins found)\n";
+  if (verbose || plugins.empty()) {
+    for (const auto& e : registry.load_errors()) out << "skipped: " << e << "\n";
+  }
+  return 0;
+}
+
+}  // namespace
+
+std::string DescribePlugin(const PluginDescriptor& d) {
+  std::string out = fmt::format("{} ({} plugin)\n  {}\n\nparameters:\n", d.name,
+                                PluginKindName(d.kind), d.summary);
+  if (d.params.empty()) {
+    out += "  (none)\n";
+  } else {
+    // Column widths from the content, so the table stays aligned.
+    size_t wn = 4, wt = 4, wd = 7, wu = 4, wr = 5;
+    for (const auto& p : d.params) {
+      wn = std::max(wn, p.name.size());
+      wt = std::max(wt, std::string(ParamTypeName(p.type)).size());
+      wd = std::max(wd, FormatValue(p.default_value).size());
+      wu = std::max(wu, p.unit.size());
+      wr = std::max(wr, p.RangeString().size());
+    }
+    out += fmt::format("  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {}\n", "name",
+                       wn, "type", wt, "default", wd, "unit", wu, "range", wr,
+                       "description");
+    for (const auto& p : d.params) {
+      out += fmt::format("  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {}\n",
+                         p.name, wn, ParamTypeName(p.type), wt,
+                         FormatValue(p.default_value), wd,
+                         p.unit.empty() ? "-" : p.unit, wu,
+                         p.RangeString().empty() ? "-" : p.RangeString(), wr,
+                         p.doc);
+    }
+  }
+  if (!d.presets.empty()) {
+    out += "\npresets (preset = \"NAME\"; explicit values override them):\n";
+    for (const auto& preset : d.presets) {
+      out += fmt::format("  {}: {}\n", preset.name, preset.doc);
+      for (const auto& [name, value] : preset.values) {
+        out += fmt::format("      {} = {}\n", name, FormatValue(value));
+      }
+    }
+  }
+  return out;
+}
+
+namespace {
+
+int CmdDescribe(const Registry& registry, ArgReader& args, std::ostream& out) {
+  if (args.Done()) throw UsageError("describe needs a plugin name\n  hint: navlab plugins");
+  const std::string name = args.Next();
+  if (!args.Done()) UnknownArgument("describe", args.Peek());
+  const LoadedPlugin* plugin = registry.Find(name);
+  if (!plugin) {
+    std::vector<std::string> names;
+    for (const auto* p : registry.List()) names.push_back(p->descriptor->name);
+    const std::string near = NearestName(name, names);
+    throw ConfigError({}, name, fmt::format("no plugin named `{}`", name),
+                      near.empty() ? "`navlab plugins` lists them"
+                                   : fmt::format("did you mean `{}`?", near));
+  }
+  out << DescribePlugin(*plugin->descriptor);
+  return 0;
+}
+
+// --- validate / run ---------------------------------------------------------------
+
+struct ExperimentArgs {
+  std::string file;
+  std::vector<std::string> sets;
+};
+
+bool ReadSet(ArgReader& args, std::vector<std::string>& sets) {
+  if (auto s = args.Option("--set")) {
+    sets.push_back(*s);
+    return true;
+  }
+  return false;
+}
+
+int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
+  ExperimentArgs e;
+  while (!args.Done()) {
+    if (ReadSet(args, e.sets)) continue;
+    if (e.file.empty() && args.Peek().rfind("-", 0) != 0) {
+      e.file = args.Next();
+      continue;
+    }
+    UnknownArgument("validate", args.Peek());
+  }
+  if (e.file.empty()) throw UsageError("validate needs an experiment file");
+  const Experiment experiment = LoadExperiment(e.file, e.sets);
+  for (const auto& t : experiment.trials) {
+    const ResolvedTrial resolved = ResolveTrial(registry, t);
+    TrialObjects check(registry, resolved);
+  }
+  out << fmt::format("{}: ok, experiment \"{}\": {} trial(s), {} episodes each\n",
+                     e.file, experiment.settings.name, experiment.trials.size(),
+                     experiment.settings.episodes);
+  for (const auto& t : experiment.trials) {
+    std::string encoders;
+    for (const auto& c : t.encoders) encoders += (encoders.empty() ? "" : "+") + c.plugin;
+    out << fmt::format("  {}  env={} encoder={} agent={} episodes={}\n", t.id,
+                       t.env.plugin, encoders.empty() ? "-" : encoders,
+                       t.agent.plugin, t.experiment.episodes);
+  }
+  return 0;
+}
+
+int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
+  ExperimentArgs e;
+  RunOptions options;
+  bool quiet = false;
+  std::string out_dir;
+  while (!args.Done()) {
+    if (ReadSet(args, e.sets)) continue;
+    if (auto o = args.Option("--out")) {
+      out_dir = *o;
+    } else if (auto j = args.Option("--jobs")) {
+      options.jobs = static_cast<int>(ParseInt(*j, "--jobs"));
+      if (options.jobs < 1) throw UsageError("--jobs must be at least 1");
+    } else if (args.Flag("--overwrite")) {
+      options.overwrite = true;
+    } else if (args.Flag("--quiet") || args.Flag("-q")) {
+      quiet = true;
+    } else if (e.file.empty() && args.Peek().rfind("-", 0) != 0) {
+      e.file = args.Next();
+    } else {
+      UnknownArgument("run", args.Peek());
+    }
+  }
+  if (e.file.empty()) throw UsageError("run needs an experiment file\n  hint: navlab run experiments/quickstart.toml");
+  const Experiment experiment = LoadExperiment(e.file, e.sets);
+  if (!out_dir.empty()) {
+    options.output = out_dir;
+  } else if (!experiment.settings.output.empty()) {
+    options.output = experiment.settings.output;
+  } else {
+    options.output = fs::path("runs") / experiment.settings.name;
+  }
+  options.progress = !quiet && isatty(STDERR_FILENO);
+  const int failed = RunExperiment(registry, experiment, options);
+  out << fmt::format("{} of {} trial(s) completed; results in {}\n",
+                     experiment.trials.size() - static_cast<size_t>(failed),
+                     experiment.trials.size(), options.output.string());
+  return failed == 0 ? 0 : 1;
+}
+
+// --- replay -------------------------------------------------------------------------
+
+std::vector<int> ParseActions(const std::string& spec, int num_actions) {
+  std::string text = spec;
+  std::string source = "--actions";
+  if (!spec.empty() && spec[0] == '@') {
+    source = spec.substr(1);
+    std::ifstream in(source);
+    if (!in) throw UsageError(fmt::format("cannot read actions file {}", source));
+    std::stringstream buffer;
+    buffer << in.rdbuf();
+    text = buffer.str();
+  }
+  std::vector<int> actions;
+  std::string token;
+  auto flush = [&] {
+    if (token.empty()) return;
+    const int64_t a = ParseInt(token, fmt::format("action {} in {}",
+                                                  actions.size() + 1, source));
+    if (a < 0 || a >= num_actions) {
+      throw UsageError(fmt::format(
+          "action {} in {} is {}, outside [0, {})\n  hint: the environment "
+          "has {} actions",
+          actions.size() + 1, source, a, num_actions, num_actions));
+    }
+    actions.push_back(static_cast<int>(a));
+    token.clear();
+  };
+  for (char c : text) {
+    if (c == ',' || c == ' ' || c == '\n' || c == '\t' || c == '\r') {
+      flush();
+    } else {
+      token += c;
+    }
+  }
+  flush();
+  return actions;
+}
+
+int CmdReplay(const Registry& registry, ArgReader& args, std::ostream& out,
+              std::ostream& err) {
+  std::string env_name, actions_spec;
+  std::vector<std::string> sets;
+  uint64_t seed = 0;
+  bool have_actions = false;
+  while (!args.Done()) {
+    if (ReadSet(args, sets)) continue;
+    if (auto s = args.Option("--seed")) {
+      const int64_t v = ParseInt(*s, "--seed");
+      if (v < 0) throw UsageError("--seed must be >= 0");
+      seed = static_cast<uint64_t>(v);
+    } else if (auto a = args.Option("--actions")) {
+      actions_spec = *a;
+      have_actions = true;
+    } else if (env_name.empty() && args.Peek().rfind("-", 0) != 0) {
+      env_name = args.Next();
+    } else {
+      UnknownArgument("replay", args.Peek());
+    }
+  }
+  if (env_name.empty()) throw UsageError("replay needs an environment plugin name");
+  if (!have_actions) throw UsageError("replay needs --actions LIST or --actions @FILE");
+  const ParamSet params = ResolvePluginParams(
+      registry, env_name, PluginKind::kEnv, ParseParamOverrides(sets));
+  auto env = registry.MakeEnv(env_name, params, EnvContext{seed});
+  const EnvSpec& spec = env->spec();
+  const std::vector<int> actions = ParseActions(actions_spec, spec.num_actions);
+
+  std::string header = "step,action,reward,terminated,truncated,x,y,heading";
+  for (int i = 0; i < spec.observation.size(); ++i) header += fmt::format(",o{}", i);
+  out << header << "\n";
+  StepResult r;
+  auto row = [&](int step, int action) {
+    std::string line = fmt::format("{},{},{},{},{},{},{},{}", step, action,
+                                   r.reward, r.terminated ? 1 : 0,
+                                   r.truncated ? 1 : 0, r.info.x, r.info.y,
+                                   r.info.heading);
+    for (float o : r.observation) line += fmt::format(",{}", o);
+    out << line << "\n";
+  };
+  env->Reset(seed, r);
+  row(0, -1);
+  size_t applied = 0;
+  for (int a : actions) {
+    if (r.done()) break;
+    env->Step(a, r);
+    ++applied;
+    row(static_cast<int>(applied), a);
+  }
+  if (applied < actions.size()) {
+    err << fmt::format("note: the episode ended after {} action(s); {} more "
+                       "ignored\n",
+                       applied, actions.size() - applied);
+  }
+  return 0;
+}
+
+}  // namespace
+
+int RunCli(const std::vector<std::string>& argv, std::ostream& out,
+           std::ostream& err) {
+  try {
+    // Global options come before the command.
+    std::vector<fs::path> plugin_dirs;
+    ArgReader args(argv);
+    std::string command;
+    while (!args.Done()) {
+      if (auto dir = args.Option("--plugin-path")) {
+        plugin_dirs.emplace_back(*dir);
+      } else if (IsHelp(args.Peek())) {
+        out << kMainHelp;
+        return 0;
+      } else if (args.Flag("--version")) {
+        out << "navlab " << NAVLAB_VERSION << "\n";
+        return 0;
+      } else if (args.Peek().rfind("-", 0) == 0) {
+        throw UsageError(fmt::format("unknown option \"{}\"\n  hint: navlab --help",
+                                     args.Peek()));
+      } else {
+        command = args.Next();
+        break;
+      }
+    }
+    if (command.empty()) {
+      err << kMainHelp;
+      return 2;
+    }
+    const std::map<std::string, const char*> helps = {
+        {"plugins", kPluginsHelp}, {"describe", kDescribeHelp},
+        {"validate", kValidateHelp}, {"run", kRunHelp}, {"replay", kReplayHelp}};
+    auto help = helps.find(command);
+    if (help == helps.end()) {
+      std::vector<std::string> names;
+      for (const auto& [n, h] : helps) names.push_back(n);
+      const std::string near = NearestName(command, names);
+      throw UsageError(fmt::format("unknown command \"{}\"\n  hint: {}", command,
+                                   near.empty() ? "navlab --help"
+                                                : "did you mean `" + near + "`?"));
+    }
+    // Help anywhere after the command.
+    for (const auto& a : argv) {
+      if (IsHelp(a)) {
+        out << help->second;
+        return 0;
+      }
+    }
+    // Plugin folders after the command too (navlab run --plugin-path D f.toml).
+    std::vector<std::string> rest;
+    while (!args.Done()) {
+      if (auto dir = args.Option("--plugin-path")) {
+        plugin_dirs.emplace_back(*dir);
+      } else {
+        rest.push_back(args.Next());
+      }
+    }
+    ArgReader command_args(rest);
+    const Registry registry = Registry::LoadDefault(plugin_dirs);
+    if (command == "plugins") return CmdPlugins(registry, command_args, out);
+    if (command == "describe") return CmdDescribe(registry, command_args, out);
+    if (command == "validate") return CmdValidate(registry, command_args, out);
+    if (command == "run") return CmdRun(registry, command_args, out);
+    return CmdReplay(registry, command_args, out, err);
+  } catch (const Error& e) {
+    err << e.what() << "\n";
+    return e.ExitCode();
+  } catch (const std::exception& e) {
+    err << "error: " << e.what() << "\n";
+    return 1;
+  }
+}
+
+}  // namespace navlab

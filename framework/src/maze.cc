@@ -1,0 +1,193 @@
+#include "navlab/maze.h"
+
+#include <string>
+#include <vector>
+
+namespace navlab::maze {
+
+std::vector<ParamSpec> MazeParams() {
+  const MazeConfig d;  // the defaults live in one place: MazeConfig
+  return {
+      FloatParam("platform_radius", d.platform_radius)
+          .Unit("pool units")
+          .Min(0.01)
+          .Doc("Radius of the hidden platform."),
+      FloatArrayParam("platform_position", {})
+          .Unit("pool units")
+          .Lengths({0, 2})
+          .Doc("Fixed platform centre [x, y]; empty = random per trial "
+               "(angle ~ U(0, 2pi), distance ~ U(platform_min_distance, "
+               "platform_max_distance)) from the trial's env seed."),
+      FloatParam("platform_min_distance", d.platform_min_distance)
+          .Unit("pool units")
+          .Min(0.0)
+          .Doc("Random platform: smallest distance of its centre from the "
+               "arena centre."),
+      FloatParam("platform_max_distance", d.platform_max_distance)
+          .Unit("pool units")
+          .Min(0.0)
+          .Doc("Random platform: largest distance of its centre from the "
+               "arena centre."),
+      IntParam("num_sight_lines", d.num_sight_lines)
+          .Range(1, 1024)
+          .Doc("Number of sight lines, spread evenly over the field of view "
+               "(both edges included)."),
+      FloatParam("field_of_view", d.field_of_view)
+          .Unit("rad")
+          .Range(0.0, kTwoPi)
+          .Doc("Angle between the first and the last sight line, centred on "
+               "the heading."),
+      FloatParam("step_size", d.step_size)
+          .Unit("pool units")
+          .Min(0.001)
+          .Doc("Distance covered by one forward action."),
+      FloatParam("turn_angle", d.turn_angle)
+          .Unit("rad")
+          .Range(0.0, kPi)
+          .Doc("Rotation of one turn action (right = clockwise)."),
+      IntParam("max_steps", d.max_steps)
+          .Unit("steps")
+          .Range(1, 1e9)
+          .Doc("Episode limit in Step calls (paper-code: the last call "
+               "applies no action and ends the episode as terminal)."),
+      FloatParam("reward_platform", d.reward_platform)
+          .Doc("Reward of the step that reaches the platform."),
+      FloatParam("reward_collision", d.reward_collision)
+          .Doc("Reward of a forward step into the wall."),
+      FloatParam("reward_step", d.reward_step)
+          .Doc("Reward of every other step."),
+      StringParam("start", "boundary")
+          .Choices({"boundary", "angles", "random"})
+          .Doc("Start pose: boundary = random angle near the wall facing the "
+               "centre; angles = one of start_angles, likewise; random = "
+               "uniform position and heading."),
+      FloatParam("start_radius_fraction", d.start_radius_fraction)
+          .Range(0.0, 1.0)
+          .Doc("boundary/angles start: fraction of the distance from the "
+               "centre to the wall, along the start angle (must be < 1)."),
+      FloatArrayParam("start_angles", d.start_angles)
+          .Unit("rad")
+          .Doc("angles start: the start angles (from the centre) drawn from "
+               "uniformly; default N, E, S, W."),
+      FloatParam("start_margin", d.start_margin)
+          .Unit("pool units")
+          .Min(0.0)
+          .Doc("random start: smallest distance from the wall and from the "
+               "platform's edge."),
+      StringParam("dynamics", "paper-code")
+          .Choices({"paper-code", "standard"})
+          .Doc("Step semantics: paper-code = as the published code (time-out "
+               "terminal, observation from before the move on success or "
+               "collision); standard = observation after the action, "
+               "time-out truncates."),
+      StringParam("wall_behavior", "reject")
+          .Choices({"reject", "stop"})
+          .Doc("Forward into the wall: reject = stay in place; stop = move "
+               "up to wall_margin short of the wall."),
+      FloatParam("wall_margin", d.wall_margin)
+          .Unit("pool units")
+          .Min(0.0)
+          .Doc("stop behaviour: distance, along the heading, short of the "
+               "wall at which the agent stops."),
+      IntParam("wall_color", d.wall_color)
+          .Range(0, 255)
+          .Doc("Colour id of the plain wall."),
+  };
+}
+
+MazeConfig ReadMazeConfig(const ParamSet& p) {
+  MazeConfig c;
+  c.platform_radius = p.GetFloat("platform_radius");
+  const std::vector<double> position = p.GetFloatArray("platform_position");
+  if (position.size() == 2) {
+    c.platform_fixed = true;
+    c.platform_x = position[0];
+    c.platform_y = position[1];
+  } else if (!position.empty()) {
+    throw p.Invalid("platform_position", "must be [] or [x, y]");
+  }
+  c.platform_min_distance = p.GetFloat("platform_min_distance");
+  c.platform_max_distance = p.GetFloat("platform_max_distance");
+  if (!c.platform_fixed && c.platform_min_distance > c.platform_max_distance) {
+    throw p.Invalid("platform_min_distance",
+                    "is larger than platform_max_distance");
+  }
+  c.num_sight_lines = static_cast<int>(p.GetInt("num_sight_lines"));
+  c.field_of_view = p.GetFloat("field_of_view");
+  c.step_size = p.GetFloat("step_size");
+  c.turn_angle = p.GetFloat("turn_angle");
+  c.max_steps = static_cast<int>(p.GetInt("max_steps"));
+  c.reward_platform = p.GetFloat("reward_platform");
+  c.reward_collision = p.GetFloat("reward_collision");
+  c.reward_step = p.GetFloat("reward_step");
+
+  const std::string& start = p.GetString("start");
+  if (start == "boundary") {
+    c.start = StartMode::kBoundary;
+  } else if (start == "angles") {
+    c.start = StartMode::kAngles;
+  } else if (start == "random") {
+    c.start = StartMode::kRandom;
+  } else {
+    throw p.Invalid("start", "must be \"boundary\", \"angles\" or \"random\"");
+  }
+  c.start_radius_fraction = p.GetFloat("start_radius_fraction");
+  if (c.start != StartMode::kRandom && !(c.start_radius_fraction < 1.0)) {
+    throw p.Invalid("start_radius_fraction",
+                    "must be < 1: the agent would start on the wall");
+  }
+  c.start_angles = p.GetFloatArray("start_angles");
+  if (c.start == StartMode::kAngles && c.start_angles.empty()) {
+    throw p.Invalid("start_angles", "is empty but start = \"angles\"",
+                    "give at least one angle, e.g. [1.5708, 0.0]");
+  }
+  c.start_margin = p.GetFloat("start_margin");
+
+  const std::string& dynamics = p.GetString("dynamics");
+  if (dynamics == "paper-code") {
+    c.dynamics = Dynamics::kPaperCode;
+  } else if (dynamics == "standard") {
+    c.dynamics = Dynamics::kStandard;
+  } else {
+    throw p.Invalid("dynamics", "must be \"paper-code\" or \"standard\"");
+  }
+  const std::string& wall = p.GetString("wall_behavior");
+  if (wall == "reject") {
+    c.wall_behavior = WallBehavior::kReject;
+  } else if (wall == "stop") {
+    c.wall_behavior = WallBehavior::kStop;
+  } else {
+    throw p.Invalid("wall_behavior", "must be \"reject\" or \"stop\"");
+  }
+  c.wall_margin = p.GetFloat("wall_margin");
+  c.wall_color = static_cast<int>(p.GetInt("wall_color"));
+  return c;
+}
+
+std::vector<std::string> ActionNames() {
+  return {"stay", "right", "left", "forward"};
+}
+
+ObservationSpec MakeObservationSpec(int num_sight_lines, double max_distance,
+                                    int num_colors) {
+  ObservationSpec spec;
+  spec.elements.reserve(2 * static_cast<size_t>(num_sight_lines));
+  for (int i = 0; i < num_sight_lines; ++i) {
+    ObservationElement d;
+    d.name = "d" + std::to_string(i);
+    d.kind = ObservationElement::Kind::kContinuous;
+    d.low = 0.0;
+    d.high = max_distance;
+    spec.elements.push_back(std::move(d));
+    ObservationElement c;
+    c.name = "c" + std::to_string(i);
+    c.kind = ObservationElement::Kind::kCategorical;
+    c.low = 0.0;
+    c.high = static_cast<double>(num_colors - 1);
+    c.num_categories = num_colors;
+    spec.elements.push_back(std::move(c));
+  }
+  return spec;
+}
+
+}  // namespace navlab::maze

@@ -1,0 +1,3 @@
+navlab_add_plugin(sightlines_raw KIND encoder
+  SOURCES sightlines_raw.cc
+  TEST sightlines_raw_test.cc)
