@@ -72,8 +72,12 @@ TEST_P(EveryPlugin, OutOfRangeAndWrongTypeValuesAreRejected) {
           << d.name << "." << p.name;
     };
     if (p.type == ParamType::kInt || p.type == ParamType::kFloat) {
-      if (p.min) rejects(*p.min - 1.0);
-      if (p.max) rejects(*p.max + 1.0);
+      auto number = [&](double v) -> ParamValue {
+        if (p.type == ParamType::kInt) return static_cast<int64_t>(v);
+        return v;
+      };
+      if (p.min) rejects(number(*p.min - 1.0));
+      if (p.max) rejects(number(*p.max + 1.0));
       rejects(std::string("not a number"));
     }
     if (p.type == ParamType::kString && !p.choices.empty()) {

@@ -1,1 +1,1287 @@
-// placeholder
+#include "config.h"
+
+#include <fmt/format.h>
+
+#include <toml++/toml.h>
+
+#include <algorithm>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <system_error>
+
+namespace navlab {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// --- a TOML tree that keeps its source locations when copied ------------------
+//
+// toml++ drops a node's source region when the node is copied, and variants
+// and sweep points each need their own copy of the document, so the file is
+// converted once into this tree. Table members keep the order in which their
+// keys appear in the file (toml++ tables are sorted by key).
+
+struct Node {
+  enum class Kind { kTable, kArray, kInt, kFloat, kBool, kString, kOther };
+  Kind kind = Kind::kTable;
+  std::string key;          // the member's key inside its table
+  SourceLocation where;     // where the value (or table header) is
+  SourceLocation key_where; // where the key is written
+  int64_t i = 0;
+  double f = 0.0;
+  bool b = false;
+  std::string s;           // kString; for kOther, the value as TOML text
+  std::string other_type;  // kOther: "date", "time" or "date-time"
+  std::vector<Node> members;  // kTable
+  std::vector<Node> items;    // kArray
+
+  bool IsTable() const { return kind == Kind::kTable; }
+  bool IsArray() const { return kind == Kind::kArray; }
+};
+
+const std::vector<std::string> kTopKeys = {"extends", "experiment", "env",
+                                           "encoder", "agent",      "sweep",
+                                           "variant"};
+const std::vector<std::string> kExperimentKeys = {
+    "name", "description", "seeds", "episodes", "output", "trajectory_every"};
+const std::vector<std::string> kVariantKeys = {"name", "experiment", "env",
+                                               "encoder", "agent"};
+
+bool Contains(const std::vector<std::string>& list, const std::string& s) {
+  return std::find(list.begin(), list.end(), s) != list.end();
+}
+
+std::string Join(const std::vector<std::string>& parts, const char* sep) {
+  std::string out;
+  for (size_t i = 0; i < parts.size(); ++i) {
+    if (i) out += sep;
+    out += parts[i];
+  }
+  return out;
+}
+
+// "did you mean `x`?" or the list of allowed names.
+std::string SuggestHint(const std::string& name,
+                        const std::vector<std::string>& allowed) {
+  const std::string near = NearestName(name, allowed);
+  if (!near.empty()) return fmt::format("did you mean `{}`?", near);
+  return "allowed: " + Join(allowed, ", ");
+}
+
+SourceLocation Loc(const toml::source_region& r) {
+  SourceLocation out;
+  if (r.path) out.file = *r.path;
+  out.line = static_cast<int>(r.begin.line);
+  out.column = static_cast<int>(r.begin.column);
+  return out;
+}
+
+// "an integer", "a table", ... for messages.
+std::string Describe(const Node& n) {
+  switch (n.kind) {
+    case Node::Kind::kTable: return "a table";
+    case Node::Kind::kArray: return "an array";
+    case Node::Kind::kInt: return fmt::format("the integer {}", n.i);
+    case Node::Kind::kFloat:
+      return "the float " + FormatValue(ParamValue(n.f));
+    case Node::Kind::kBool: return n.b ? "the boolean true" : "the boolean false";
+    case Node::Kind::kString:
+      return "the string " + FormatValue(ParamValue(n.s));
+    case Node::Kind::kOther: return "a " + n.other_type + " (" + n.s + ")";
+  }
+  return "?";
+}
+
+// `forced`: the location given to every node (values from --set).
+Node Convert(const toml::node& n, const SourceLocation* forced) {
+  Node out;
+  out.where = forced ? *forced : Loc(n.source());
+  auto other = [&](const char* type, const auto& value) {
+    out.kind = Node::Kind::kOther;
+    out.other_type = type;
+    std::ostringstream text;
+    text << value;
+    out.s = text.str();
+  };
+  switch (n.type()) {
+    case toml::node_type::table:
+      out.kind = Node::Kind::kTable;
+      for (auto&& [k, v] : *n.as_table()) {
+        Node child = Convert(v, forced);
+        child.key = std::string(k.str());
+        child.key_where = forced ? *forced : Loc(k.source());
+        out.members.push_back(std::move(child));
+      }
+      std::stable_sort(out.members.begin(), out.members.end(),
+                       [](const Node& a, const Node& b) {
+                         return std::pair(a.key_where.line, a.key_where.column) <
+                                std::pair(b.key_where.line, b.key_where.column);
+                       });
+      break;
+    case toml::node_type::array:
+      out.kind = Node::Kind::kArray;
+      for (auto&& v : *n.as_array()) out.items.push_back(Convert(v, forced));
+      break;
+    case toml::node_type::string:
+      out.kind = Node::Kind::kString;
+      out.s = n.as_string()->get();
+      break;
+    case toml::node_type::integer:
+      out.kind = Node::Kind::kInt;
+      out.i = n.as_integer()->get();
+      break;
+    case toml::node_type::floating_point:
+      out.kind = Node::Kind::kFloat;
+      out.f = n.as_floating_point()->get();
+      break;
+    case toml::node_type::boolean:
+      out.kind = Node::Kind::kBool;
+      out.b = n.as_boolean()->get();
+      break;
+    case toml::node_type::date: other("date", *n.as_date()); break;
+    case toml::node_type::time: other("time", *n.as_time()); break;
+    case toml::node_type::date_time:
+      other("date-time", *n.as_date_time());
+      break;
+    default:
+      other("value", "?");
+      break;
+  }
+  return out;
+}
+
+// --- back to toml++, for Experiment::merged_toml -------------------------------
+
+void AddTo(toml::table& table, const Node& n);
+void AddTo(toml::array& array, const Node& n);
+
+template <typename Put>
+void Emit(const Node& n, Put&& put) {
+  switch (n.kind) {
+    case Node::Kind::kTable: {
+      toml::table t;
+      for (const Node& m : n.members) AddTo(t, m);
+      put(std::move(t));
+      break;
+    }
+    case Node::Kind::kArray: {
+      toml::array a;
+      for (const Node& item : n.items) AddTo(a, item);
+      put(std::move(a));
+      break;
+    }
+    case Node::Kind::kInt: put(n.i); break;
+    case Node::Kind::kFloat: put(n.f); break;
+    case Node::Kind::kBool: put(n.b); break;
+    case Node::Kind::kString:
+    case Node::Kind::kOther: put(n.s); break;
+  }
+}
+
+void AddTo(toml::table& table, const Node& n) {
+  Emit(n, [&](auto&& v) {
+    table.insert_or_assign(n.key, std::forward<decltype(v)>(v));
+  });
+}
+
+void AddTo(toml::array& array, const Node& n) {
+  Emit(n, [&](auto&& v) { array.push_back(std::forward<decltype(v)>(v)); });
+}
+
+std::string Serialise(const Node& doc) {
+  toml::table t;
+  for (const Node& m : doc.members) AddTo(t, m);
+  std::ostringstream out;
+  out << t << "\n";
+  return out.str();
+}
+
+// --- tree operations --------------------------------------------------------------
+
+const Node* Find(const Node& table, const std::string& key) {
+  for (const Node& m : table.members) {
+    if (m.key == key) return &m;
+  }
+  return nullptr;
+}
+
+Node* Find(Node& table, const std::string& key) {
+  for (Node& m : table.members) {
+    if (m.key == key) return &m;
+  }
+  return nullptr;
+}
+
+void Remove(Node& table, const std::string& key) {
+  auto& m = table.members;
+  m.erase(std::remove_if(m.begin(), m.end(),
+                         [&](const Node& n) { return n.key == key; }),
+          m.end());
+}
+
+// "0", "12": a chain index written as a key (encoder.1.noise).
+bool ParseIndex(const std::string& s, size_t& index) {
+  if (s.empty() || s.size() > 6) return false;
+  if (!std::all_of(s.begin(), s.end(),
+                   [](char c) { return c >= '0' && c <= '9'; })) {
+    return false;
+  }
+  index = std::stoul(s);
+  return true;
+}
+
+bool AllIndexKeys(const Node& table) {
+  if (table.members.empty()) return false;
+  size_t unused = 0;
+  return std::all_of(table.members.begin(), table.members.end(),
+                     [&](const Node& m) { return ParseIndex(m.key, unused); });
+}
+
+std::string Child(const std::string& prefix, const std::string& key) {
+  return prefix.empty() ? key : prefix + "." + key;
+}
+
+// Deep merge: tables merge key by key, anything else is replaced by the
+// overlay's value. A table whose keys are all indices merged over an array
+// merges into the array's elements (`encoder.1.noise = 0.1` over a chain).
+void Merge(Node& base, const Node& overlay, const std::string& prefix) {
+  for (const Node& om : overlay.members) {
+    Node* bm = Find(base, om.key);
+    const std::string path = Child(prefix, om.key);
+    if (!bm) {
+      base.members.push_back(om);
+    } else if (bm->IsTable() && om.IsTable()) {
+      Merge(*bm, om, path);
+    } else if (bm->IsArray() && om.IsTable() && AllIndexKeys(om)) {
+      for (const Node& im : om.members) {
+        size_t index = 0;
+        ParseIndex(im.key, index);
+        if (index >= bm->items.size()) {
+          throw ConfigError(
+              im.key_where, Child(path, im.key),
+              fmt::format("`{}` has no element {}", path, index),
+              fmt::format("`{}` has {} element(s), numbered from 0", path,
+                          bm->items.size()));
+        }
+        Node& item = bm->items[index];
+        if (item.IsTable() && im.IsTable()) {
+          Merge(item, im, Child(path, im.key));
+        } else {
+          item = im;
+          item.key.clear();
+        }
+      }
+    } else {
+      *bm = om;
+    }
+  }
+}
+
+// A table holding `value` at `path`, every level located at `where`.
+Node OverlayFor(const std::vector<std::string>& path, const Node& value,
+                const SourceLocation& where) {
+  Node root;
+  Node* current = &root;
+  for (size_t k = 0; k + 1 < path.size(); ++k) {
+    Node level;
+    level.key = path[k];
+    level.where = where;
+    level.key_where = where;
+    current->members.push_back(std::move(level));
+    current = &current->members.back();
+  }
+  Node leaf = value;
+  leaf.key = path.back();
+  leaf.key_where = where;
+  current->members.push_back(std::move(leaf));
+  return root;
+}
+
+// --- loading files ---------------------------------------------------------------------
+
+struct ChainEntry {
+  fs::path canonical;
+  std::string display;
+};
+
+fs::path Canonical(const fs::path& p) {
+  std::error_code ec;
+  fs::path out = fs::weakly_canonical(p, ec);
+  if (ec) out = fs::absolute(p, ec).lexically_normal();
+  return out;
+}
+
+// Loads `path` and its bases, merged. `referenced_from`: the `extends` value
+// naming this file, or null for the file given on the command line.
+Node LoadTree(const fs::path& path, std::vector<ChainEntry>& chain,
+              const SourceLocation* referenced_from) {
+  const std::string display = path.string();
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec)) {
+    if (referenced_from) {
+      throw ConfigError(
+          *referenced_from, "extends",
+          fmt::format("base file `{}` not found", display),
+          "paths in `extends` are relative to the file that names them");
+    }
+    throw ConfigError(SourceLocation{display, 0, 0}, "",
+                      fmt::format("cannot read experiment file `{}`: {}",
+                                  display,
+                                  fs::exists(path, ec) ? "not a regular file"
+                                                       : "no such file"),
+                      "check the path");
+  }
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream content;
+  content << in.rdbuf();
+  if (!in) {
+    throw ConfigError(referenced_from ? *referenced_from
+                                      : SourceLocation{display, 0, 0},
+                      "", fmt::format("cannot read `{}`", display),
+                      "check the file's permissions");
+  }
+
+  toml::table table;
+  try {
+    table = toml::parse(content.str(), std::string(display));
+  } catch (const toml::parse_error& e) {
+    SourceLocation where = Loc(e.source());
+    if (where.file.empty()) where.file = display;
+    throw ConfigError(where, "", std::string(e.description()),
+                      "the file is not valid TOML (https://toml.io/en/v1.0.0)");
+  }
+  Node doc = Convert(table, nullptr);
+
+  Node merged;
+  if (const Node* extends = Find(doc, "extends")) {
+    std::vector<const Node*> names;
+    if (extends->kind == Node::Kind::kString) {
+      names.push_back(extends);
+    } else if (extends->IsArray()) {
+      for (const Node& item : extends->items) names.push_back(&item);
+    }
+    const bool ok =
+        (extends->kind == Node::Kind::kString || extends->IsArray()) &&
+        std::all_of(names.begin(), names.end(), [](const Node* n) {
+          return n->kind == Node::Kind::kString;
+        });
+    if (!ok) {
+      throw ConfigError(
+          extends->where, "extends",
+          fmt::format("`extends` must be a file name or an array of file "
+                      "names, got {}",
+                      Describe(*extends)),
+          "e.g. extends = [\"base.toml\"]");
+    }
+    chain.push_back({Canonical(path), display});
+    for (const Node* name : names) {
+      fs::path base = name->s;
+      if (base.is_relative()) base = path.parent_path() / base;
+      base = base.lexically_normal();
+      const fs::path canonical = Canonical(base);
+      for (const ChainEntry& entry : chain) {
+        if (entry.canonical == canonical) {
+          std::vector<std::string> files;
+          for (const ChainEntry& e : chain) files.push_back(e.display);
+          files.push_back(base.string());
+          throw ConfigError(
+              name->where, "extends",
+              "`extends` cycle: " + Join(files, " -> "),
+              "a file cannot extend itself, directly or through its bases");
+        }
+      }
+      Node base_doc = LoadTree(base, chain, &name->where);
+      Merge(merged, base_doc, "");
+    }
+    chain.pop_back();
+    Remove(doc, "extends");
+  }
+  Merge(merged, doc, "");
+  return merged;
+}
+
+// --- --set ---------------------------------------------------------------------------
+
+SourceLocation SetLocation(const std::string& arg) {
+  return SourceLocation{"--set " + arg, 0, 0};
+}
+
+std::string Trim(const std::string& s) {
+  const auto first = s.find_first_not_of(" \t");
+  if (first == std::string::npos) return "";
+  const auto last = s.find_last_not_of(" \t");
+  return s.substr(first, last - first + 1);
+}
+
+bool IsBareKeyChar(char c) {
+  return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') ||
+         (c >= '0' && c <= '9') || c == '_' || c == '-';
+}
+
+// A TOML dotted key: bare, "basic" or 'literal' segments separated by dots.
+std::vector<std::string> ParseDottedKey(const std::string& text,
+                                        const SourceLocation& where) {
+  std::vector<std::string> out;
+  size_t i = 0;
+  const size_t n = text.size();
+  auto fail = [&](const std::string& why) {
+    return ConfigError(where, text, fmt::format("bad key `{}`: {}", text, why),
+                       "write the key as in the file: section.key, e.g. "
+                       "env.platform_radius");
+  };
+  auto skip_space = [&] {
+    while (i < n && (text[i] == ' ' || text[i] == '\t')) ++i;
+  };
+  while (true) {
+    skip_space();
+    if (i >= n) throw fail("empty key part");
+    std::string segment;
+    if (text[i] == '"' || text[i] == '\'') {
+      const char quote = text[i++];
+      bool closed = false;
+      while (i < n) {
+        char c = text[i++];
+        if (c == quote) {
+          closed = true;
+          break;
+        }
+        if (quote == '"' && c == '\\' && i < n) c = text[i++];
+        segment += c;
+      }
+      if (!closed) throw fail("unterminated quote");
+    } else {
+      while (i < n && IsBareKeyChar(text[i])) segment += text[i++];
+      if (segment.empty()) {
+        throw fail(fmt::format("unexpected character `{}`", text[i]));
+      }
+    }
+    out.push_back(std::move(segment));
+    skip_space();
+    if (i >= n) break;
+    if (text[i] != '.') {
+      throw fail(fmt::format("unexpected character `{}`", text[i]));
+    }
+    ++i;
+  }
+  return out;
+}
+
+struct Override {
+  std::string arg;
+  std::vector<std::string> path;
+  std::string key;  // path joined with dots, for messages
+  Node value;
+  SourceLocation where;
+};
+
+// Splits "key=value" at the first '=' outside quotes and parses both halves.
+Override ParseOverride(const std::string& arg) {
+  Override out;
+  out.arg = arg;
+  out.where = SetLocation(arg);
+  char quote = 0;
+  size_t eq = std::string::npos;
+  for (size_t i = 0; i < arg.size(); ++i) {
+    const char c = arg[i];
+    if (quote) {
+      if (c == quote) quote = 0;
+    } else if (c == '"' || c == '\'') {
+      quote = c;
+    } else if (c == '=') {
+      eq = i;
+      break;
+    }
+  }
+  if (eq == std::string::npos) {
+    throw ConfigError(out.where, arg,
+                      fmt::format("`{}` is not of the form key=value", arg),
+                      "e.g. --set env.platform_radius=0.5");
+  }
+  out.path = ParseDottedKey(arg.substr(0, eq), out.where);
+  out.key = Join(out.path, ".");
+  const std::string text = Trim(arg.substr(eq + 1));
+  bool parsed = false;
+  try {
+    toml::table t = toml::parse("v = " + text, std::string(out.where.file));
+    if (t.size() == 1 && t.contains("v")) {
+      out.value = Convert(*t.get("v"), &out.where);
+      parsed = true;
+    }
+  } catch (const toml::parse_error& e) {
+    // Text that was meant as a TOML array, table or quoted string is an
+    // error; anything else is taken as a plain string below.
+    if (!text.empty() && std::string("[{\"'").find(text[0]) != std::string::npos) {
+      throw ConfigError(
+          out.where, out.key,
+          fmt::format("cannot parse the value of `{}`: {}", out.key,
+                      e.description()),
+          "the value is read as TOML, e.g. [1, 2], 0.5, true, \"text\"; "
+          "quote the argument for the shell");
+    }
+  }
+  if (!parsed) {
+    out.value = Node{};
+    out.value.kind = Node::Kind::kString;
+    out.value.s = text;
+    out.value.where = out.where;
+  }
+  return out;
+}
+
+void ApplyOverrides(Node& doc, const std::vector<Override>& overrides) {
+  for (const Override& o : overrides) {
+    Merge(doc, OverlayFor(o.path, o.value, o.where), "");
+  }
+}
+
+// --- values ------------------------------------------------------------------------
+
+// A plugin parameter value; `key` is the full dotted key for messages.
+ParamValue ToParamValue(const Node& n, const std::string& key) {
+  const char* kFlat =
+      "plugin parameters are integers, floats, booleans, strings or arrays of "
+      "one of those";
+  switch (n.kind) {
+    case Node::Kind::kInt: return n.i;
+    case Node::Kind::kFloat: return n.f;
+    case Node::Kind::kBool: return n.b;
+    case Node::Kind::kString: return n.s;
+    case Node::Kind::kTable:
+      throw ConfigError(n.where, key,
+                        fmt::format("`{}` is a table; {}", key, kFlat),
+                        "plugin parameters are flat: write `name = value` "
+                        "directly in the plugin's table");
+    case Node::Kind::kOther:
+      throw ConfigError(n.where, key,
+                        fmt::format("`{}` is {}; {}", key, Describe(n), kFlat),
+                        "quote it to pass it as a string");
+    case Node::Kind::kArray: break;
+  }
+  if (n.items.empty()) return std::vector<double>{};
+  bool any_float = false;
+  const Node& first = n.items.front();
+  auto category = [](const Node& item) {
+    switch (item.kind) {
+      case Node::Kind::kInt:
+      case Node::Kind::kFloat: return 0;
+      case Node::Kind::kString: return 1;
+      default: return 2;
+    }
+  };
+  for (size_t k = 0; k < n.items.size(); ++k) {
+    const Node& item = n.items[k];
+    if (item.kind == Node::Kind::kBool) {
+      throw ConfigError(item.where, key,
+                        fmt::format("`{}` is an array of booleans, which "
+                                    "plugin parameters cannot be",
+                                    key),
+                        kFlat);
+    }
+    if (category(item) == 2) {
+      throw ConfigError(
+          item.where, key,
+          fmt::format("element {} of `{}` is {}; {}", k, key, Describe(item),
+                      kFlat),
+          "plugin parameters are flat: no nested arrays or tables");
+    }
+    if (category(item) != category(first)) {
+      throw ConfigError(
+          item.where, key,
+          fmt::format("`{}` mixes {} and {}", key, Describe(first),
+                      Describe(item)),
+          "the elements of an array must all be numbers or all be strings");
+    }
+    any_float = any_float || item.kind == Node::Kind::kFloat;
+  }
+  if (first.kind == Node::Kind::kString) {
+    std::vector<std::string> out;
+    for (const Node& item : n.items) out.push_back(item.s);
+    return out;
+  }
+  if (any_float) {
+    std::vector<double> out;
+    for (const Node& item : n.items) {
+      out.push_back(item.kind == Node::Kind::kFloat
+                        ? item.f
+                        : static_cast<double>(item.i));
+    }
+    return out;
+  }
+  std::vector<int64_t> out;
+  for (const Node& item : n.items) out.push_back(item.i);
+  return out;
+}
+
+// Experiment and variant names become folder names.
+bool IsSafeName(const std::string& s) {
+  if (s.empty() || s == "." || s == "..") return false;
+  return std::all_of(s.begin(), s.end(), [](char c) {
+    return IsBareKeyChar(c) || c == '.';
+  });
+}
+
+// --- the document -> settings and components ----------------------------------------
+
+struct Parts {
+  ExperimentSettings settings;
+  ComponentConfig env;
+  std::vector<ComponentConfig> encoders;
+  ComponentConfig agent;
+};
+
+[[noreturn]] void TypeError(const Node& n, const std::string& key,
+                            const std::string& expected,
+                            const std::string& example) {
+  throw ConfigError(
+      n.where, key,
+      fmt::format("`{}` must be {}, got {}", key, expected, Describe(n)),
+      "expected " + expected + ", e.g. " + example);
+}
+
+ExperimentSettings ExtractSettings(const Node* table,
+                                   const SourceLocation& file) {
+  if (!table) {
+    throw ConfigError(file, "experiment", "missing [experiment] table",
+                      "add one with at least a name, e.g. [experiment] "
+                      "name = \"random-baseline\"");
+  }
+  if (!table->IsTable()) {
+    TypeError(*table, "experiment", "a table",
+              "[experiment] name = \"random-baseline\"");
+  }
+  ExperimentSettings out;
+  bool has_name = false;
+  for (const Node& m : table->members) {
+    const std::string key = "experiment." + m.key;
+    if (m.key == "name" || m.key == "description" || m.key == "output") {
+      if (m.kind != Node::Kind::kString) {
+        TypeError(m, key, "a string",
+                  m.key == "output" ? "output = \"runs/baseline\""
+                                    : m.key + " = \"random-baseline\"");
+      }
+      if (m.key == "name") {
+        if (!IsSafeName(m.s)) {
+          throw ConfigError(
+              m.where, key,
+              fmt::format("experiment name {} is not a valid folder name",
+                          FormatValue(ParamValue(m.s))),
+              "use letters, digits, '_', '-' and '.' only (put prose in "
+              "`description`)");
+        }
+        out.name = m.s;
+        has_name = true;
+      } else if (m.key == "description") {
+        out.description = m.s;
+      } else {
+        out.output = m.s;
+      }
+    } else if (m.key == "episodes" || m.key == "trajectory_every") {
+      const int64_t min = m.key == "episodes" ? 1 : 0;
+      const std::string expected =
+          fmt::format("an integer >= {}", min);
+      const std::string example =
+          m.key == "episodes" ? "episodes = 100" : "trajectory_every = 10";
+      if (m.kind != Node::Kind::kInt) TypeError(m, key, expected, example);
+      if (m.i < min) {
+        throw ConfigError(m.where, key,
+                          fmt::format("`{}` must be {}, got {}", key, expected,
+                                      m.i),
+                          m.key == "episodes"
+                              ? "e.g. episodes = 100"
+                              : "0 writes no trajectories; k > 0 every k-th "
+                                "episode");
+      }
+      (m.key == "episodes" ? out.episodes : out.trajectory_every) = m.i;
+    } else if (m.key == "seeds") {
+      const char* expected = "a non-empty array of distinct integers >= 0";
+      const char* example = "seeds = [0, 1, 2, 3, 4]";
+      if (!m.IsArray()) TypeError(m, key, expected, example);
+      if (m.items.empty()) {
+        throw ConfigError(m.where, key, "`experiment.seeds` is empty",
+                          std::string("every trial runs once per seed: ") +
+                              example);
+      }
+      out.seeds.clear();
+      for (const Node& item : m.items) {
+        if (item.kind != Node::Kind::kInt) {
+          throw ConfigError(
+              item.where, key,
+              fmt::format("`{}` must hold integers, got {}", key,
+                          Describe(item)),
+              fmt::format("expected {}, e.g. {}", expected, example));
+        }
+        if (item.i < 0) {
+          throw ConfigError(
+              item.where, key,
+              fmt::format("`{}`: seed {} is negative", key, item.i),
+              fmt::format("expected {}, e.g. {}", expected, example));
+        }
+        const auto seed = static_cast<uint64_t>(item.i);
+        if (std::find(out.seeds.begin(), out.seeds.end(), seed) !=
+            out.seeds.end()) {
+          throw ConfigError(item.where, key,
+                            fmt::format("`{}`: seed {} is listed twice", key,
+                                        item.i),
+                            "each seed names one trial; list it once");
+        }
+        out.seeds.push_back(seed);
+      }
+    } else {
+      throw ConfigError(m.key_where, key,
+                        fmt::format("unknown key `{}` in [experiment]", m.key),
+                        SuggestHint(m.key, kExperimentKeys));
+    }
+  }
+  if (!has_name) {
+    throw ConfigError(table->where, "experiment.name",
+                      "[experiment] has no `name`",
+                      "name the experiment, e.g. name = \"random-baseline\"");
+  }
+  return out;
+}
+
+const char* ExamplePlugin(const std::string& section) {
+  if (section == "env") return "circular_mwm";
+  if (section == "agent") return "random";
+  return "sightlines_raw";
+}
+
+// One plugin table; `key` is "env", "agent", "encoder" or "encoder.<i>".
+ComponentConfig ExtractComponent(const Node& table, const std::string& key,
+                                 const std::string& section, bool require) {
+  ComponentConfig out;
+  out.table_where = table.where;
+  if (!table.IsTable()) {
+    TypeError(table, key, "a table",
+              fmt::format("[{}] plugin = \"{}\"", section,
+                          ExamplePlugin(section)));
+  }
+  for (const Node& m : table.members) {
+    const std::string full = key + "." + m.key;
+    if (m.key == "plugin") {
+      if (m.kind != Node::Kind::kString || m.s.empty()) {
+        TypeError(m, full, "a plugin name (a non-empty string)",
+                  fmt::format("plugin = \"{}\"", ExamplePlugin(section)));
+      }
+      out.plugin = m.s;
+      out.plugin_where = m.where;
+    } else {
+      out.params[m.key] = UserValue{ToParamValue(m, full), m.where};
+    }
+  }
+  if (out.plugin.empty() && require) {
+    throw ConfigError(
+        table.where, key + ".plugin",
+        fmt::format("`{}` has no `plugin`", key),
+        fmt::format("name the plugin, e.g. plugin = \"{}\"; `navlab plugins` "
+                    "lists them",
+                    ExamplePlugin(section)));
+  }
+  return out;
+}
+
+// Checks the whole document and extracts what the trials need. Without
+// `require_components` (a file with variants, checked before they are
+// merged in), [env], [agent] and their `plugin` may be missing.
+Parts Extract(const Node& doc, const SourceLocation& file,
+              bool require_components) {
+  for (const Node& m : doc.members) {
+    if (!Contains(kTopKeys, m.key)) {
+      throw ConfigError(m.key_where, m.key,
+                        fmt::format("unknown section `{}`", m.key),
+                        SuggestHint(m.key, kTopKeys));
+    }
+  }
+  Parts out;
+  out.settings = ExtractSettings(Find(doc, "experiment"), file);
+  for (const char* section : {"env", "agent"}) {
+    ComponentConfig& c = std::string(section) == "env" ? out.env : out.agent;
+    if (const Node* table = Find(doc, section)) {
+      c = ExtractComponent(*table, section, section, require_components);
+    } else if (require_components) {
+      throw ConfigError(
+          file, section, fmt::format("missing [{}] table", section),
+          fmt::format("add one naming the plugin, e.g. [{}] plugin = \"{}\"",
+                      section, ExamplePlugin(section)));
+    }
+  }
+  if (const Node* encoder = Find(doc, "encoder")) {
+    if (encoder->IsTable()) {
+      out.encoders.push_back(
+          ExtractComponent(*encoder, "encoder", "encoder", true));
+    } else if (encoder->IsArray()) {
+      for (size_t k = 0; k < encoder->items.size(); ++k) {
+        out.encoders.push_back(ExtractComponent(
+            encoder->items[k], fmt::format("encoder.{}", k), "encoder", true));
+      }
+    } else {
+      TypeError(*encoder, "encoder", "a table or an array of tables",
+                "[encoder] plugin = \"sightlines_raw\", or one "
+                "[[encoder]] per stage of a chain");
+    }
+  }
+  return out;
+}
+
+// --- variants ---------------------------------------------------------------------
+
+struct Variant {
+  std::string name;
+  Node overlay;  // the variant's table without `name`
+};
+
+std::vector<Variant> ParseVariants(const Node* list) {
+  std::vector<Variant> out;
+  if (!list) return out;
+  if (!list->IsArray()) {
+    TypeError(*list, "variant", "an array of tables",
+              "[[variant]] name = \"square\" (one [[variant]] per "
+              "alternative)");
+  }
+  std::map<std::string, SourceLocation> seen;
+  for (size_t k = 0; k < list->items.size(); ++k) {
+    const Node& item = list->items[k];
+    const std::string key = fmt::format("variant.{}", k);
+    if (!item.IsTable()) {
+      TypeError(item, key, "a table", "[[variant]] name = \"square\"");
+    }
+    const Node* name = Find(item, "name");
+    if (!name) {
+      throw ConfigError(item.where, key + ".name",
+                        fmt::format("variant {} has no `name`", k),
+                        "every [[variant]] needs a unique name, e.g. name = "
+                        "\"square\"");
+    }
+    if (name->kind != Node::Kind::kString) {
+      TypeError(*name, key + ".name", "a string", "name = \"square\"");
+    }
+    if (!IsSafeName(name->s)) {
+      throw ConfigError(
+          name->where, key + ".name",
+          fmt::format("variant name {} is not a valid folder name",
+                      FormatValue(ParamValue(name->s))),
+          "use letters, digits, '_', '-' and '.' only");
+    }
+    if (auto it = seen.find(name->s); it != seen.end()) {
+      throw ConfigError(
+          name->where, key + ".name",
+          fmt::format("duplicate variant name \"{}\"", name->s),
+          fmt::format("variant names must be unique; the first is at {}",
+                      it->second.ToString()));
+    }
+    seen[name->s] = name->where;
+    Variant v;
+    v.name = name->s;
+    v.overlay = item;
+    Remove(v.overlay, "name");
+    for (const Node& m : v.overlay.members) {
+      const std::string full = key + "." + m.key;
+      if (m.key == "extends" || m.key == "sweep" || m.key == "variant") {
+        throw ConfigError(
+            m.key_where, full,
+            fmt::format("`{}` cannot appear inside a variant", m.key),
+            "variants change experiment, env, encoder and agent only");
+      }
+      if (!Contains(kVariantKeys, m.key)) {
+        throw ConfigError(m.key_where, full,
+                          fmt::format("unknown key `{}` in variant \"{}\"",
+                                      m.key, v.name),
+                          SuggestHint(m.key, kVariantKeys));
+      }
+      if (m.key == "experiment" && m.IsTable()) {
+        for (const Node& e : m.members) {
+          if (e.key == "name" || e.key == "output") {
+            throw ConfigError(
+                e.key_where, full + "." + e.key,
+                fmt::format("a variant cannot change `experiment.{}`", e.key),
+                "it applies to the whole experiment; each variant gets its "
+                "own folder inside the output folder");
+          }
+        }
+      }
+    }
+    out.push_back(std::move(v));
+  }
+  return out;
+}
+
+// --- sweeps -----------------------------------------------------------------------
+
+struct SweepAxis {
+  std::string key;  // "env.platform_radius"
+  std::string full; // sweep."env.platform_radius", for messages
+  std::vector<std::string> path;
+  SourceLocation key_where;
+  std::vector<Node> nodes;
+  std::vector<ParamValue> values;
+};
+
+std::vector<SweepAxis> ParseSweep(const Node* sweep) {
+  std::vector<SweepAxis> out;
+  if (!sweep) return out;
+  if (!sweep->IsTable()) {
+    TypeError(*sweep, "sweep", "a table",
+              "[sweep] \"env.platform_radius\" = [0.5, 0.75]");
+  }
+  const std::vector<std::string> sections = {"experiment", "env", "agent",
+                                             "encoder"};
+  for (const Node& m : sweep->members) {
+    SweepAxis axis;
+    axis.key = m.key;
+    axis.full = fmt::format("sweep.\"{}\"", m.key);
+    axis.key_where = m.key_where;
+    const std::string example =
+        fmt::format("\"{}\" = [0.5, 0.75]",
+                    m.key.find('.') == std::string::npos
+                        ? "env.platform_radius"
+                        : m.key);
+    size_t start = 0;
+    while (true) {
+      const size_t dot = m.key.find('.', start);
+      axis.path.push_back(m.key.substr(start, dot - start));
+      if (dot == std::string::npos) break;
+      start = dot + 1;
+    }
+    auto bad_key = [&](const std::string& why, const std::string& hint) {
+      return ConfigError(m.key_where, axis.full,
+                         fmt::format("sweep key `{}` {}", m.key, why), hint);
+    };
+    if (std::any_of(axis.path.begin(), axis.path.end(),
+                    [](const std::string& s) { return s.empty(); })) {
+      throw bad_key("has an empty part",
+                    "sweep keys are dotted: section.key, e.g. " + example);
+    }
+    const std::string& section = axis.path[0];
+    if (axis.path.size() == 1) {
+      std::string hint = "sweep keys are dotted: section.key, e.g. " + example;
+      if (Contains(kExperimentKeys, section)) {
+        hint = fmt::format("did you mean `experiment.{}`?", section);
+      }
+      throw bad_key("names no section", hint);
+    }
+    if (!Contains(sections, section)) {
+      if (Contains(kTopKeys, section)) {
+        throw bad_key(fmt::format("cannot sweep over [{}]", section),
+                      "sweeps vary experiment, env, encoder and agent values");
+      }
+      throw bad_key(fmt::format("addresses unknown section `{}`", section),
+                    SuggestHint(section, sections));
+    }
+    const size_t want =
+        section == "encoder" && axis.path.size() == 3 ? 3 : 2;
+    if (axis.path.size() != want) {
+      throw bad_key(
+          "has too many parts",
+          section == "encoder"
+              ? "use encoder.<param> for one [encoder], "
+                "encoder.<index>.<param> for an [[encoder]] chain"
+              : "plugin parameters are flat: section.param, e.g. " + example);
+    }
+    if (want == 3) {
+      size_t index = 0;
+      if (!ParseIndex(axis.path[1], index)) {
+        throw bad_key(fmt::format("has `{}` where a chain index belongs",
+                                  axis.path[1]),
+                      "use encoder.<index>.<param>, e.g. encoder.0.noise");
+      }
+    }
+    if (section == "experiment") {
+      const std::string& name = axis.path[1];
+      if (!Contains(kExperimentKeys, name)) {
+        throw bad_key(fmt::format("addresses unknown key `{}` in [experiment]",
+                                  name),
+                      SuggestHint(name, kExperimentKeys));
+      }
+      if (name != "episodes" && name != "trajectory_every") {
+        throw bad_key(
+            fmt::format("cannot vary `experiment.{}`", name),
+            name == "seeds"
+                ? "every sweep point already runs every seed in "
+                  "experiment.seeds"
+                : "only experiment.episodes and experiment.trajectory_every "
+                  "can be swept");
+      }
+    }
+    if (!m.IsArray()) {
+      throw ConfigError(m.where, axis.full,
+                        fmt::format("sweep values must be an array, got {}",
+                                    Describe(m)),
+                        "list the values to try, e.g. " + example);
+    }
+    if (m.items.empty()) {
+      throw ConfigError(m.where, axis.full,
+                        fmt::format("sweep over `{}` has no values", m.key),
+                        "list the values to try, e.g. " + example);
+    }
+    for (const Node& item : m.items) {
+      ParamValue value = ToParamValue(item, m.key);
+      for (size_t k = 0; k < axis.values.size(); ++k) {
+        if (axis.values[k] == value) {
+          throw ConfigError(item.where, axis.full,
+                            fmt::format("sweep over `{}` lists {} twice",
+                                        m.key, FormatValue(value)),
+                            "each value makes one sweep point; list it once");
+        }
+      }
+      axis.values.push_back(std::move(value));
+      axis.nodes.push_back(item);
+    }
+    out.push_back(std::move(axis));
+  }
+  return out;
+}
+
+// The table a sweep key addresses must exist in `doc` (the document of one
+// variant).
+void CheckSweepTarget(const Node& doc, const SweepAxis& axis) {
+  const std::string& section = axis.path[0];
+  if (section == "experiment") return;
+  const Node* table = Find(doc, section);
+  if (!table) {
+    throw ConfigError(
+        axis.key_where, axis.full,
+        fmt::format("sweep key `{}` addresses [{}], which the experiment does "
+                    "not define",
+                    axis.key, section),
+        fmt::format("add a [{}] table with a `plugin`", section));
+  }
+  if (section != "encoder") return;
+  if (table->IsTable() && axis.path.size() == 3) {
+    throw ConfigError(axis.key_where, axis.full,
+                      fmt::format("sweep key `{}` indexes a chain, but "
+                                  "[encoder] is a single table",
+                                  axis.key),
+                      fmt::format("use encoder.{}", axis.path[2]));
+  }
+  if (table->IsArray()) {
+    if (axis.path.size() == 2) {
+      throw ConfigError(
+          axis.key_where, axis.full,
+          fmt::format("sweep key `{}` does not say which encoder of the "
+                      "chain it means",
+                      axis.key),
+          fmt::format("use encoder.<index>.{} (from 0)", axis.path[1]));
+    }
+    size_t index = 0;
+    ParseIndex(axis.path[1], index);
+    if (index >= table->items.size()) {
+      throw ConfigError(axis.key_where, axis.full,
+                        fmt::format("sweep key `{}`: the encoder chain has no "
+                                    "element {}",
+                                    axis.key, index),
+                        fmt::format("the chain has {} element(s), numbered "
+                                    "from 0",
+                                    table->items.size()));
+    }
+  }
+}
+
+// The value in a folder name: strings unquoted, arrays without spaces.
+std::string LabelValue(const ParamValue& value) {
+  auto join = [](const auto& items, auto format) {
+    std::string out = "[";
+    for (size_t k = 0; k < items.size(); ++k) {
+      if (k) out += ",";
+      out += format(items[k]);
+    }
+    return out + "]";
+  };
+  if (const auto* s = std::get_if<std::string>(&value)) return *s;
+  if (const auto* v = std::get_if<std::vector<std::string>>(&value)) {
+    return join(*v, [](const std::string& x) { return x; });
+  }
+  if (const auto* v = std::get_if<std::vector<int64_t>>(&value)) {
+    return join(*v, [](int64_t x) { return FormatValue(ParamValue(x)); });
+  }
+  if (const auto* v = std::get_if<std::vector<double>>(&value)) {
+    return join(*v, [](double x) { return FormatValue(ParamValue(x)); });
+  }
+  return FormatValue(value);
+}
+
+// One path component: characters outside [A-Za-z0-9_.,=+[]-] become '_';
+// over-long names are cut and made unique with a hash of the full text.
+std::string SafeComponent(const std::string& text) {
+  std::string out;
+  for (char c : text) {
+    const bool ok = IsBareKeyChar(c) || c == '.' || c == ',' || c == '=' ||
+                    c == '+' || c == '[' || c == ']';
+    out += ok ? c : '_';
+  }
+  if (out.size() > 200) {
+    uint64_t hash = 1469598103934665603ULL;  // FNV-1a
+    for (char c : text) {
+      hash ^= static_cast<unsigned char>(c);
+      hash *= 1099511628211ULL;
+    }
+    out = out.substr(0, 180) + fmt::format("~{:016x}", hash);
+  }
+  return out;
+}
+
+ConfigError WithContext(const ConfigError& e, const std::string& context) {
+  if (context.empty()) return e;
+  return ConfigError(e.where(), e.key(), e.message() + " (" + context + ")",
+                     e.hint());
+}
+
+constexpr size_t kMaxTrials = 1000000;
+
+}  // namespace
+
+Experiment LoadExperiment(const std::filesystem::path& file,
+                          const std::vector<std::string>& overrides) {
+  std::vector<Override> sets;
+  for (const std::string& arg : overrides) {
+    sets.push_back(ParseOverride(arg));
+    if (sets.back().path[0] == "extends") {
+      throw ConfigError(sets.back().where, "extends",
+                        "`extends` cannot be set from the command line",
+                        "write a small file that extends this one instead");
+    }
+  }
+
+  std::vector<ChainEntry> chain;
+  Node doc = LoadTree(file, chain, nullptr);
+  ApplyOverrides(doc, sets);
+
+  const SourceLocation file_where{file.string(), 0, 0};
+  const Node* variant_list = Find(doc, "variant");
+  const bool has_variants =
+      variant_list && !(variant_list->IsArray() && variant_list->items.empty());
+  Parts base = Extract(doc, file_where, !has_variants);
+  const std::vector<Variant> variants = ParseVariants(variant_list);
+  const std::vector<SweepAxis> axes = ParseSweep(Find(doc, "sweep"));
+
+  for (const Override& o : sets) {
+    for (const SweepAxis& axis : axes) {
+      const size_t n = std::min(o.path.size(), axis.path.size());
+      if (std::equal(o.path.begin(),
+                     o.path.begin() + static_cast<std::ptrdiff_t>(n),
+                     axis.path.begin())) {
+        throw ConfigError(
+            o.where, o.key,
+            fmt::format("`{}` is swept in [sweep]; --set cannot also set it",
+                        axis.key),
+            fmt::format("override the sweep instead: --set "
+                        "'sweep.\"{}\"=[...]'",
+                        axis.key));
+      }
+    }
+  }
+
+  Experiment out;
+  out.file = file;
+  out.settings = base.settings;
+  out.merged_toml = Serialise(doc);
+  for (const Variant& v : variants) out.variants.push_back(v.name);
+
+  size_t points = 1;
+  for (const SweepAxis& axis : axes) {
+    points *= axis.values.size();
+    if (points > kMaxTrials) break;
+  }
+  if (points > kMaxTrials) {
+    throw ConfigError(axes.front().key_where, "sweep",
+                      fmt::format("the sweep has more than {} points",
+                                  kMaxTrials),
+                      "sweep fewer keys or fewer values");
+  }
+
+  std::map<std::string, size_t> ids;
+  const size_t passes = variants.empty() ? 1 : variants.size();
+  for (size_t vi = 0; vi < passes; ++vi) {
+    const Variant* variant = variants.empty() ? nullptr : &variants[vi];
+    const std::string vcontext =
+        variant ? fmt::format("variant \"{}\"", variant->name) : "";
+    Node vdoc = doc;
+    try {
+      if (variant) {
+        Merge(vdoc, variant->overlay, "");
+        ApplyOverrides(vdoc, sets);  // --set wins over the variant
+      }
+      for (const SweepAxis& axis : axes) CheckSweepTarget(vdoc, axis);
+    } catch (const ConfigError& e) {
+      throw WithContext(e, vcontext);
+    }
+    std::vector<size_t> index(axes.size(), 0);
+    for (size_t p = 0; p < points; ++p) {
+      // Odometer: the last key varies fastest.
+      size_t rest = p;
+      for (size_t a = axes.size(); a-- > 0;) {
+        index[a] = rest % axes[a].values.size();
+        rest /= axes[a].values.size();
+      }
+      TrialConfig trial;
+      trial.variant = variant ? variant->name : "";
+      std::vector<std::string> label;
+      Node pdoc = vdoc;
+      for (size_t a = 0; a < axes.size(); ++a) {
+        const SweepAxis& axis = axes[a];
+        trial.sweep_point.emplace_back(axis.key, axis.values[index[a]]);
+        label.push_back(axis.key + "=" + LabelValue(axis.values[index[a]]));
+        Merge(pdoc, OverlayFor(axis.path, axis.nodes[index[a]], axis.key_where),
+              "");
+      }
+      const std::string point = Join(label, ",");
+      Parts parts;
+      try {
+        if (!axes.empty()) ApplyOverrides(pdoc, sets);
+        parts = Extract(pdoc, file_where, true);
+      } catch (const ConfigError& e) {
+        std::string context = vcontext;
+        if (!point.empty()) {
+          context += (context.empty() ? "" : ", ") + ("sweep point " + point);
+        }
+        throw WithContext(e, context);
+      }
+      if (out.trials.size() + parts.settings.seeds.size() > kMaxTrials) {
+        throw ConfigError(file_where, "",
+                          fmt::format("the experiment has more than {} trials",
+                                      kMaxTrials),
+                          "sweep fewer values, or use fewer seeds or variants");
+      }
+      std::string prefix;
+      if (variant) prefix = variant->name + "/";
+      if (!axes.empty()) prefix += SafeComponent(point) + "/";
+      for (uint64_t seed : parts.settings.seeds) {
+        TrialConfig t = trial;
+        t.seed = seed;
+        t.id = prefix + fmt::format("seed_{}", seed);
+        t.experiment = parts.settings;
+        t.env = parts.env;
+        t.encoders = parts.encoders;
+        t.agent = parts.agent;
+        if (auto [it, fresh] = ids.emplace(t.id, out.trials.size()); !fresh) {
+          throw ConfigError(
+              axes.empty() ? file_where : axes.front().key_where, "sweep",
+              fmt::format("two trials would share the folder `{}`", t.id),
+              "sweep values that differ only in characters unsafe in file "
+              "names map to the same folder; make them distinct");
+        }
+        out.trials.push_back(std::move(t));
+      }
+    }
+  }
+  return out;
+}
+
+std::map<std::string, UserValue> ParseParamOverrides(
+    const std::vector<std::string>& overrides) {
+  std::map<std::string, UserValue> out;
+  for (const std::string& arg : overrides) {
+    Override o = ParseOverride(arg);
+    if (o.path.size() != 1) {
+      throw ConfigError(o.where, o.key,
+                        fmt::format("`{}` is not a parameter name", o.key),
+                        "here --set names one parameter of the plugin, "
+                        "without a section, e.g. --set radius=12");
+    }
+    out[o.key] = UserValue{ToParamValue(o.value, o.key), o.where};
+  }
+  return out;
+}
+
+}  // namespace navlab

@@ -1,0 +1,80 @@
+#!/usr/bin/env bash
+# navlab's one entry point for set-up, build, run and test.
+#
+#   scripts/dev.sh run [FILE] [navlab run options]   set up, build (Release), run
+#                                                    FILE (default
+#                                                    experiments/quickstart.toml)
+#   scripts/dev.sh test                              set up, build, run the whole
+#                                                    test suite (Release, then
+#                                                    ASan+UBSan)
+#   scripts/dev.sh build                             set up and build only
+#
+# Idempotent and fast when nothing changed: packages are installed only when
+# missing, the build is incremental. Build trees: build/ (Release) and
+# build-asan/ (sanitizers).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# Debian packages the project needs, and nothing else.
+packages=(g++ cmake ninja-build pkg-config libeigen3-dev libboost-dev
+          libtomlplusplus-dev libfmt-dev libgtest-dev libgmock-dev)
+
+setup() {
+  local missing=()
+  for p in "${packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" ||
+      missing+=("$p")
+  done
+  if ((${#missing[@]})); then
+    echo "dev.sh: installing ${missing[*]}" >&2
+    local sudo=()
+    [ "$(id -u)" -eq 0 ] || sudo=(sudo)
+    "${sudo[@]}" apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq "${missing[@]}" >/dev/null
+  fi
+}
+
+# build DIR [cmake options...]
+build() {
+  local dir=$1
+  shift
+  local werror=OFF
+  [ -n "${CI:-}" ] && werror=ON
+  if [ ! -f "$dir/build.ninja" ]; then
+    cmake -S . -B "$dir" -G Ninja -DNAVLAB_WERROR="$werror" "$@" >/dev/null
+  fi
+  ninja -C "$dir"
+}
+
+release() { build build -DCMAKE_BUILD_TYPE=Release; }
+
+cmd=${1:-run}
+[ $# -gt 0 ] && shift
+case "$cmd" in
+  build)
+    setup
+    release
+    ;;
+  run)
+    setup
+    release
+    file=experiments/quickstart.toml
+    if [ $# -gt 0 ] && [[ "$1" != -* ]]; then
+      file=$1
+      shift
+    fi
+    exec build/bin/navlab run "$file" "$@"
+    ;;
+  test)
+    setup
+    release
+    ctest --test-dir build --output-on-failure -j "$(nproc)"
+    build build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNAVLAB_SANITIZE=ON
+    ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
+      ctest --test-dir build-asan --output-on-failure -j "$(nproc)"
+    ;;
+  *)
+    echo "usage: scripts/dev.sh run [FILE] [options] | test | build" >&2
+    exit 2
+    ;;
+esac

@@ -1,0 +1,293 @@
+// End-to-end tests of the `navlab` command line, run in-process: bad input
+// gives exit code 2 and a message naming file, line and key; runs write
+// complete, deterministic outputs; nothing is written when a run is refused.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "cli.h"
+#include "registry.h"
+
+namespace navlab {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+using ::testing::Not;
+
+struct Result {
+  int code;
+  std::string out;
+  std::string err;
+};
+
+Result Cli(std::vector<std::string> args) {
+  std::ostringstream out, err;
+  const int code = RunCli(args, out, err);
+  return {code, out.str(), err.str()};
+}
+
+std::string Read(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+int Lines(const std::string& s) {
+  return static_cast<int>(std::count(s.begin(), s.end(), '\n'));
+}
+
+class CliTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("navlab_cli_" +
+            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  fs::path Write(const std::string& name, const std::string& text) {
+    const fs::path p = dir_ / name;
+    std::ofstream(p) << text;
+    return p;
+  }
+
+  // A small valid experiment: 2 seeds x 3 episodes, random agent.
+  fs::path Small(const std::string& extra = "") {
+    return Write("small.toml", R"([experiment]
+name = "small"
+seeds = [0, 1]
+episodes = 3
+trajectory_every = 2
+
+[env]
+plugin = "circular_mwm"
+
+[encoder]
+plugin = "sightlines_raw"
+
+[agent]
+plugin = "random"
+)" + extra);
+  }
+
+  fs::path dir_;
+};
+
+TEST_F(CliTest, HelpForEveryCommand) {
+  for (const char* c : {"plugins", "describe", "validate", "run", "replay"}) {
+    const Result r = Cli({c, "--help"});
+    EXPECT_EQ(r.code, 0) << c;
+    EXPECT_THAT(r.out, HasSubstr(std::string("usage: navlab ") + c));
+  }
+  EXPECT_EQ(Cli({"--help"}).code, 0);
+}
+
+TEST_F(CliTest, UnknownCommandSuggestsTheNearest) {
+  const Result r = Cli({"rn"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("did you mean `run`?"));
+}
+
+TEST_F(CliTest, PluginsListsEveryKindAndFilters) {
+  Result r = Cli({"plugins"});
+  EXPECT_EQ(r.code, 0);
+  EXPECT_THAT(r.out, AllOf(HasSubstr("circular_mwm"), HasSubstr("random"),
+                           HasSubstr("sightlines_raw")));
+  r = Cli({"plugins", "--kind", "agent"});
+  EXPECT_THAT(r.out, AllOf(HasSubstr("random"), Not(HasSubstr("circular_mwm"))));
+  EXPECT_EQ(Cli({"plugins", "--kind", "robot"}).code, 2);
+}
+
+TEST_F(CliTest, DescribeMatchesTheGoldenFile) {
+  // Regenerate with NAVLAB_UPDATE_GOLDEN=1 after a deliberate change.
+  const fs::path golden =
+      fs::path(NAVLAB_TEST_DATA_DIR) / "golden" / "describe_circular_mwm.txt";
+  const Result r = Cli({"describe", "circular_mwm"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  if (std::getenv("NAVLAB_UPDATE_GOLDEN")) {
+    fs::create_directories(golden.parent_path());
+    std::ofstream(golden) << r.out;
+  }
+  EXPECT_EQ(r.out, Read(golden));
+}
+
+TEST_F(CliTest, DescribeUnknownPluginIsAnError) {
+  const Result r = Cli({"describe", "circular_mvm"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("did you mean `circular_mwm`?"));
+}
+
+TEST_F(CliTest, ValidateAcceptsAGoodFile) {
+  const Result r = Cli({"validate", Small().string()});
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, AllOf(HasSubstr("2 trial(s)"), HasSubstr("seed_0"),
+                           HasSubstr("seed_1")));
+}
+
+TEST_F(CliTest, EveryShippedExperimentValidates) {
+  for (const auto& entry :
+       fs::recursive_directory_iterator(fs::path(NAVLAB_SOURCE_DIR) / "experiments")) {
+    if (entry.path().extension() != ".toml") continue;
+    const Result r = Cli({"validate", entry.path().string()});
+    EXPECT_EQ(r.code, 0) << entry.path() << "\n" << r.err;
+  }
+}
+
+TEST_F(CliTest, UnknownPluginParameterNamesFileLineAndSuggests) {
+  const fs::path f = Small("");
+  Write("bad.toml", Read(f) + "\n[sweep]\n\"env.platform_radiu\" = [0.5]\n");
+  const Result r = Cli({"validate", (dir_ / "bad.toml").string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("bad.toml:17:"), HasSubstr("platform_radiu"),
+                           HasSubstr("did you mean `platform_radius`?")));
+}
+
+TEST_F(CliTest, UnknownParameterInAPluginTable) {
+  const fs::path f = Write("bad.toml", R"([experiment]
+name = "bad"
+[env]
+plugin = "circular_mwm"
+radios = 12.0
+[agent]
+plugin = "random"
+)");
+  const Result r = Cli({"run", f.string(), "--out", (dir_ / "out").string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("bad.toml:5:"), HasSubstr("`radios`"),
+                           HasSubstr("did you mean `radius`?")));
+  EXPECT_FALSE(fs::exists(dir_ / "out")) << "a refused run wrote files";
+}
+
+TEST_F(CliTest, OutOfRangeValueIsRejectedWithItsLocation) {
+  const fs::path f = Small();
+  const Result r = Cli({"validate", f.string(), "--set", "env.platform_radius=-1"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("platform_radius"), HasSubstr("out of range")));
+}
+
+TEST_F(CliTest, UnknownPluginIsRejected) {
+  const Result r =
+      Cli({"validate", Small().string(), "--set", "agent.plugin=\"randum\""});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("did you mean `random`?"));
+}
+
+TEST_F(CliTest, TomlSyntaxErrorHasALine) {
+  const fs::path f = Write("syntax.toml", "[experiment]\nname = \"x\nseeds = [0]\n");
+  const Result r = Cli({"validate", f.string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("syntax.toml:2"));
+}
+
+TEST_F(CliTest, RunWritesCompleteOutputs) {
+  const fs::path out = dir_ / "out";
+  const Result r = Cli({"run", Small().string(), "--out", out.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(fs::exists(out / "experiment.toml"));
+  const std::string trials = Read(out / "trials.csv");
+  EXPECT_EQ(Lines(trials), 3);
+  EXPECT_THAT(trials, HasSubstr("seed_1,,0")) << "trial,variant,seed columns";
+  for (const char* seed : {"seed_0", "seed_1"}) {
+    const std::string episodes = Read(out / seed / "episodes.csv");
+    EXPECT_EQ(Lines(episodes), 4) << "header + 3 episodes";
+    EXPECT_THAT(episodes, HasSubstr("episode,steps,return,success"));
+    const std::string resolved = Read(out / seed / "resolved.toml");
+    // Every parameter is written, defaults included.
+    EXPECT_THAT(resolved, AllOf(HasSubstr("radius = 10.0"),
+                                HasSubstr("platform_radius = 0.75"),
+                                HasSubstr("dynamics = \"paper-code\"")));
+    // Episodes 0 and 2 have trajectories.
+    const std::string traj = Read(out / seed / "trajectories.csv");
+    EXPECT_THAT(traj, AllOf(HasSubstr("episode,step,x,y,heading,action,reward"),
+                            HasSubstr("\n0,0,"), HasSubstr("\n2,0,"),
+                            Not(HasSubstr("\n1,0,"))));
+  }
+  // No temporary file is left behind.
+  for (const auto& e : fs::recursive_directory_iterator(out)) {
+    EXPECT_NE(e.path().extension(), ".tmp") << e.path();
+  }
+}
+
+TEST_F(CliTest, SameFileAndSeedGiveIdenticalResultsWhateverTheJobs) {
+  const fs::path f = Small();
+  ASSERT_EQ(Cli({"run", f.string(), "--out", (dir_ / "a").string(), "--jobs", "1"}).code, 0);
+  ASSERT_EQ(Cli({"run", f.string(), "--out", (dir_ / "b").string(), "--jobs", "2"}).code, 0);
+  for (const char* file : {"seed_0/episodes.csv", "seed_1/episodes.csv",
+                           "seed_1/trajectories.csv", "seed_1/resolved.toml"}) {
+    EXPECT_EQ(Read(dir_ / "a" / file), Read(dir_ / "b" / file)) << file;
+  }
+  // Different seeds differ.
+  EXPECT_NE(Read(dir_ / "a/seed_0/episodes.csv"), Read(dir_ / "a/seed_1/episodes.csv"));
+}
+
+TEST_F(CliTest, ResolvedTomlRerunsTheTrialExactly) {
+  ASSERT_EQ(Cli({"run", Small().string(), "--out", (dir_ / "a").string()}).code, 0);
+  const Result r = Cli({"run", (dir_ / "a/seed_1/resolved.toml").string(), "--out",
+                        (dir_ / "b").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(Read(dir_ / "a/seed_1/episodes.csv"), Read(dir_ / "b/seed_1/episodes.csv"));
+}
+
+TEST_F(CliTest, ExistingOutputIsRefusedUnlessOverwrite) {
+  const fs::path out = dir_ / "out";
+  fs::create_directories(out);
+  std::ofstream(out / "precious.txt") << "keep me";
+  Result r = Cli({"run", Small().string(), "--out", out.string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("--overwrite"));
+  EXPECT_EQ(Read(out / "precious.txt"), "keep me");
+  r = Cli({"run", Small().string(), "--out", out.string(), "--overwrite"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_FALSE(fs::exists(out / "precious.txt"));
+  EXPECT_TRUE(fs::exists(out / "seed_0/episodes.csv"));
+}
+
+TEST_F(CliTest, ReplayPrintsTheResetRowThenOneRowPerAction) {
+  const Result r = Cli({"replay", "circular_mwm", "--actions", "3,3,1,2,0"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::istringstream in(r.out);
+  std::string header, row0;
+  std::getline(in, header);
+  std::getline(in, row0);
+  EXPECT_EQ(header.rfind("step,action,reward,terminated,truncated,x,y,heading,o0,", 0), 0u);
+  EXPECT_THAT(header, HasSubstr(",o23"));
+  EXPECT_EQ(row0.rfind("0,-1,0,0,0,", 0), 0u) << row0;
+  EXPECT_EQ(Lines(r.out), 1 + 1 + 5);
+}
+
+TEST_F(CliTest, ReplayStopsAtTheEpisodeEnd) {
+  // A 3-step time limit: paper-code ends on the 3rd call.
+  const Result r = Cli({"replay", "circular_mwm", "--set", "max_steps=3",
+                        "--actions", "0,0,0,0,0"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(Lines(r.out), 1 + 1 + 3);
+  EXPECT_THAT(r.err, HasSubstr("2 more ignored"));
+}
+
+TEST_F(CliTest, ReplayRejectsBadActions) {
+  Result r = Cli({"replay", "circular_mwm", "--actions", "3,7"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("action 2"));
+  r = Cli({"replay", "circular_mwm", "--set", "radiuss=3", "--actions", "3"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("did you mean `radius`?"));
+}
+
+TEST_F(CliTest, ReplayReadsActionsFromAFile) {
+  const fs::path f = Write("actions.txt", "3 3\n1\n");
+  const Result r = Cli({"replay", "circular_mwm", "--actions", "@" + f.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(Lines(r.out), 1 + 1 + 3);
+}
+
+}  // namespace
+}  // namespace navlab
