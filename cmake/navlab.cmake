@@ -10,7 +10,10 @@ function(navlab_target_options target)
     POSITION_INDEPENDENT_CODE ON)
   target_compile_options(${target} PRIVATE
     -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
-    -Wcast-align -Woverloaded-virtual -Wconversion -Wno-sign-conversion)
+    -Wcast-align -Woverloaded-virtual -Wconversion -Wno-sign-conversion
+    # GCC 12 reports false -Wrestrict positives inside std::string at -O3
+    # (GCC bug 105651).
+    -Wno-restrict)
   if(NAVLAB_WERROR)
     target_compile_options(${target} PRIVATE -Werror)
   endif()

@@ -195,7 +195,7 @@ TEST_F(CliTest, RunWritesCompleteOutputs) {
   EXPECT_TRUE(fs::exists(out / "experiment.toml"));
   const std::string trials = Read(out / "trials.csv");
   EXPECT_EQ(Lines(trials), 3);
-  EXPECT_THAT(trials, HasSubstr("seed_1,,0")) << "trial,variant,seed columns";
+  EXPECT_THAT(trials, HasSubstr("\nseed_1,,1,circular_mwm,random,seed_1/episodes.csv\n"));
   for (const char* seed : {"seed_0", "seed_1"}) {
     const std::string episodes = Read(out / seed / "episodes.csv");
     EXPECT_EQ(Lines(episodes), 4) << "header + 3 episodes";

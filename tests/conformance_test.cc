@@ -7,6 +7,7 @@
 #include <cmath>
 #include <filesystem>
 
+#include "navlab/random.h"
 #include "registry.h"
 #include "runner.h"
 
@@ -71,19 +72,19 @@ TEST_P(EveryPlugin, OutOfRangeAndWrongTypeValuesAreRejected) {
                    ConfigError)
           << d.name << "." << p.name;
     };
-    if (p.type == ParamType::kInt || p.type == ParamType::kFloat) {
+    if (p.type == navlab::ParamType::kInt || p.type == navlab::ParamType::kFloat) {
       auto number = [&](double v) -> ParamValue {
-        if (p.type == ParamType::kInt) return static_cast<int64_t>(v);
+        if (p.type == navlab::ParamType::kInt) return static_cast<int64_t>(v);
         return v;
       };
       if (p.min) rejects(number(*p.min - 1.0));
       if (p.max) rejects(number(*p.max + 1.0));
       rejects(std::string("not a number"));
     }
-    if (p.type == ParamType::kString && !p.choices.empty()) {
+    if (p.type == navlab::ParamType::kString && !p.choices.empty()) {
       rejects(std::string("no-such-choice"));
     }
-    if (p.type == ParamType::kBool) rejects(int64_t{3});
+    if (p.type == navlab::ParamType::kBool) rejects(int64_t{3});
   }
 }
 

@@ -1,5 +1,6 @@
 // Loading plugins: the real ones load; deliberately broken ones are refused
 // with messages that say why, naming both sides of a mismatch.
+#include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 

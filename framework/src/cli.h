@@ -13,11 +13,11 @@ namespace navlab {
 // Runs one command (args excludes the program name) and returns the process
 // exit code: 0 success, 1 a runtime failure, 2 bad input (usage, experiment
 // file, parameter). Normal output goes to `out`, messages to `err`.
-int RunCli(const std::vector<std::string>& args, std::ostream& out,
+NAVLAB_API int RunCli(const std::vector<std::string>& args, std::ostream& out,
            std::ostream& err);
 
 // What `navlab describe` prints for a plugin.
-std::string DescribePlugin(const PluginDescriptor& descriptor);
+NAVLAB_API std::string DescribePlugin(const PluginDescriptor& descriptor);
 
 }  // namespace navlab
 

@@ -1,7 +1,6 @@
 #include "config.h"
 
 #include <fmt/format.h>
-
 #include <toml++/toml.h>
 
 #include <algorithm>
@@ -16,7 +15,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// --- a TOML tree that keeps its source locations when copied ------------------
+// --- a TOML tree that keeps its source locations when copied
+// ------------------
 //
 // toml++ drops a node's source region when the node is copied, and variants
 // and sweep points each need their own copy of the document, so the file is
@@ -26,14 +26,14 @@ namespace {
 struct Node {
   enum class Kind { kTable, kArray, kInt, kFloat, kBool, kString, kOther };
   Kind kind = Kind::kTable;
-  std::string key;          // the member's key inside its table
-  SourceLocation where;     // where the value (or table header) is
-  SourceLocation key_where; // where the key is written
+  std::string key;           // the member's key inside its table
+  SourceLocation where;      // where the value (or table header) is
+  SourceLocation key_where;  // where the key is written
   int64_t i = 0;
   double f = 0.0;
   bool b = false;
-  std::string s;           // kString; for kOther, the value as TOML text
-  std::string other_type;  // kOther: "date", "time" or "date-time"
+  std::string s;              // kString; for kOther, the value as TOML text
+  std::string other_type;     // kOther: "date", "time" or "date-time"
   std::vector<Node> members;  // kTable
   std::vector<Node> items;    // kArray
 
@@ -41,9 +41,8 @@ struct Node {
   bool IsArray() const { return kind == Kind::kArray; }
 };
 
-const std::vector<std::string> kTopKeys = {"extends", "experiment", "env",
-                                           "encoder", "agent",      "sweep",
-                                           "variant"};
+const std::vector<std::string> kTopKeys = {
+    "extends", "experiment", "env", "encoder", "agent", "sweep", "variant"};
 const std::vector<std::string> kExperimentKeys = {
     "name", "description", "seeds", "episodes", "output", "trajectory_every"};
 const std::vector<std::string> kVariantKeys = {"name", "experiment", "env",
@@ -81,15 +80,20 @@ SourceLocation Loc(const toml::source_region& r) {
 // "an integer", "a table", ... for messages.
 std::string Describe(const Node& n) {
   switch (n.kind) {
-    case Node::Kind::kTable: return "a table";
-    case Node::Kind::kArray: return "an array";
-    case Node::Kind::kInt: return fmt::format("the integer {}", n.i);
+    case Node::Kind::kTable:
+      return "a table";
+    case Node::Kind::kArray:
+      return "an array";
+    case Node::Kind::kInt:
+      return fmt::format("the integer {}", n.i);
     case Node::Kind::kFloat:
       return "the float " + FormatValue(ParamValue(n.f));
-    case Node::Kind::kBool: return n.b ? "the boolean true" : "the boolean false";
+    case Node::Kind::kBool:
+      return n.b ? "the boolean true" : "the boolean false";
     case Node::Kind::kString:
       return "the string " + FormatValue(ParamValue(n.s));
-    case Node::Kind::kOther: return "a " + n.other_type + " (" + n.s + ")";
+    case Node::Kind::kOther:
+      return "a " + n.other_type + " (" + n.s + ")";
   }
   return "?";
 }
@@ -116,7 +120,8 @@ Node Convert(const toml::node& n, const SourceLocation* forced) {
       }
       std::stable_sort(out.members.begin(), out.members.end(),
                        [](const Node& a, const Node& b) {
-                         return std::pair(a.key_where.line, a.key_where.column) <
+                         return std::pair(a.key_where.line,
+                                          a.key_where.column) <
                                 std::pair(b.key_where.line, b.key_where.column);
                        });
       break;
@@ -140,8 +145,12 @@ Node Convert(const toml::node& n, const SourceLocation* forced) {
       out.kind = Node::Kind::kBool;
       out.b = n.as_boolean()->get();
       break;
-    case toml::node_type::date: other("date", *n.as_date()); break;
-    case toml::node_type::time: other("time", *n.as_time()); break;
+    case toml::node_type::date:
+      other("date", *n.as_date());
+      break;
+    case toml::node_type::time:
+      other("time", *n.as_time());
+      break;
     case toml::node_type::date_time:
       other("date-time", *n.as_date_time());
       break;
@@ -152,53 +161,120 @@ Node Convert(const toml::node& n, const SourceLocation* forced) {
   return out;
 }
 
-// --- back to toml++, for Experiment::merged_toml -------------------------------
+// --- back to TOML, for Experiment::merged_toml
+// -------------------------------------
+//
+// Written by hand rather than through toml++ (whose tables are sorted) so that
+// keys keep their order: reloading the merged document gives the same sweep
+// order and trial ids.
 
-void AddTo(toml::table& table, const Node& n);
-void AddTo(toml::array& array, const Node& n);
+bool IsBareKeyChar(char c) {
+  return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') ||
+         (c >= '0' && c <= '9') || c == '_' || c == '-';
+}
 
-template <typename Put>
-void Emit(const Node& n, Put&& put) {
+std::string QuoteString(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    switch (c) {
+      case '"':
+        out += "\\\"";
+        break;
+      case '\\':
+        out += "\\\\";
+        break;
+      case '\n':
+        out += "\\n";
+        break;
+      case '\t':
+        out += "\\t";
+        break;
+      case '\r':
+        out += "\\r";
+        break;
+      default:
+        if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) {
+          out += fmt::format("\\u{:04X}", static_cast<unsigned char>(c));
+        } else {
+          out += c;
+        }
+    }
+  }
+  return out + "\"";
+}
+
+std::string KeyText(const std::string& key) {
+  if (!key.empty() && std::all_of(key.begin(), key.end(), IsBareKeyChar)) {
+    return key;
+  }
+  return QuoteString(key);
+}
+
+bool IsArrayOfTables(const Node& n) {
+  return n.IsArray() && !n.items.empty() &&
+         std::all_of(n.items.begin(), n.items.end(),
+                     [](const Node& item) { return item.IsTable(); });
+}
+
+std::string InlineValue(const Node& n) {
   switch (n.kind) {
-    case Node::Kind::kTable: {
-      toml::table t;
-      for (const Node& m : n.members) AddTo(t, m);
-      put(std::move(t));
-      break;
-    }
-    case Node::Kind::kArray: {
-      toml::array a;
-      for (const Node& item : n.items) AddTo(a, item);
-      put(std::move(a));
-      break;
-    }
-    case Node::Kind::kInt: put(n.i); break;
-    case Node::Kind::kFloat: put(n.f); break;
-    case Node::Kind::kBool: put(n.b); break;
+    case Node::Kind::kInt:
+      return fmt::format("{}", n.i);
+    case Node::Kind::kFloat:
+      return FormatValue(ParamValue(n.f));
+    case Node::Kind::kBool:
+      return n.b ? "true" : "false";
     case Node::Kind::kString:
-    case Node::Kind::kOther: put(n.s); break;
+      return QuoteString(n.s);
+    case Node::Kind::kOther:
+      return n.s;
+    case Node::Kind::kArray: {
+      std::vector<std::string> items;
+      for (const Node& item : n.items) items.push_back(InlineValue(item));
+      return "[" + Join(items, ", ") + "]";
+    }
+    case Node::Kind::kTable: {
+      std::vector<std::string> members;
+      for (const Node& m : n.members) {
+        members.push_back(KeyText(m.key) + " = " + InlineValue(m));
+      }
+      return members.empty() ? "{}" : "{ " + Join(members, ", ") + " }";
+    }
+  }
+  return "";
+}
+
+// The key/value lines of `table`, then its sub-tables and arrays of tables
+// under headers; `path` is the header path of `table`.
+void WriteTable(std::string& out, const Node& table, const std::string& path) {
+  for (const Node& m : table.members) {
+    if (m.IsTable() || IsArrayOfTables(m)) continue;
+    out += KeyText(m.key) + " = " + InlineValue(m) + "\n";
+  }
+  for (const Node& m : table.members) {
+    const std::string sub =
+        path.empty() ? KeyText(m.key) : path + "." + KeyText(m.key);
+    if (m.IsTable()) {
+      out += "\n[" + sub + "]\n";
+      WriteTable(out, m, sub);
+    } else if (IsArrayOfTables(m)) {
+      for (const Node& item : m.items) {
+        out += "\n[[" + sub + "]]\n";
+        WriteTable(out, item, sub);
+      }
+    }
   }
 }
 
-void AddTo(toml::table& table, const Node& n) {
-  Emit(n, [&](auto&& v) {
-    table.insert_or_assign(n.key, std::forward<decltype(v)>(v));
-  });
-}
-
-void AddTo(toml::array& array, const Node& n) {
-  Emit(n, [&](auto&& v) { array.push_back(std::forward<decltype(v)>(v)); });
-}
-
 std::string Serialise(const Node& doc) {
-  toml::table t;
-  for (const Node& m : doc.members) AddTo(t, m);
-  std::ostringstream out;
-  out << t << "\n";
-  return out.str();
+  std::string out;
+  WriteTable(out, doc, "");
+  if (!out.empty() && out[0] == '\n') out.erase(0, 1);
+  return out;
 }
 
-// --- tree operations --------------------------------------------------------------
+// --- tree operations
+// --------------------------------------------------------------
 
 const Node* Find(const Node& table, const std::string& key) {
   for (const Node& m : table.members) {
@@ -299,7 +375,8 @@ Node OverlayFor(const std::vector<std::string>& path, const Node& value,
   return root;
 }
 
-// --- loading files ---------------------------------------------------------------------
+// --- loading files
+// ---------------------------------------------------------------------
 
 struct ChainEntry {
   fs::path canonical;
@@ -326,21 +403,21 @@ Node LoadTree(const fs::path& path, std::vector<ChainEntry>& chain,
           fmt::format("base file `{}` not found", display),
           "paths in `extends` are relative to the file that names them");
     }
-    throw ConfigError(SourceLocation{display, 0, 0}, "",
-                      fmt::format("cannot read experiment file `{}`: {}",
-                                  display,
-                                  fs::exists(path, ec) ? "not a regular file"
-                                                       : "no such file"),
-                      "check the path");
+    throw ConfigError(
+        SourceLocation{display, 0, 0}, "",
+        fmt::format(
+            "cannot read experiment file `{}`: {}", display,
+            fs::exists(path, ec) ? "not a regular file" : "no such file"),
+        "check the path");
   }
   std::ifstream in(path, std::ios::binary);
   std::stringstream content;
   content << in.rdbuf();
   if (!in) {
-    throw ConfigError(referenced_from ? *referenced_from
-                                      : SourceLocation{display, 0, 0},
-                      "", fmt::format("cannot read `{}`", display),
-                      "check the file's permissions");
+    throw ConfigError(
+        referenced_from ? *referenced_from : SourceLocation{display, 0, 0}, "",
+        fmt::format("cannot read `{}`", display),
+        "check the file's permissions");
   }
 
   toml::table table;
@@ -387,8 +464,7 @@ Node LoadTree(const fs::path& path, std::vector<ChainEntry>& chain,
           for (const ChainEntry& e : chain) files.push_back(e.display);
           files.push_back(base.string());
           throw ConfigError(
-              name->where, "extends",
-              "`extends` cycle: " + Join(files, " -> "),
+              name->where, "extends", "`extends` cycle: " + Join(files, " -> "),
               "a file cannot extend itself, directly or through its bases");
         }
       }
@@ -402,7 +478,8 @@ Node LoadTree(const fs::path& path, std::vector<ChainEntry>& chain,
   return merged;
 }
 
-// --- --set ---------------------------------------------------------------------------
+// --- --set
+// ---------------------------------------------------------------------------
 
 SourceLocation SetLocation(const std::string& arg) {
   return SourceLocation{"--set " + arg, 0, 0};
@@ -413,11 +490,6 @@ std::string Trim(const std::string& s) {
   if (first == std::string::npos) return "";
   const auto last = s.find_last_not_of(" \t");
   return s.substr(first, last - first + 1);
-}
-
-bool IsBareKeyChar(char c) {
-  return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') ||
-         (c >= '0' && c <= '9') || c == '_' || c == '-';
 }
 
 // A TOML dotted key: bare, "basic" or 'literal' segments separated by dots.
@@ -512,7 +584,8 @@ Override ParseOverride(const std::string& arg) {
   } catch (const toml::parse_error& e) {
     // Text that was meant as a TOML array, table or quoted string is an
     // error; anything else is taken as a plain string below.
-    if (!text.empty() && std::string("[{\"'").find(text[0]) != std::string::npos) {
+    if (!text.empty() &&
+        std::string("[{\"'").find(text[0]) != std::string::npos) {
       throw ConfigError(
           out.where, out.key,
           fmt::format("cannot parse the value of `{}`: {}", out.key,
@@ -536,7 +609,8 @@ void ApplyOverrides(Node& doc, const std::vector<Override>& overrides) {
   }
 }
 
-// --- values ------------------------------------------------------------------------
+// --- values
+// ------------------------------------------------------------------------
 
 // A plugin parameter value; `key` is the full dotted key for messages.
 ParamValue ToParamValue(const Node& n, const std::string& key) {
@@ -544,10 +618,14 @@ ParamValue ToParamValue(const Node& n, const std::string& key) {
       "plugin parameters are integers, floats, booleans, strings or arrays of "
       "one of those";
   switch (n.kind) {
-    case Node::Kind::kInt: return n.i;
-    case Node::Kind::kFloat: return n.f;
-    case Node::Kind::kBool: return n.b;
-    case Node::Kind::kString: return n.s;
+    case Node::Kind::kInt:
+      return n.i;
+    case Node::Kind::kFloat:
+      return n.f;
+    case Node::Kind::kBool:
+      return n.b;
+    case Node::Kind::kString:
+      return n.s;
     case Node::Kind::kTable:
       throw ConfigError(n.where, key,
                         fmt::format("`{}` is a table; {}", key, kFlat),
@@ -557,7 +635,8 @@ ParamValue ToParamValue(const Node& n, const std::string& key) {
       throw ConfigError(n.where, key,
                         fmt::format("`{}` is {}; {}", key, Describe(n), kFlat),
                         "quote it to pass it as a string");
-    case Node::Kind::kArray: break;
+    case Node::Kind::kArray:
+      break;
   }
   if (n.items.empty()) return std::vector<double>{};
   bool any_float = false;
@@ -565,9 +644,12 @@ ParamValue ToParamValue(const Node& n, const std::string& key) {
   auto category = [](const Node& item) {
     switch (item.kind) {
       case Node::Kind::kInt:
-      case Node::Kind::kFloat: return 0;
-      case Node::Kind::kString: return 1;
-      default: return 2;
+      case Node::Kind::kFloat:
+        return 0;
+      case Node::Kind::kString:
+        return 1;
+      default:
+        return 2;
     }
   };
   for (size_t k = 0; k < n.items.size(); ++k) {
@@ -617,12 +699,12 @@ ParamValue ToParamValue(const Node& n, const std::string& key) {
 // Experiment and variant names become folder names.
 bool IsSafeName(const std::string& s) {
   if (s.empty() || s == "." || s == "..") return false;
-  return std::all_of(s.begin(), s.end(), [](char c) {
-    return IsBareKeyChar(c) || c == '.';
-  });
+  return std::all_of(s.begin(), s.end(),
+                     [](char c) { return IsBareKeyChar(c) || c == '.'; });
 }
 
-// --- the document -> settings and components ----------------------------------------
+// --- the document -> settings and components
+// ----------------------------------------
 
 struct Parts {
   ExperimentSettings settings;
@@ -679,19 +761,17 @@ ExperimentSettings ExtractSettings(const Node* table,
       }
     } else if (m.key == "episodes" || m.key == "trajectory_every") {
       const int64_t min = m.key == "episodes" ? 1 : 0;
-      const std::string expected =
-          fmt::format("an integer >= {}", min);
+      const std::string expected = fmt::format("an integer >= {}", min);
       const std::string example =
           m.key == "episodes" ? "episodes = 100" : "trajectory_every = 10";
       if (m.kind != Node::Kind::kInt) TypeError(m, key, expected, example);
       if (m.i < min) {
-        throw ConfigError(m.where, key,
-                          fmt::format("`{}` must be {}, got {}", key, expected,
-                                      m.i),
-                          m.key == "episodes"
-                              ? "e.g. episodes = 100"
-                              : "0 writes no trajectories; k > 0 every k-th "
-                                "episode");
+        throw ConfigError(
+            m.where, key,
+            fmt::format("`{}` must be {}, got {}", key, expected, m.i),
+            m.key == "episodes" ? "e.g. episodes = 100"
+                                : "0 writes no trajectories; k > 0 every k-th "
+                                  "episode");
       }
       (m.key == "episodes" ? out.episodes : out.trajectory_every) = m.i;
     } else if (m.key == "seeds") {
@@ -699,9 +779,9 @@ ExperimentSettings ExtractSettings(const Node* table,
       const char* example = "seeds = [0, 1, 2, 3, 4]";
       if (!m.IsArray()) TypeError(m, key, expected, example);
       if (m.items.empty()) {
-        throw ConfigError(m.where, key, "`experiment.seeds` is empty",
-                          std::string("every trial runs once per seed: ") +
-                              example);
+        throw ConfigError(
+            m.where, key, "`experiment.seeds` is empty",
+            std::string("every trial runs once per seed: ") + example);
       }
       out.seeds.clear();
       for (const Node& item : m.items) {
@@ -721,10 +801,10 @@ ExperimentSettings ExtractSettings(const Node* table,
         const auto seed = static_cast<uint64_t>(item.i);
         if (std::find(out.seeds.begin(), out.seeds.end(), seed) !=
             out.seeds.end()) {
-          throw ConfigError(item.where, key,
-                            fmt::format("`{}`: seed {} is listed twice", key,
-                                        item.i),
-                            "each seed names one trial; list it once");
+          throw ConfigError(
+              item.where, key,
+              fmt::format("`{}`: seed {} is listed twice", key, item.i),
+              "each seed names one trial; list it once");
         }
         out.seeds.push_back(seed);
       }
@@ -754,9 +834,9 @@ ComponentConfig ExtractComponent(const Node& table, const std::string& key,
   ComponentConfig out;
   out.table_where = table.where;
   if (!table.IsTable()) {
-    TypeError(table, key, "a table",
-              fmt::format("[{}] plugin = \"{}\"", section,
-                          ExamplePlugin(section)));
+    TypeError(
+        table, key, "a table",
+        fmt::format("[{}] plugin = \"{}\"", section, ExamplePlugin(section)));
   }
   for (const Node& m : table.members) {
     const std::string full = key + "." + m.key;
@@ -773,8 +853,7 @@ ComponentConfig ExtractComponent(const Node& table, const std::string& key,
   }
   if (out.plugin.empty() && require) {
     throw ConfigError(
-        table.where, key + ".plugin",
-        fmt::format("`{}` has no `plugin`", key),
+        table.where, key + ".plugin", fmt::format("`{}` has no `plugin`", key),
         fmt::format("name the plugin, e.g. plugin = \"{}\"; `navlab plugins` "
                     "lists them",
                     ExamplePlugin(section)));
@@ -825,7 +904,8 @@ Parts Extract(const Node& doc, const SourceLocation& file,
   return out;
 }
 
-// --- variants ---------------------------------------------------------------------
+// --- variants
+// ---------------------------------------------------------------------
 
 struct Variant {
   std::string name;
@@ -885,10 +965,10 @@ std::vector<Variant> ParseVariants(const Node* list) {
             "variants change experiment, env, encoder and agent only");
       }
       if (!Contains(kVariantKeys, m.key)) {
-        throw ConfigError(m.key_where, full,
-                          fmt::format("unknown key `{}` in variant \"{}\"",
-                                      m.key, v.name),
-                          SuggestHint(m.key, kVariantKeys));
+        throw ConfigError(
+            m.key_where, full,
+            fmt::format("unknown key `{}` in variant \"{}\"", m.key, v.name),
+            SuggestHint(m.key, kVariantKeys));
       }
       if (m.key == "experiment" && m.IsTable()) {
         for (const Node& e : m.members) {
@@ -907,11 +987,12 @@ std::vector<Variant> ParseVariants(const Node* list) {
   return out;
 }
 
-// --- sweeps -----------------------------------------------------------------------
+// --- sweeps
+// -----------------------------------------------------------------------
 
 struct SweepAxis {
-  std::string key;  // "env.platform_radius"
-  std::string full; // sweep."env.platform_radius", for messages
+  std::string key;   // "env.platform_radius"
+  std::string full;  // sweep."env.platform_radius", for messages
   std::vector<std::string> path;
   SourceLocation key_where;
   std::vector<Node> nodes;
@@ -932,11 +1013,9 @@ std::vector<SweepAxis> ParseSweep(const Node* sweep) {
     axis.key = m.key;
     axis.full = fmt::format("sweep.\"{}\"", m.key);
     axis.key_where = m.key_where;
-    const std::string example =
-        fmt::format("\"{}\" = [0.5, 0.75]",
-                    m.key.find('.') == std::string::npos
-                        ? "env.platform_radius"
-                        : m.key);
+    const std::string example = fmt::format(
+        "\"{}\" = [0.5, 0.75]",
+        m.key.find('.') == std::string::npos ? "env.platform_radius" : m.key);
     size_t start = 0;
     while (true) {
       const size_t dot = m.key.find('.', start);
@@ -969,8 +1048,7 @@ std::vector<SweepAxis> ParseSweep(const Node* sweep) {
       throw bad_key(fmt::format("addresses unknown section `{}`", section),
                     SuggestHint(section, sections));
     }
-    const size_t want =
-        section == "encoder" && axis.path.size() == 3 ? 3 : 2;
+    const size_t want = section == "encoder" && axis.path.size() == 3 ? 3 : 2;
     if (axis.path.size() != want) {
       throw bad_key(
           "has too many parts",
@@ -982,17 +1060,17 @@ std::vector<SweepAxis> ParseSweep(const Node* sweep) {
     if (want == 3) {
       size_t index = 0;
       if (!ParseIndex(axis.path[1], index)) {
-        throw bad_key(fmt::format("has `{}` where a chain index belongs",
-                                  axis.path[1]),
-                      "use encoder.<index>.<param>, e.g. encoder.0.noise");
+        throw bad_key(
+            fmt::format("has `{}` where a chain index belongs", axis.path[1]),
+            "use encoder.<index>.<param>, e.g. encoder.0.noise");
       }
     }
     if (section == "experiment") {
       const std::string& name = axis.path[1];
       if (!Contains(kExperimentKeys, name)) {
-        throw bad_key(fmt::format("addresses unknown key `{}` in [experiment]",
-                                  name),
-                      SuggestHint(name, kExperimentKeys));
+        throw bad_key(
+            fmt::format("addresses unknown key `{}` in [experiment]", name),
+            SuggestHint(name, kExperimentKeys));
       }
       if (name != "episodes" && name != "trajectory_every") {
         throw bad_key(
@@ -1005,10 +1083,10 @@ std::vector<SweepAxis> ParseSweep(const Node* sweep) {
       }
     }
     if (!m.IsArray()) {
-      throw ConfigError(m.where, axis.full,
-                        fmt::format("sweep values must be an array, got {}",
-                                    Describe(m)),
-                        "list the values to try, e.g. " + example);
+      throw ConfigError(
+          m.where, axis.full,
+          fmt::format("sweep values must be an array, got {}", Describe(m)),
+          "list the values to try, e.g. " + example);
     }
     if (m.items.empty()) {
       throw ConfigError(m.where, axis.full,
@@ -1020,8 +1098,8 @@ std::vector<SweepAxis> ParseSweep(const Node* sweep) {
       for (size_t k = 0; k < axis.values.size(); ++k) {
         if (axis.values[k] == value) {
           throw ConfigError(item.where, axis.full,
-                            fmt::format("sweep over `{}` lists {} twice",
-                                        m.key, FormatValue(value)),
+                            fmt::format("sweep over `{}` lists {} twice", m.key,
+                                        FormatValue(value)),
                             "each value makes one sweep point; list it once");
         }
       }
@@ -1184,10 +1262,10 @@ Experiment LoadExperiment(const std::filesystem::path& file,
     if (points > kMaxTrials) break;
   }
   if (points > kMaxTrials) {
-    throw ConfigError(axes.front().key_where, "sweep",
-                      fmt::format("the sweep has more than {} points",
-                                  kMaxTrials),
-                      "sweep fewer keys or fewer values");
+    throw ConfigError(
+        axes.front().key_where, "sweep",
+        fmt::format("the sweep has more than {} points", kMaxTrials),
+        "sweep fewer keys or fewer values");
   }
 
   std::map<std::string, size_t> ids;
@@ -1238,10 +1316,10 @@ Experiment LoadExperiment(const std::filesystem::path& file,
         throw WithContext(e, context);
       }
       if (out.trials.size() + parts.settings.seeds.size() > kMaxTrials) {
-        throw ConfigError(file_where, "",
-                          fmt::format("the experiment has more than {} trials",
-                                      kMaxTrials),
-                          "sweep fewer values, or use fewer seeds or variants");
+        throw ConfigError(
+            file_where, "",
+            fmt::format("the experiment has more than {} trials", kMaxTrials),
+            "sweep fewer values, or use fewer seeds or variants");
       }
       std::string prefix;
       if (variant) prefix = variant->name + "/";

@@ -8,7 +8,40 @@
 // declared specs, by ResolveTrial (runner.h), which uses the SourceLocation
 // kept with every value here.
 //
-// File reference: docs/experiments.md.
+// Rules (file reference: docs/experiments.md):
+//  * Merging (extends, variants, --set, sweep points) is a deep merge:
+//    tables merge key by key, any other value (arrays included) replaces the
+//    earlier one. A table whose keys are all indices, merged over an array,
+//    merges into the array's elements: `encoder.1.noise = 0.1` (in a
+//    variant, a base's child or --set) changes stage 1 of an [[encoder]]
+//    chain.
+//  * extends: a file name or an array of them, relative to the file naming
+//    them; bases are merged in order, then the file itself. Keys keep the
+//    order of their first appearance (bases first).
+//  * Precedence, lowest first: the file with its bases, the variant, the
+//    sweep point, --set. --set is applied to the merged document (so it can
+//    also change [sweep] and [[variant]]) and again over each variant. Setting
+//    a swept key (or a table holding one) with --set is an error.
+//  * A --set value is TOML ("12", "[1, 2]", "true", "\"x\""); text that is
+//    not valid TOML is taken as a plain string (env.plugin=square_mwm),
+//    except text starting with [ { " or ', which is an error. Values from
+//    --set are located at file "--set <argument>", line and column 0, so
+//    messages read "--set env.radius=x: error: ...". `extends` cannot be set.
+//  * [experiment].name and variant names become folder names:
+//    [A-Za-z0-9_.-]+, not "." or "..". A variant may change anything but
+//    experiment.name and experiment.output, and cannot hold extends, sweep or
+//    variant. With variants, [env]/[agent] and their `plugin` may come from
+//    the variants; each variant's document must then have them.
+//  * [sweep] keys: experiment.episodes, experiment.trajectory_every,
+//    env.<param>, agent.<param>, encoder.<param> (single [encoder]) or
+//    encoder.<index>.<param> (chain); <param> may be `plugin` (the other
+//    values of the table are kept). Values: a non-empty array without
+//    repeats; keys are expanded in file order, the first varying slowest.
+//  * Trial ids: "<variant>/<key=value,...>/seed_<seed>" (the parts that
+//    exist). Sweep values are written with FormatValue, strings unquoted,
+//    arrays as [a,b]; characters outside [A-Za-z0-9_.,=+[]-] become '_', and
+//    a label over 200 characters is cut and suffixed with a hash.
+//  * At most 1,000,000 trials.
 #ifndef NAVLAB_SRC_CONFIG_H_
 #define NAVLAB_SRC_CONFIG_H_
 
@@ -65,15 +98,18 @@ struct TrialConfig {
 };
 
 struct Experiment {
-  std::filesystem::path file;     // the file given on the command line
-  ExperimentSettings settings;    // [experiment] after extends and --set
+  std::filesystem::path file;         // the file given on the command line
+  ExperimentSettings settings;        // [experiment] after extends and --set
   std::vector<std::string> variants;  // names, in file order; empty if none
   std::vector<TrialConfig> trials;    // variant-major, then sweep, then seed
   // The merged document (after extends and --set, before variants and
-  // sweeps) written back as TOML, for the output folder.
+  // sweeps) written back as TOML, for the output folder. Keys keep their
+  // order, so loading it again gives the same trials (with the same ids).
   std::string merged_toml;
 };
 
+// Exported (NAVLAB_API) for the tests; the host reaches them through cli.cc.
+//
 // Parses `overrides` ("dotted.key=value", value parsed as TOML, or taken as a
 // string when it is not valid TOML) and loads `file`. Throws ConfigError
 // (exit code 2) naming file, line, column and key on any problem: a TOML
@@ -81,13 +117,15 @@ struct Experiment {
 // type, a missing [env] or [agent] or plugin name, an `extends` cycle or a
 // missing base file, a sweep key that addresses no table, an empty sweep
 // list, duplicate variant names.
-Experiment LoadExperiment(const std::filesystem::path& file,
-                          const std::vector<std::string>& overrides = {});
+NAVLAB_API Experiment
+LoadExperiment(const std::filesystem::path& file,
+               const std::vector<std::string>& overrides = {});
 
 // Parses "key=value" overrides for a single component (the `replay`
-// command's --set radius=12): value parsed as TOML as above. The location is
-// "<--set>" with the argument's position as the column.
-std::map<std::string, UserValue> ParseParamOverrides(
+// command's --set radius=12): value parsed as TOML as above, key a single
+// name (no section). Located like LoadExperiment's --set values: file
+// "--set radius=12", line and column 0. A repeated key: the last one wins.
+NAVLAB_API std::map<std::string, UserValue> ParseParamOverrides(
     const std::vector<std::string>& overrides);
 
 }  // namespace navlab

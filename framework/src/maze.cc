@@ -1,5 +1,7 @@
 #include "navlab/maze.h"
 
+#include <fmt/format.h>
+
 #include <string>
 #include <vector>
 
@@ -164,6 +166,51 @@ MazeConfig ReadMazeConfig(const ParamSet& p) {
   return c;
 }
 
+void CheckMazeConfig(const MazeConfig& config, const ArenaFacts& facts,
+                     const ParamSet& params) {
+  const double r = config.platform_radius;
+  if (config.platform_fixed && !facts.platform_inside) {
+    throw params.Invalid(
+        "platform_position",
+        fmt::format("the platform at [{}, {}] with radius {} does not lie "
+                    "inside the arena",
+                    config.platform_x, config.platform_y, r),
+        "the whole platform disc must be strictly inside the wall; leave "
+        "platform_position = [] for a random platform");
+  }
+  if (!config.platform_fixed &&
+      config.platform_max_distance + r > facts.inscribed_radius) {
+    throw params.Invalid(
+        "platform_max_distance",
+        fmt::format("platform_max_distance + platform_radius = {} exceeds "
+                    "the arena's inscribed radius {}",
+                    config.platform_max_distance + r, facts.inscribed_radius),
+        "a random platform could overlap the wall; lower "
+        "platform_max_distance or platform_radius");
+  }
+  if (config.start == StartMode::kRandom && !facts.room_for_start) {
+    throw params.Invalid("start_margin",
+                         "leaves no room inside the arena for a random start",
+                         "start_margin must be smaller than the distance from "
+                         "the centre to the wall");
+  }
+  if (config.wall_behavior == WallBehavior::kStop &&
+      config.wall_margin >= facts.inscribed_radius) {
+    throw params.Invalid("wall_margin", "is larger than the arena");
+  }
+}
+
+void ThrowBadStep(const std::string& env, int action) {
+  if (action < 0 || action >= kNumActions) {
+    throw Error(fmt::format("{}: action {} is out of range [0, {})", env,
+                            action, kNumActions));
+  }
+  throw Error(fmt::format(
+      "{}: Step called after the episode ended (or before the first Reset); "
+      "call Reset first",
+      env));
+}
+
 std::vector<std::string> ActionNames() {
   return {"stay", "right", "left", "forward"};
 }
@@ -174,13 +221,13 @@ ObservationSpec MakeObservationSpec(int num_sight_lines, double max_distance,
   spec.elements.reserve(2 * static_cast<size_t>(num_sight_lines));
   for (int i = 0; i < num_sight_lines; ++i) {
     ObservationElement d;
-    d.name = "d" + std::to_string(i);
+    d.name = fmt::format("d{}", i);
     d.kind = ObservationElement::Kind::kContinuous;
     d.low = 0.0;
     d.high = max_distance;
     spec.elements.push_back(std::move(d));
     ObservationElement c;
-    c.name = "c" + std::to_string(i);
+    c.name = fmt::format("c{}", i);
     c.kind = ObservationElement::Kind::kCategorical;
     c.low = 0.0;
     c.high = static_cast<double>(num_colors - 1);

@@ -16,19 +16,19 @@ namespace navlab {
 
 // A loaded plugin: its descriptor, the file it came from and the library
 // handle (type-erased so this header does not need Boost).
-struct LoadedPlugin {
+struct NAVLAB_API LoadedPlugin {
   const PluginDescriptor* descriptor = nullptr;
   std::filesystem::path file;
   std::shared_ptr<void> library;
 };
 
 // Two plugin files declare the same name.
-class DuplicatePluginError : public PluginError {
+class NAVLAB_API DuplicatePluginError : public PluginError {
  public:
   using PluginError::PluginError;
 };
 
-class Registry {
+class NAVLAB_API Registry {
  public:
   // The folders searched by default, in order: the plugin folder next to the
   // running executable (../lib/navlab/plugins, the same in the build tree and
@@ -88,7 +88,7 @@ class Registry {
 };
 
 // Resolves the user values for plugin `name` against its declared parameters.
-ParamSet ResolvePluginParams(const Registry& registry, const std::string& name,
+NAVLAB_API ParamSet ResolvePluginParams(const Registry& registry, const std::string& name,
                              PluginKind kind,
                              const std::map<std::string, UserValue>& user,
                              const SourceLocation& where = {});

@@ -40,11 +40,11 @@ struct ResolvedTrial {
 
 // Checks every plugin name and parameter of `trial`; throws ConfigError at
 // the offending value's location.
-ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial);
+NAVLAB_API ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial);
 
 // The live objects of one trial. The encoder chain's buffers are owned here
 // so that encoding does not allocate.
-class TrialObjects {
+class NAVLAB_API TrialObjects {
  public:
   // Creates env, encoders and agent with the trial's seed streams (see
   // navlab/random.h). `agent_threads` is passed to the agent.
@@ -105,7 +105,7 @@ struct TrajectoryPoint {
 
 // Runs one episode. `seed` is the environment's reset seed. When
 // `trajectory` is non-null it receives every pose.
-EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
+NAVLAB_API EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
                         std::vector<TrajectoryPoint>* trajectory);
 
 struct RunOptions {
@@ -127,17 +127,17 @@ struct RunProgress {
 // Resolves and instantiates every trial first (so a bad value anywhere stops
 // the run before anything is written), prepares the output folder, then runs
 // the trials. Returns the number of failed trials (0 on success).
-int RunExperiment(const Registry& registry, const Experiment& experiment,
+NAVLAB_API int RunExperiment(const Registry& registry, const Experiment& experiment,
                   const RunOptions& options);
 
 // The resolved configuration of a trial as TOML: an experiment file that
 // reruns exactly this trial (`navlab run <trial>/resolved.toml`), every
 // parameter written out, defaults included.
-std::string ResolvedToml(const ResolvedTrial& trial);
+NAVLAB_API std::string ResolvedToml(const ResolvedTrial& trial);
 
 // The header of episodes.csv for `agent_metric_names`, and one row.
-std::string EpisodesCsvHeader(const std::vector<std::string>& agent_metric_names);
-std::string EpisodesCsvRow(const EpisodeStats& stats);
+NAVLAB_API std::string EpisodesCsvHeader(const std::vector<std::string>& agent_metric_names);
+NAVLAB_API std::string EpisodesCsvRow(const EpisodeStats& stats);
 
 }  // namespace navlab
 

@@ -176,45 +176,36 @@ NAVLAB_API ObservationSpec MakeObservationSpec(int num_sight_lines,
                                                double max_distance,
                                                int num_colors);
 
+// What the arena-dependent checks need to know about an arena.
+struct ArenaFacts {
+  bool platform_inside = true;  // a fixed platform's disc is inside
+  bool room_for_start = true;   // the arena shrunk by start_margin is not empty
+  double inscribed_radius = 0.0;
+};
+
 // Checks the arena-dependent rules: a fixed platform lies inside the arena, a
 // random one cannot overlap the wall, the random start has room. Throws
 // ConfigError.
+NAVLAB_API void CheckMazeConfig(const MazeConfig& config,
+                                const ArenaFacts& facts,
+                                const ParamSet& params);
+
 template <Arena A>
 void CheckMazeConfig(const A& arena, const MazeConfig& config,
                      const ParamSet& params) {
-  const double r = config.platform_radius;
-  if (config.platform_fixed) {
-    if (!arena.Inside(config.platform_x, config.platform_y, r)) {
-      throw params.Invalid(
-          "platform_position",
-          "the platform at [" + std::to_string(config.platform_x) + ", " +
-              std::to_string(config.platform_y) + "] with radius " +
-              std::to_string(r) + " does not lie inside the arena",
-          "the whole platform disc must be strictly inside the wall; "
-          "leave platform_position = [] for a random platform");
-    }
-  } else if (config.platform_max_distance + r > arena.inscribed_radius()) {
-    throw params.Invalid(
-        "platform_max_distance",
-        "platform_max_distance + platform_radius = " +
-            std::to_string(config.platform_max_distance + r) +
-            " exceeds the arena's inscribed radius " +
-            std::to_string(arena.inscribed_radius()),
-        "a random platform could overlap the wall; lower "
-        "platform_max_distance or platform_radius");
-  }
-  if (config.start == StartMode::kRandom &&
-      !arena.Inside(0.0, 0.0, config.start_margin)) {
-    throw params.Invalid("start_margin",
-                         "leaves no room inside the arena for a random start",
-                         "start_margin must be smaller than the distance "
-                         "from the centre to the wall");
-  }
-  if (config.wall_behavior == WallBehavior::kStop &&
-      config.wall_margin >= arena.inscribed_radius()) {
-    throw params.Invalid("wall_margin", "is larger than the arena");
-  }
+  ArenaFacts facts;
+  facts.platform_inside =
+      !config.platform_fixed ||
+      arena.Inside(config.platform_x, config.platform_y,
+                   config.platform_radius);
+  facts.room_for_start = arena.Inside(0.0, 0.0, config.start_margin);
+  facts.inscribed_radius = arena.inscribed_radius();
+  CheckMazeConfig(config, facts, params);
 }
+
+// Throws the error for a misuse of Step: after the end of an episode (or
+// before the first Reset) when `action` is in range, else for the action.
+[[noreturn]] NAVLAB_API void ThrowBadStep(const std::string& env, int action);
 
 // An environment made of an arena and the shared maze logic.
 template <Arena A>
@@ -301,14 +292,8 @@ class MazeEnv : public Environment {
   }
 
   void Step(int action, StepResult& out) final {
-    if (done_) [[unlikely]] {
-      throw Error(spec_.name +
-                  ": Step called after the episode ended (or before the "
-                  "first Reset); call Reset first");
-    }
-    if (static_cast<unsigned>(action) >= kNumActions) [[unlikely]] {
-      throw Error(spec_.name + ": action " + std::to_string(action) +
-                  " is out of range [0, 4)");
+    if (done_ || static_cast<unsigned>(action) >= kNumActions) [[unlikely]] {
+      ThrowBadStep(spec_.name, done_ ? 0 : action);
     }
     if (paper_code_) {
       StepPaperCode(action, out);
@@ -461,9 +446,8 @@ class MazeEnv : public Environment {
         return {x, y, WrapAngle(rng.Uniform(-kPi, kPi))};
       }
     }
-    throw Error(spec_.name +
-                ": no room for a random start off the platform; lower "
-                "start_margin or platform_radius");
+    // Only reachable when the platform covers nearly all the free space.
+    throw Error("no room for a random start off the platform");
   }
 
   void Observe(double x, double y, double c, double s, StepResult& out) const {

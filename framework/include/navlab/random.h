@@ -51,6 +51,10 @@ constexpr uint64_t DeriveSeed(uint64_t seed, std::string_view name,
 
 // xoshiro256** (Blackman & Vigna): fast, 256-bit state, passes BigCrush.
 class Rng {
+  // __extension__: 128-bit integers are a GCC/Clang extension; -Wpedantic
+  // would flag them otherwise.
+  __extension__ typedef unsigned __int128 Uint128;
+
  public:
   explicit Rng(uint64_t seed = 0) { Seed(seed); }
 
@@ -82,12 +86,12 @@ class Rng {
   float UniformFloat() { return static_cast<float>(Next() >> 40) * 0x1.0p-24f; }
   // Uniform integer in [0, n), n > 0, without modulo bias (Lemire's method).
   uint64_t UniformInt(uint64_t n) {
-    unsigned __int128 m = static_cast<unsigned __int128>(Next()) * n;
+    Uint128 m = static_cast<Uint128>(Next()) * n;
     uint64_t low = static_cast<uint64_t>(m);
     if (low < n) {
       const uint64_t threshold = -n % n;
       while (low < threshold) {
-        m = static_cast<unsigned __int128>(Next()) * n;
+        m = static_cast<Uint128>(Next()) * n;
         low = static_cast<uint64_t>(m);
       }
     }

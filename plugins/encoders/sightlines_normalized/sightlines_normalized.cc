@@ -7,7 +7,7 @@
 
 #include "navlab/error.h"
 
-namespace navlab::plugins {
+namespace navlab::sightlines_normalized {
 
 namespace {
 
@@ -93,7 +93,7 @@ void SightlinesNormalizedEncoder::Encode(std::span<const float> input,
   }
 }
 
-PluginDescriptor DescribeSightlinesNormalized() {
+PluginDescriptor Describe() {
   PluginDescriptor d;
   d.name = kName;
   d.kind = PluginKind::kEncoder;
@@ -112,6 +112,6 @@ PluginDescriptor DescribeSightlinesNormalized() {
   return d;
 }
 
-}  // namespace navlab::plugins
+}  // namespace navlab::sightlines_normalized
 
-NAVLAB_REGISTER_PLUGIN(navlab::plugins::DescribeSightlinesNormalized)
+NAVLAB_REGISTER_PLUGIN(navlab::sightlines_normalized::Describe)

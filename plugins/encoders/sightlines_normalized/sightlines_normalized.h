@@ -13,7 +13,7 @@
 #include "navlab/params.h"
 #include "navlab/plugin.h"
 
-namespace navlab::plugins {
+namespace navlab::sightlines_normalized {
 
 // Input element i, continuous in [low, high]:  one output, (x - low) /
 // (high - low), named like the input.
@@ -50,8 +50,8 @@ class SightlinesNormalizedEncoder : public ObservationEncoder {
 };
 
 // The plugin's descriptor (name "sightlines_normalized").
-PluginDescriptor DescribeSightlinesNormalized();
+PluginDescriptor Describe();
 
-}  // namespace navlab::plugins
+}  // namespace navlab::sightlines_normalized
 
 #endif  // NAVLAB_PLUGINS_ENCODERS_SIGHTLINES_NORMALIZED_H_

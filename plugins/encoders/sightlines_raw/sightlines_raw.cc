@@ -6,7 +6,7 @@
 
 #include "navlab/error.h"
 
-namespace navlab::plugins {
+namespace navlab::sightlines_raw {
 
 namespace {
 constexpr const char* kName = "sightlines_raw";
@@ -32,7 +32,7 @@ void SightlinesRawEncoder::Encode(std::span<const float> input,
   std::copy(input.begin(), input.end(), output.begin());
 }
 
-PluginDescriptor DescribeSightlinesRaw() {
+PluginDescriptor Describe() {
   PluginDescriptor d;
   d.name = kName;
   d.kind = PluginKind::kEncoder;
@@ -44,6 +44,6 @@ PluginDescriptor DescribeSightlinesRaw() {
   return d;
 }
 
-}  // namespace navlab::plugins
+}  // namespace navlab::sightlines_raw
 
-NAVLAB_REGISTER_PLUGIN(navlab::plugins::DescribeSightlinesRaw)
+NAVLAB_REGISTER_PLUGIN(navlab::sightlines_raw::Describe)

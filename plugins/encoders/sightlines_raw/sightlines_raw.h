@@ -10,7 +10,7 @@
 #include "navlab/params.h"
 #include "navlab/plugin.h"
 
-namespace navlab::plugins {
+namespace navlab::sightlines_raw {
 
 // Copies its input to its output; the output spec is the input spec.
 class SightlinesRawEncoder : public ObservationEncoder {
@@ -26,8 +26,8 @@ class SightlinesRawEncoder : public ObservationEncoder {
 };
 
 // The plugin's descriptor (name "sightlines_raw", no parameters).
-PluginDescriptor DescribeSightlinesRaw();
+PluginDescriptor Describe();
 
-}  // namespace navlab::plugins
+}  // namespace navlab::sightlines_raw
 
 #endif  // NAVLAB_PLUGINS_ENCODERS_SIGHTLINES_RAW_H_

@@ -9,7 +9,7 @@
 #include "navlab/error.h"
 #include "navlab/params.h"
 
-namespace navlab::plugins {
+namespace navlab::sightlines_raw {
 namespace {
 
 // The paper's layout for `n` sight lines: [d0, c0, d1, c1, ...], distances in
@@ -30,12 +30,12 @@ ObservationSpec SightlineSpec(int n) {
 }
 
 ParamSet Resolve(const std::map<std::string, UserValue>& user = {}) {
-  const PluginDescriptor d = DescribeSightlinesRaw();
+  const PluginDescriptor d = Describe();
   return ResolveParams(d.name, d.params, d.presets, user);
 }
 
 TEST(SightlinesRawTest, DescriptorIsAnEncoderWithoutParameters) {
-  const PluginDescriptor d = DescribeSightlinesRaw();
+  const PluginDescriptor d = Describe();
   EXPECT_EQ(d.name, "sightlines_raw");
   EXPECT_EQ(d.kind, PluginKind::kEncoder);
   EXPECT_TRUE(d.params.empty());
@@ -48,7 +48,7 @@ TEST(SightlinesRawTest, OutputSpecIsInputSpec) {
   EncoderContext context;
   context.input = SightlineSpec(12);
   const auto encoder =
-      DescribeSightlinesRaw().make_encoder(Resolve(), context);
+      Describe().make_encoder(Resolve(), context);
   const ObservationSpec& out = encoder->output_spec();
   ASSERT_EQ(out.size(), 24);
   for (int i = 0; i < out.size(); ++i) {
@@ -91,4 +91,4 @@ TEST(SightlinesRawTest, RejectsUnknownParameter) {
 }
 
 }  // namespace
-}  // namespace navlab::plugins
+}  // namespace navlab::sightlines_raw

@@ -13,18 +13,12 @@ CircleArena::CircleArena(double radius, double landmark_start,
       start_y_(std::sin(landmark_start)),
       end_x_(std::cos(landmark_start + maze::kTwoPi * landmark_fraction)),
       end_y_(std::sin(landmark_start + maze::kTwoPi * landmark_fraction)),
+      empty_(landmark_fraction <= 0.0),
+      full_(landmark_fraction >= 1.0),
+      major_(landmark_fraction > 0.5),
       landmark_color_(landmark_color),
       wall_color_(wall_color),
       num_colors_(std::max(landmark_color, wall_color) + 1) {
-  if (landmark_fraction <= 0.0) {
-    arc_ = ArcKind::kNone;
-  } else if (landmark_fraction >= 1.0) {
-    arc_ = ArcKind::kFull;
-  } else if (landmark_fraction <= 0.5) {
-    arc_ = ArcKind::kMinor;
-  } else {
-    arc_ = ArcKind::kMajor;
-  }
 }
 
 CircleArena CircleArena::FromParams(const ParamSet& params) {

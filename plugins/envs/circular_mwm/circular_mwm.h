@@ -42,17 +42,12 @@ class CircleArena {
   int ColorAt(double x, double y) const {
     const bool after_start = start_x_ * y - start_y_ * x >= 0.0;
     const bool before_end = x * end_y_ - y * end_x_ > 0.0;
-    switch (arc_) {
-      case ArcKind::kNone:
-        return wall_color_;
-      case ArcKind::kFull:
-        return landmark_color_;
-      case ArcKind::kMinor:  // span <= pi: inside both half-planes
-        return after_start && before_end ? landmark_color_ : wall_color_;
-      case ArcKind::kMajor:  // span > pi: outside the gap [end, start)
-        return !before_end && !after_start ? wall_color_ : landmark_color_;
-    }
-    return wall_color_;
+    // An arc up to pi long is the intersection of the two half-planes, a
+    // longer one their union; bit operations keep the ray loop branch-free.
+    const bool in = ((after_start & before_end) |
+                     (major_ & (after_start | before_end)) | full_) &
+                    !empty_;
+    return in ? landmark_color_ : wall_color_;
   }
 
   bool Inside(double x, double y, double margin) const {
@@ -67,11 +62,9 @@ class CircleArena {
   double radius() const { return radius_; }
 
  private:
-  enum class ArcKind { kNone, kMinor, kMajor, kFull };
-
   double radius_, r2_;
   double start_x_, start_y_, end_x_, end_y_;  // unit vectors of the arc ends
-  ArcKind arc_;
+  bool empty_, full_, major_;  // the arc's shape, from landmark_fraction
   int landmark_color_, wall_color_, num_colors_;
 };
 

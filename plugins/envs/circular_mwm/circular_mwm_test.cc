@@ -65,11 +65,11 @@ TEST(CircularMwmTest, Spec) {
   for (int i = 0; i < 12; ++i) {
     const auto& d = spec.observation.elements[2 * i];
     const auto& c = spec.observation.elements[2 * i + 1];
-    EXPECT_EQ(d.name, "d" + std::to_string(i));
+    EXPECT_EQ(d.name, std::string("d").append(std::to_string(i)));
     EXPECT_EQ(d.kind, ObservationElement::Kind::kContinuous);
     EXPECT_DOUBLE_EQ(d.low, 0.0);
     EXPECT_DOUBLE_EQ(d.high, 20.0);
-    EXPECT_EQ(c.name, "c" + std::to_string(i));
+    EXPECT_EQ(c.name, std::string("c").append(std::to_string(i)));
     EXPECT_EQ(c.kind, ObservationElement::Kind::kCategorical);
     EXPECT_EQ(c.num_categories, 2);
   }
