@@ -194,10 +194,9 @@ template <Arena A>
 void CheckMazeConfig(const A& arena, const MazeConfig& config,
                      const ParamSet& params) {
   ArenaFacts facts;
-  facts.platform_inside =
-      !config.platform_fixed ||
-      arena.Inside(config.platform_x, config.platform_y,
-                   config.platform_radius);
+  facts.platform_inside = !config.platform_fixed ||
+                          arena.Inside(config.platform_x, config.platform_y,
+                                       config.platform_radius);
   facts.room_for_start = arena.Inside(0.0, 0.0, config.start_margin);
   facts.inscribed_radius = arena.inscribed_radius();
   CheckMazeConfig(config, facts, params);
@@ -221,9 +220,9 @@ class MazeEnv : public Environment {
 
     const Box box = arena_.bounds();
     spec_.name = std::move(name);
-    spec_.observation = MakeObservationSpec(
-        config_.num_sight_lines, arena_.max_sight_distance(),
-        arena_.num_colors());
+    spec_.observation =
+        MakeObservationSpec(config_.num_sight_lines,
+                            arena_.max_sight_distance(), arena_.num_colors());
     spec_.num_actions = kNumActions;
     spec_.action_names = ActionNames();
     spec_.max_episode_steps = config_.max_steps;
@@ -241,8 +240,7 @@ class MazeEnv : public Environment {
     for (int i = 0; i < n; ++i) {
       const double offset =
           n == 1 ? 0.0
-                 : (static_cast<double>(i) / static_cast<double>(n - 1) -
-                    0.5) *
+                 : (static_cast<double>(i) / static_cast<double>(n - 1) - 0.5) *
                        config_.field_of_view;
       ray_cos_[i] = std::cos(offset);
       ray_sin_[i] = std::sin(offset);

@@ -34,12 +34,12 @@ double ResolveHeadingTolerance(const ParamSet& params, const EnvSpec* env) {
   // Below half a turn there are errors that no number of turns brings within
   // the tolerance: the oracle would turn back and forth in place.
   if (turn > 0.0 && value < 0.5 * turn) {
-    throw params.Invalid(
-        "heading_tolerance",
-        "is smaller than half the environment's turn_angle (" +
-            std::to_string(turn) + " rad), so the oracle could turn back and "
-                                   "forth forever",
-        "use -1 (auto) or a value >= turn_angle / 2");
+    throw params.Invalid("heading_tolerance",
+                         "is smaller than half the environment's turn_angle (" +
+                             std::to_string(turn) +
+                             " rad), so the oracle could turn back and "
+                             "forth forever",
+                         "use -1 (auto) or a value >= turn_angle / 2");
   }
   return value;
 }
@@ -60,16 +60,14 @@ void OracleAgent::BeginEpisode(int episode) {
   walking_ = false;
 }
 
-int OracleAgent::Act(std::span<const float> observation,
-                     const StepInfo& info) {
+int OracleAgent::Act(std::span<const float> observation, const StepInfo& info) {
   (void)observation;
   const int action = Choose(info, geometry_, walking_);
   if (action != kStay) walking_ = action == kForward;
   return action;
 }
 
-int OracleAgent::Choose(const StepInfo& info, const Geometry& g,
-                        bool walking) {
+int OracleAgent::Choose(const StepInfo& info, const Geometry& g, bool walking) {
   if (!info.platform_present || info.on_platform) return kStay;
   const double dx = info.platform_x - info.x;
   const double dy = info.platform_y - info.y;
@@ -105,8 +103,7 @@ int OracleAgent::Choose(const StepInfo& info, const Geometry& g,
     if (walking) {
       const bool one_turn_lines_up =
           std::abs(abs_error - g.turn_angle) <= half_width;
-      return one_turn_lines_up || abs_error > g.turn_angle ? toward
-                                                           : kForward;
+      return one_turn_lines_up || abs_error > g.turn_angle ? toward : kForward;
     }
   }
   // Starting out or turning: turn until the error is within the tolerance.
@@ -118,8 +115,8 @@ PluginDescriptor Describe() {
   d.name = "oracle";
   d.kind = PluginKind::kAgent;
   d.summary =
-      "Scripted: turns toward the platform and walks straight to it using "
-      "privileged state (the lower bound of escape latency).";
+      "Scripted: walks straight to the platform using privileged state (the "
+      "lower bound of escape latency).";
   d.params = {
       FloatParam("heading_tolerance", kAuto)
           .Unit("rad")

@@ -103,8 +103,7 @@ class OpenField : public Environment {
     out.info.platform_x = px_;
     out.info.platform_y = py_;
     out.info.platform_radius = pr_;
-    out.info.on_platform =
-        present_ && std::hypot(x_ - px_, y_ - py_) < pr_;
+    out.info.on_platform = present_ && std::hypot(x_ - px_, y_ - py_) < pr_;
   }
 
   EnvSpec spec_;
@@ -154,8 +153,8 @@ Episode RunEpisode(Agent& agent, Environment& env, StepResult& r) {
 // step that ends inside the platform, and the number of turns that first
 // bring the heading within `tolerance` of the bearing.
 int StraightLineSteps(const StepInfo& info, double step) {
-  const double d = std::hypot(info.platform_x - info.x,
-                              info.platform_y - info.y);
+  const double d =
+      std::hypot(info.platform_x - info.x, info.platform_y - info.y);
   return static_cast<int>(std::floor((d - info.platform_radius) / step)) + 1;
 }
 int InitialTurns(const StepInfo& info, double turn, double tolerance) {
@@ -244,9 +243,9 @@ TEST(OracleTest, LinesUpBeforeTheLastStep) {
   // 0.8 from the centre of a 0.75 platform, 0.95 rad off its bearing (to
   // the right): the tolerance alone would walk on, and past it.
   const double bearing = 0.5;
-  StepInfo info = Pose(2.0 - 0.8 * std::cos(bearing),
-                       -3.0 - 0.8 * std::sin(bearing), bearing + 0.95, 2.0,
-                       -3.0);
+  StepInfo info =
+      Pose(2.0 - 0.8 * std::cos(bearing), -3.0 - 0.8 * std::sin(bearing),
+           bearing + 0.95, 2.0, -3.0);
   info.platform_radius = 0.75;
   EXPECT_EQ(Choose(info, 1.0, 0.0, 0.2), kForward);
   EXPECT_EQ(Choose(info, 1.0, 1.0, 0.2), kTurnRight);
@@ -319,8 +318,8 @@ TEST(OracleTest, TurnsAroundFromBehind) {
 TEST(OracleTest, ReachesThePlatformInCloseToStraightLineSteps) {
   // Random starts and headings, for the paper's unit steps and 0.2 rad
   // turns, a coarser angle that does not divide 2 pi, and shorter steps.
-  for (const auto& [turn, step] : {std::pair{0.2, 1.0}, std::pair{0.45, 1.0},
-                                   std::pair{0.2, 0.5}}) {
+  for (const auto& [turn, step] :
+       {std::pair{0.2, 1.0}, std::pair{0.45, 1.0}, std::pair{0.2, 0.5}}) {
     OpenField field(turn, step, 2.0, -3.0, 0.75, true);
     OracleAgent agent(Resolve(), Context(field.spec()));
     for (uint64_t seed = 0; seed < 40; ++seed) {

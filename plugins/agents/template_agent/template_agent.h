@@ -15,7 +15,7 @@
 #define NAVLAB_PLUGINS_AGENTS_TEMPLATE_AGENT_H_
 
 #include <cstdint>
-#include <span>    // std::span: a view of a run of values, without copying
+#include <span>  // std::span: a view of a run of values, without copying
 #include <string>
 #include <vector>
 

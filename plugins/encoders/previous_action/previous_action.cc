@@ -23,8 +23,7 @@ PreviousActionEncoder::PreviousActionEncoder(const ParamSet& params,
     : input_size_(context.input.size()), spec_(context.input) {
   (void)params;
   if (context.env == nullptr || context.env->num_actions < 1) {
-    throw PluginError(
-        Message("needs an environment with at least one action"));
+    throw PluginError(Message("needs an environment with at least one action"));
   }
   num_actions_ = context.env->num_actions;
   const auto& names = context.env->action_names;
@@ -48,10 +47,9 @@ void PreviousActionEncoder::Encode(std::span<const float> input,
         std::to_string(input_size_) + " and " + std::to_string(spec_.size())));
   }
   if (previous_action < -1 || previous_action >= num_actions_) {
-    throw PluginError(Message("previous action " +
-                              std::to_string(previous_action) +
-                              " is outside [-1, " +
-                              std::to_string(num_actions_) + ")"));
+    throw PluginError(
+        Message("previous action " + std::to_string(previous_action) +
+                " is outside [-1, " + std::to_string(num_actions_) + ")"));
   }
   std::copy(input.begin(), input.end(), output.begin());
   const auto one_hot = output.subspan(input.size());

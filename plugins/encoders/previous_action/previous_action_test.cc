@@ -1,5 +1,6 @@
 #include "previous_action.h"
 
+#include <dlfcn.h>
 #include <gtest/gtest.h>
 
 #include <cstdlib>
@@ -8,8 +9,6 @@
 #include <new>
 #include <string>
 #include <vector>
-
-#include <dlfcn.h>
 
 #include "navlab/error.h"
 #include "navlab/params.h"
@@ -172,8 +171,7 @@ const PluginDescriptor& LoadPlugin(const std::string& file_name) {
   void* library = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
   if (library == nullptr) throw PluginError(dlerror());
   using Entry = const PluginAbi* (*)();
-  const auto entry =
-      reinterpret_cast<Entry>(dlsym(library, kPluginEntryPoint));
+  const auto entry = reinterpret_cast<Entry>(dlsym(library, kPluginEntryPoint));
   if (entry == nullptr) throw PluginError(path + ": no entry point");
   const PluginAbi* abi = entry();
   if (abi->magic != kPluginMagic || abi->api_version != kApiVersion) {
@@ -189,8 +187,8 @@ TEST(PreviousActionTest, ChainAfterTheBuiltNormalizedPlugin) {
   const PluginDescriptor& normalized =
       LoadPlugin("navlab_encoder_sightlines_normalized.so");
   ASSERT_EQ(normalized.name, "sightlines_normalized");
-  const ParamSet normalized_params = ResolveParams(
-      normalized.name, normalized.params, normalized.presets, {});
+  const ParamSet normalized_params =
+      ResolveParams(normalized.name, normalized.params, normalized.presets, {});
   const auto first =
       normalized.make_encoder(normalized_params, {env.observation, &env});
   ASSERT_EQ(first->output_spec().size(), 6);

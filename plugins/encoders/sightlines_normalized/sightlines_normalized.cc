@@ -80,8 +80,8 @@ void SightlinesNormalizedEncoder::Encode(std::span<const float> input,
       if (!in_range || x != static_cast<float>(id)) {
         throw PluginError(Message("element " + std::to_string(i) +
                                   " should be a category id in [0, " +
-                                  std::to_string(s.num_categories) +
-                                  "), got " + std::to_string(x)));
+                                  std::to_string(s.num_categories) + "), got " +
+                                  std::to_string(x)));
       }
       std::fill(out, out + s.num_categories, 0.0f);
       out[id] = 1.0f;

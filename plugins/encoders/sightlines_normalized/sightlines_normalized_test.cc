@@ -89,8 +89,8 @@ TEST(SightlinesNormalizedTest, OutputSpecOfThePaperLayout) {
   const ObservationSpec& out = encoder.output_spec();
   // 12 distances + 12 colours x 2 categories.
   ASSERT_EQ(out.size(), 36);
-  const std::vector<std::string> first = {"d0", "c0=0", "c0=1", "d1",
-                                          "c1=0", "c1=1"};
+  const std::vector<std::string> first = {"d0", "c0=0", "c0=1",
+                                          "d1", "c1=0", "c1=1"};
   for (size_t i = 0; i < first.size(); ++i) {
     EXPECT_EQ(out.elements[i].name, first[i]);
   }
@@ -139,8 +139,7 @@ TEST(SightlinesNormalizedTest, ClipsOutOfRangeValuesUnlessTold) {
   context.input.elements = {Continuous("d0", 0.0, 20.0),
                             Continuous("d1", 0.0, 20.0)};
   SightlinesNormalizedEncoder clipped(Resolve(), context);
-  EXPECT_EQ(Encode(clipped, {25.0f, -1.0f}),
-            (std::vector<float>{1.0f, 0.0f}));
+  EXPECT_EQ(Encode(clipped, {25.0f, -1.0f}), (std::vector<float>{1.0f, 0.0f}));
   SightlinesNormalizedEncoder raw(Resolve({{"clip", {false, {}}}}), context);
   const std::vector<float> out = Encode(raw, {25.0f, -1.0f});
   EXPECT_FLOAT_EQ(out[0], 1.25f);
@@ -152,8 +151,8 @@ TEST(SightlinesNormalizedTest, RejectsInvalidCategoryIds) {
   context.input = SightlineSpec(1);
   SightlinesNormalizedEncoder encoder(Resolve(), context);
   std::vector<float> out(3);
-  for (float bad : {2.0f, -1.0f, 0.5f, std::numeric_limits<float>::quiet_NaN(),
-                    1e30f}) {
+  for (float bad :
+       {2.0f, -1.0f, 0.5f, std::numeric_limits<float>::quiet_NaN(), 1e30f}) {
     const std::vector<float> input = {1.0f, bad};
     EXPECT_THROW(encoder.Encode(input, -1, out), PluginError) << bad;
   }
@@ -185,8 +184,7 @@ TEST(SightlinesNormalizedTest, ChainOfTwoIsIdempotent) {
   ASSERT_EQ(second.output_spec().size(), 6);
   EXPECT_EQ(second.output_spec().elements[2].name, "c0=1");
   const std::vector<float> once = Encode(first, {10.0f, 0.0f, 2.0f, 1.0f});
-  EXPECT_EQ(once,
-            (std::vector<float>{0.5f, 1.0f, 0.0f, 0.1f, 0.0f, 1.0f}));
+  EXPECT_EQ(once, (std::vector<float>{0.5f, 1.0f, 0.0f, 0.1f, 0.0f, 1.0f}));
   EXPECT_EQ(Encode(second, once), once);
 }
 

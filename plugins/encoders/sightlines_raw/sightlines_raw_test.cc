@@ -47,8 +47,7 @@ TEST(SightlinesRawTest, DescriptorIsAnEncoderWithoutParameters) {
 TEST(SightlinesRawTest, OutputSpecIsInputSpec) {
   EncoderContext context;
   context.input = SightlineSpec(12);
-  const auto encoder =
-      Describe().make_encoder(Resolve(), context);
+  const auto encoder = Describe().make_encoder(Resolve(), context);
   const ObservationSpec& out = encoder->output_spec();
   ASSERT_EQ(out.size(), 24);
   for (int i = 0; i < out.size(); ++i) {

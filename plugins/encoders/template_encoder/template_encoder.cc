@@ -24,8 +24,8 @@ TemplateEncoder::TemplateEncoder(const ParamSet& params,
   }
 }
 
-void TemplateEncoder::Encode(std::span<const float> input,
-                             int previous_action, std::span<float> output) {
+void TemplateEncoder::Encode(std::span<const float> input, int previous_action,
+                             std::span<float> output) {
   (void)previous_action;  // not used by this encoder
   // The runner sizes the buffers from the specs; a mismatch is a bug.
   // (Building the message allocates, but only on this error path.)

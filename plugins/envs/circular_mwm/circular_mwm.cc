@@ -18,8 +18,7 @@ CircleArena::CircleArena(double radius, double landmark_start,
       major_(landmark_fraction > 0.5),
       landmark_color_(landmark_color),
       wall_color_(wall_color),
-      num_colors_(std::max(landmark_color, wall_color) + 1) {
-}
+      num_colors_(std::max(landmark_color, wall_color) + 1) {}
 
 CircleArena CircleArena::FromParams(const ParamSet& params) {
   return CircleArena(params.GetFloat("radius"),

@@ -107,8 +107,8 @@ TEST(CircularMwmTest, OnAxisFacingTheWall) {
 
 TEST(CircularMwmTest, ObliqueSightLines) {
   // Three lines over a quarter turn: offsets -pi/4, 0, +pi/4.
-  const CircularMwm env = MakeEnv(
-      {{"num_sight_lines", int64_t{3}}, {"field_of_view", kPi / 2}});
+  const CircularMwm env =
+      MakeEnv({{"num_sight_lines", int64_t{3}}, {"field_of_view", kPi / 2}});
   // At (6, 0) facing up: the rays at pi/4 and 3pi/4 have p.u = +-3 sqrt(2),
   // so t = -+3 sqrt(2) + sqrt(18 + 64); straight up t = sqrt(100 - 36) = 8.
   const std::vector<float> obs = ObserveAt(env, {6, 0, kPi / 2});
@@ -145,8 +145,8 @@ TEST(CircularMwmTest, LandmarkColour) {
 
 TEST(CircularMwmTest, LandmarkWrapsAroundZero) {
   // Arc [2pi - 0.2, 2pi - 0.2 + pi/4): from -0.2 to about 0.585 rad.
-  const CircularMwm env = MakeEnv({{"num_sight_lines", int64_t{1}},
-                                   {"landmark_start", kTwoPi - 0.2}});
+  const CircularMwm env = MakeEnv(
+      {{"num_sight_lines", int64_t{1}}, {"landmark_start", kTwoPi - 0.2}});
   EXPECT_EQ(Look(env, {0, 0, 0.0}).second, 1);
   EXPECT_EQ(Look(env, {0, 0, -0.1}).second, 1);
   EXPECT_EQ(Look(env, {0, 0, 0.5}).second, 1);
@@ -156,8 +156,8 @@ TEST(CircularMwmTest, LandmarkWrapsAroundZero) {
 
 TEST(CircularMwmTest, LargeLandmarkArc) {
   // Three quarters of the wall: [0, 3pi/2).
-  const CircularMwm env = MakeEnv(
-      {{"num_sight_lines", int64_t{1}}, {"landmark_fraction", 0.75}});
+  const CircularMwm env =
+      MakeEnv({{"num_sight_lines", int64_t{1}}, {"landmark_fraction", 0.75}});
   EXPECT_EQ(Look(env, {0, 0, kPi}).second, 1);
   EXPECT_EQ(Look(env, {0, 0, kPi / 2}).second, 1);
   EXPECT_EQ(Look(env, {0, 0, -kPi / 4}).second, 0);
@@ -264,8 +264,8 @@ TEST(CircularMwmTest, SuccessObservationPaperCodeIsFromBeforeTheMove) {
   env.Reset(1, out);
   env.SetPose({1.5, 0, 0.4});
   const std::vector<float> before = ObserveAt(env, env.pose());
-  const std::vector<float> after = ObserveAt(env, {1.5 + std::cos(0.4),
-                                                   std::sin(0.4), 0.4});
+  const std::vector<float> after =
+      ObserveAt(env, {1.5 + std::cos(0.4), std::sin(0.4), 0.4});
   ASSERT_NE(before, after);
   env.Step(maze::kForward, out);
   EXPECT_TRUE(out.terminated);
@@ -466,8 +466,7 @@ TEST(CircularMwmTest, BadParametersAreConfigErrors) {
                      {"start_angles", std::vector<double>{}}}),
                ConfigError);
   EXPECT_THROW(make({{"start_radius_fraction", 1.0}}), ConfigError);
-  EXPECT_THROW(make({{"start", std::string("random")},
-                     {"start_margin", 11.0}}),
+  EXPECT_THROW(make({{"start", std::string("random")}, {"start_margin", 11.0}}),
                ConfigError);
   EXPECT_THROW(make({{"dynamics", std::string("paper")}}), ConfigError);
   EXPECT_THROW(make({{"platform_raduis", 1.0}}), ConfigError);
@@ -550,9 +549,8 @@ TEST(CircularMwmTest, MatchesAnIndependentReadingOfThePaperCode) {
     bool done = false;
     while (!done) {
       // Mostly forward, so that walls and the platform are reached.
-      const int action = policy.Bernoulli(0.6)
-                             ? 3
-                             : static_cast<int>(policy.UniformInt(3));
+      const int action =
+          policy.Bernoulli(0.6) ? 3 : static_cast<int>(policy.UniformInt(3));
       env.Step(action, out);
       auto [obs, reward, ref_done] = ref.Step(action);
       ASSERT_EQ(out.observation.size(), obs.size());

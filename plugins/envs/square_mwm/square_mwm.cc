@@ -60,9 +60,7 @@ std::vector<ParamSpec> Params() {
       FloatParam("poster_width", 1.0 / 6.0)
           .Range(0.0, 1.0)
           .Doc("Width of the poster as a fraction of the wall."),
-      IntParam("poster_color", 1)
-          .Range(0, 255)
-          .Doc("Colour id of the poster."),
+      IntParam("poster_color", 1).Range(0, 255).Doc("Colour id of the poster."),
   };
   for (ParamSpec& spec : maze::MazeParams()) specs.push_back(std::move(spec));
   specs.push_back(StringParam("preset", "none")
@@ -90,8 +88,7 @@ std::vector<Preset> Presets() {
 }
 
 SquareMwm::SquareMwm(const ParamSet& params, const EnvContext& context)
-    : MazeEnv("square_mwm", SquareArena::FromParams(params), params,
-              context) {}
+    : MazeEnv("square_mwm", SquareArena::FromParams(params), params, context) {}
 
 PluginDescriptor Describe() {
   PluginDescriptor d;

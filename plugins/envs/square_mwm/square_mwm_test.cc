@@ -108,8 +108,7 @@ TEST(SquareMwmTest, ObliqueAndCornerDistances) {
   EXPECT_NEAR(Look(env, {2, 3, 3 * kPi / 4}).first, 7 * std::sqrt(2.0), 1e-5);
   // Corners: the diagonal from the centre, and from (-5, -5) to (10, 10).
   EXPECT_NEAR(Look(env, {0, 0, kPi / 4}).first, 10 * std::sqrt(2.0), 1e-5);
-  EXPECT_NEAR(Look(env, {0, 0, -3 * kPi / 4}).first, 10 * std::sqrt(2.0),
-              1e-5);
+  EXPECT_NEAR(Look(env, {0, 0, -3 * kPi / 4}).first, 10 * std::sqrt(2.0), 1e-5);
   EXPECT_NEAR(Look(env, {-5, -5, kPi / 4}).first, 15 * std::sqrt(2.0), 1e-5);
 }
 
@@ -144,14 +143,12 @@ TEST(SquareMwmTest, PosterCentreIsMeasuredFromTheLeftEnd) {
       {"west", -10, -5, -10, 5},
   };
   for (const Case& c : cases) {
-    const SquareMwm env = OneLine({{"poster_wall", std::string(c.wall)},
-                                   {"poster_center", 0.25}});
+    const SquareMwm env = OneLine(
+        {{"poster_wall", std::string(c.wall)}, {"poster_center", 0.25}});
     EXPECT_EQ(Look(env, Towards(0, 0, c.hit_x, c.hit_y)).second, 1) << c.wall;
-    EXPECT_EQ(Look(env, Towards(0, 0, c.miss_x, c.miss_y)).second, 0)
-        << c.wall;
+    EXPECT_EQ(Look(env, Towards(0, 0, c.miss_x, c.miss_y)).second, 0) << c.wall;
     // The other walls are plain.
-    EXPECT_EQ(Look(env, Towards(0, 0, -c.hit_x, -c.hit_y)).second, 0)
-        << c.wall;
+    EXPECT_EQ(Look(env, Towards(0, 0, -c.hit_x, -c.hit_y)).second, 0) << c.wall;
   }
 }
 
@@ -178,8 +175,8 @@ std::pair<double, int> ReferenceLook(double x, double y, double heading) {
     consider((-10 - y) / dy, false);
   }
   const double along = (hit_x + 10) / 20;  // from the west corner
-  const bool poster = north && dy > 0 && along >= 0.5 - 1.0 / 12 &&
-                      along < 0.5 + 1.0 / 12;
+  const bool poster =
+      north && dy > 0 && along >= 0.5 - 1.0 / 12 && along < 0.5 + 1.0 / 12;
   return {best, poster ? 1 : 0};
 }
 
@@ -307,8 +304,9 @@ TEST(SquareMwmTest, RandomStartAndDeterminism) {
     ASSERT_EQ(ra.observation, rb.observation);
     EXPECT_LT(std::abs(ra.info.x), 9.9);
     EXPECT_LT(std::abs(ra.info.y), 9.9);
-    EXPECT_GE(std::hypot(ra.info.x - a.platform_x(), ra.info.y - a.platform_y()),
-              0.85);
+    EXPECT_GE(
+        std::hypot(ra.info.x - a.platform_x(), ra.info.y - a.platform_y()),
+        0.85);
   }
   a.Reset(1, ra);
   b.Reset(2, rb);

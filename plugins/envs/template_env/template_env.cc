@@ -1,12 +1,12 @@
 // template_env: the implementation. Read template_env.h first.
 #include "template_env.h"
 
-#include <cmath>    // std::cos, std::sin, std::hypot, std::remainder
-#include <limits>   // std::numeric_limits
-#include <memory>   // std::make_unique
-#include <string>   // std::string, std::to_string
+#include <cmath>   // std::cos, std::sin, std::hypot, std::remainder
+#include <limits>  // std::numeric_limits
+#include <memory>  // std::make_unique
+#include <string>  // std::string, std::to_string
 
-#include "navlab/error.h"  // PluginError, ConfigError
+#include "navlab/error.h"   // PluginError, ConfigError
 #include "navlab/random.h"  // Rng: navlab's seeded random numbers
 
 namespace navlab::template_env {
@@ -57,9 +57,10 @@ TemplateEnv::TemplateEnv(const ParamSet& params, const EnvContext& context)
     for (const char* name : {"goal_x", "goal_y"}) {
       const double v = params.GetFloat(name);
       if (v - goal_radius_ < 0.0 || v + goal_radius_ > size_) {
-        throw params.Invalid(name, "puts the goal (radius " +
-                                       std::to_string(goal_radius_) +
-                                       ") partly outside the field",
+        throw params.Invalid(name,
+                             "puts the goal (radius " +
+                                 std::to_string(goal_radius_) +
+                                 ") partly outside the field",
                              "use a value in [goal_radius, size - "
                              "goal_radius]");
       }
@@ -72,8 +73,8 @@ TemplateEnv::TemplateEnv(const ParamSet& params, const EnvContext& context)
   // so that encoders can normalise (continuous, with a range) or one-hot
   // encode (categorical, with a number of categories) without knowing us.
   spec_.observation.elements = {
-      {"d0", ObservationElement::Kind::kContinuous, 0.0,
-       size_ * std::sqrt(2.0), 0},  // the diagonal is the longest view
+      {"d0", ObservationElement::Kind::kContinuous, 0.0, size_ * std::sqrt(2.0),
+       0},  // the diagonal is the longest view
       {"c0", ObservationElement::Kind::kCategorical, 0.0, 0.0, 4},
   };
   spec_.num_actions = 4;
@@ -175,8 +176,7 @@ void TemplateEnv::Observe(StepResult& out) const {
   out.info.platform_x = goal_x_;
   out.info.platform_y = goal_y_;
   out.info.platform_radius = goal_radius_;
-  out.info.on_platform =
-      std::hypot(x_ - goal_x_, y_ - goal_y_) < goal_radius_;
+  out.info.on_platform = std::hypot(x_ - goal_x_, y_ - goal_y_) < goal_radius_;
 }
 
 double TemplateEnv::DistanceAhead(int* wall) const {

@@ -136,8 +136,8 @@ TEST(TemplateEnvTest, TheSightLineEndsOnTheWallItNames) {
     ++seen[wall];
     const double hx = r.info.x + d * std::cos(r.info.heading);
     const double hy = r.info.y + d * std::sin(r.info.heading);
-    const double expected[4][2] = {{10.0, hy}, {hx, 10.0}, {0.0, hy},
-                                   {hx, 0.0}};
+    const double expected[4][2] = {
+        {10.0, hy}, {hx, 10.0}, {0.0, hy}, {hx, 0.0}};
     EXPECT_NEAR(hx, expected[wall][0], 1e-4) << seed;
     EXPECT_NEAR(hy, expected[wall][1], 1e-4) << seed;
     EXPECT_GE(hx, -1e-4);
@@ -202,8 +202,7 @@ TEST(TemplateEnvTest, TheTimeLimitTruncates) {
 }
 
 TEST(TemplateEnvTest, RandomGoalIsPerTrial) {
-  const std::map<std::string, UserValue> user = {
-      {"random_goal", Value(true)}};
+  const std::map<std::string, UserValue> user = {{"random_goal", Value(true)}};
   TemplateEnv a = Make(user, 1);
   TemplateEnv b = Make(user, 1);
   TemplateEnv c = Make(user, 2);
@@ -242,7 +241,8 @@ TEST(TemplateEnvTest, RejectsBadParameters) {
   EXPECT_THROW(make({{"goal_radius", Value(3.0)}}), ConfigError);
   EXPECT_NO_THROW(make({{"goal_x", Value(9.0)}}));
   // Out of the field is fine when the goal is drawn anyway.
-  EXPECT_NO_THROW(make({{"goal_x", Value(20.0)}, {"random_goal", Value(true)}}));
+  EXPECT_NO_THROW(
+      make({{"goal_x", Value(20.0)}, {"random_goal", Value(true)}}));
 }
 
 }  // namespace
