@@ -20,9 +20,10 @@ function(navlab_target_options target)
   if(NAVLAB_NATIVE)
     target_compile_options(${target} PUBLIC -march=native)
   endif()
-  # Reproducible floating point: no contraction across statements beyond
-  # what the compiler does by default, no fast-math.
-  target_compile_options(${target} PUBLIC -fno-fast-math)
+  # Reproducible floating point: no fast-math. -fno-math-errno only stops
+  # sqrt and friends from setting errno (nothing reads it), which lets the
+  # ray-casting loops vectorise; results are unchanged.
+  target_compile_options(${target} PUBLIC -fno-fast-math -fno-math-errno)
   if(NAVLAB_SANITIZE)
     target_compile_options(${target} PUBLIC
       -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
