@@ -23,7 +23,11 @@ function(navlab_target_options target)
   # Reproducible floating point: no fast-math. -fno-math-errno only stops
   # sqrt and friends from setting errno (nothing reads it), which lets the
   # ray-casting loops vectorise; results are unchanged.
-  target_compile_options(${target} PUBLIC -fno-fast-math -fno-math-errno)
+  # -ffp-contract=off: no implicit fused multiply-adds, so every build type
+  # (Release, the sanitizer build) computes the same numbers. Eigen kernels
+  # use FMA explicitly and are unaffected.
+  target_compile_options(${target} PUBLIC -fno-fast-math -fno-math-errno
+                         -ffp-contract=off)
   if(NAVLAB_SANITIZE)
     target_compile_options(${target} PUBLIC
       -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)

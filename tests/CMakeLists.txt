@@ -34,6 +34,7 @@ function(navlab_broken_plugin name src folder)
   set_target_properties(${name} PROPERTIES PREFIX "" OUTPUT_NAME ${name}
     LIBRARY_OUTPUT_DIRECTORY "${broken_dir}/${folder}")
   add_dependencies(plugins_test ${name})
+  add_dependencies(cli_test ${name})
 endfunction()
 navlab_broken_plugin(navlab_env_bad_api bad_api_version.cc bad_api)
 navlab_broken_plugin(navlab_env_no_entry no_entry_point.cc no_entry)
@@ -44,3 +45,8 @@ target_compile_definitions(navlab_env_bad_align PRIVATE
 navlab_broken_plugin(navlab_env_dup_a duplicate_a.cc duplicate)
 navlab_broken_plugin(navlab_env_dup_b duplicate_b.cc duplicate)
 target_compile_definitions(plugins_test PRIVATE NAVLAB_BROKEN_PLUGIN_DIR="${broken_dir}")
+
+# `cmake --install` into a temporary prefix, then run the installed host.
+add_test(NAME install_and_run
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh
+                 ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})

@@ -229,6 +229,55 @@ TEST_F(CliTest, SameFileAndSeedGiveIdenticalResultsWhateverTheJobs) {
   EXPECT_NE(Read(dir_ / "a/seed_0/episodes.csv"), Read(dir_ / "a/seed_1/episodes.csv"));
 }
 
+// FNV-1a of a file's bytes.
+uint64_t HashFile(const fs::path& p) {
+  uint64_t h = 0xCBF29CE484222325ull;
+  for (unsigned char c : Read(p)) {
+    h ^= c;
+    h *= 0x100000001B3ull;
+  }
+  return h;
+}
+
+// Box2D-style determinism check: a fixed experiment's outputs hash to a
+// committed constant, with one and two jobs. A change in any environment,
+// encoder, agent or seed derivation that alters results shows up here; if
+// the change is deliberate, update the constant (the failure prints it).
+TEST_F(CliTest, OutputsHashToTheCommittedConstant) {
+  const fs::path f = Write("hash.toml", R"([experiment]
+name = "hash"
+seeds = [0, 1, 2]
+episodes = 4
+trajectory_every = 1
+[env]
+plugin = "circular_mwm"
+[[encoder]]
+plugin = "sightlines_normalized"
+[[encoder]]
+plugin = "previous_action"
+[agent]
+plugin = "random"
+[[variant]]
+name = "circle"
+[[variant]]
+name = "square"
+env.plugin = "square_mwm"
+env.dynamics = "standard"
+)");
+  for (const char* jobs : {"1", "2"}) {
+    const fs::path out = dir_ / (std::string("jobs") + jobs);
+    ASSERT_EQ(Cli({"run", f.string(), "--out", out.string(), "--jobs", jobs}).code, 0);
+    uint64_t h = 0;
+    for (const char* v : {"circle", "square"}) {
+      for (const char* s : {"seed_0", "seed_1", "seed_2"}) {
+        h = h * 31 + HashFile(out / v / s / "episodes.csv");
+        h = h * 31 + HashFile(out / v / s / "trajectories.csv");
+      }
+    }
+    EXPECT_EQ(h, 0x4b822381e98d70e0ull) << "jobs " << jobs << ": hash is 0x" << std::hex << h;
+  }
+}
+
 TEST_F(CliTest, ResolvedTomlRerunsTheTrialExactly) {
   ASSERT_EQ(Cli({"run", Small().string(), "--out", (dir_ / "a").string()}).code, 0);
   const Result r = Cli({"run", (dir_ / "a/seed_1/resolved.toml").string(), "--out",
@@ -287,6 +336,32 @@ TEST_F(CliTest, ReplayReadsActionsFromAFile) {
   const Result r = Cli({"replay", "circular_mwm", "--actions", "@" + f.string()});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(Lines(r.out), 1 + 1 + 3);
+}
+
+TEST_F(CliTest, PluginPathAddsFoldersAndReportsBrokenFiles) {
+  const std::string broken = NAVLAB_BINARY_DIR "/test_plugins";
+  Result r = Cli({"--plugin-path", broken + "/throwing", "plugins", "--kind", "env"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, AllOf(HasSubstr("throwing"), HasSubstr("circular_mwm")));
+  r = Cli({"plugins", "--verbose", "--plugin-path", broken + "/bad_api"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, AllOf(HasSubstr("skipped:"), HasSubstr("API version")));
+  r = Cli({"--plugin-path", broken + "/duplicate", "plugins"});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_THAT(r.err, HasSubstr("two plugins named `duplicate`"));
+  r = Cli({"--plugin-path", broken + "/no_such_folder", "plugins"});
+  EXPECT_EQ(r.code, 2);
+}
+
+TEST_F(CliTest, AThrowingPluginFailsTheRunWithItsName) {
+  const std::string broken = NAVLAB_BINARY_DIR "/test_plugins/throwing";
+  const fs::path f = Write("t.toml", "[experiment]\nname = \"t\"\n[env]\nplugin = "
+                                     "\"throwing\"\n[agent]\nplugin = \"random\"\n");
+  const Result r = Cli({"--plugin-path", broken, "run", f.string(), "--out",
+                        (dir_ / "out").string()});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("`throwing`"), HasSubstr("the factory exploded")));
+  EXPECT_FALSE(fs::exists(dir_ / "out"));
 }
 
 }  // namespace

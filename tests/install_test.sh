@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# After `cmake --install`, the installed host finds the installed plugins with
+# no environment variable, and runs an experiment from outside the tree.
+set -euo pipefail
+build=$1
+source=$2
+prefix=$(mktemp -d)
+trap 'rm -rf "$prefix"' EXIT
+cmake --install "$build" --prefix "$prefix" >/dev/null
+unset NAVLAB_PLUGIN_PATH
+cd "$prefix"
+out=$("$prefix/bin/navlab" plugins)
+for name in circular_mwm square_mwm sightlines_raw random oracle; do
+  grep -q "^$name " <<<"$out" || { echo "installed navlab misses $name:"; echo "$out"; exit 1; }
+done
+"$prefix/bin/navlab" run "$source/experiments/quickstart.toml" \
+  --set experiment.episodes=2 --out "$prefix/run" >/dev/null
+test -s "$prefix/run/oracle/seed_4/episodes.csv"
+echo "install test passed"
