@@ -61,7 +61,7 @@ function(navlab_add_plugin name)
     navlab_target_options(${name}_test)
     target_include_directories(${name}_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
     target_link_libraries(${name}_test PRIVATE navlab::framework navlab::internal
-                          GTest::gtest GTest::gmock GTest::gtest_main)
+                          navlab_testing GTest::gtest GTest::gmock GTest::gtest_main)
     gtest_discover_tests(${name}_test DISCOVERY_TIMEOUT 60)
   endif()
 endfunction()

@@ -6,7 +6,7 @@ foreach(src ${navlab_tests})
   add_executable(${name} ${src})
   navlab_target_options(${name})
   target_link_libraries(${name} PRIVATE navlab::framework navlab::internal
-                        GTest::gtest GTest::gmock GTest::gtest_main)
+                        navlab_testing GTest::gtest GTest::gmock GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
     NAVLAB_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     NAVLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"

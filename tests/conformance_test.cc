@@ -10,6 +10,7 @@
 #include "navlab/random.h"
 #include "registry.h"
 #include "runner.h"
+#include "testing/allocation_counter.h"
 
 namespace navlab {
 namespace {
@@ -189,6 +190,22 @@ TEST_P(EveryEnv, SameSeedsGiveTheSameEpisode) {
   EXPECT_EQ(run(), run());
 }
 
+TEST_P(EveryEnv, StepsDoNotAllocateOnceWarmedUp) {
+  const auto env = MakeEnv(GetParam());
+  Rng rng(1);
+  StepResult r;
+  env->Reset(0, r);
+  env->Step(0, r);  // the first calls may size the result's vectors
+  const long before = test_support::AllocationCount();
+  for (int episode = 0; episode < 3; ++episode) {
+    env->Reset(static_cast<uint64_t>(episode), r);
+    while (!r.done()) {
+      env->Step(static_cast<int>(rng.UniformInt(static_cast<uint64_t>(env->spec().num_actions))), r);
+    }
+  }
+  EXPECT_EQ(test_support::AllocationCount(), before);
+}
+
 INSTANTIATE_TEST_SUITE_P(All, EveryEnv, ::testing::ValuesIn(Names(PluginKind::kEnv)));
 
 // --- encoders (over every environment) -----------------------------------------------
@@ -211,6 +228,8 @@ TEST_P(EveryEncoder, OutputMatchesItsSpecAndIsDeterministic) {
   b->Reset();
   int previous = -1;
   Rng rng(2);
+  a->Encode(r.observation, previous, out_a);  // warm-up
+  const long allocations = test_support::AllocationCount();
   for (int t = 0; t < 50 && !r.done(); ++t) {
     a->Encode(r.observation, previous, out_a);
     b->Encode(r.observation, previous, out_b);
@@ -219,6 +238,7 @@ TEST_P(EveryEncoder, OutputMatchesItsSpecAndIsDeterministic) {
     previous = static_cast<int>(rng.UniformInt(static_cast<uint64_t>(env->spec().num_actions)));
     env->Step(previous, r);
   }
+  EXPECT_EQ(test_support::AllocationCount(), allocations) << "Encode or Step allocated";
 }
 
 INSTANTIATE_TEST_SUITE_P(

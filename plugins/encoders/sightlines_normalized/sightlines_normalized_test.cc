@@ -11,24 +11,9 @@
 #include <vector>
 
 #include "navlab/error.h"
+#include "testing/allocation_counter.h"
 #include "navlab/params.h"
 
-// Counts heap allocations, to check that Encode makes none. Not inlined, so
-// that g++ does not see malloc/free pair up with new/delete expressions.
-namespace {
-long g_allocations = 0;
-}  // namespace
-__attribute__((noinline)) void* operator new(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n ? n : 1)) return p;
-  throw std::bad_alloc();
-}
-__attribute__((noinline)) void operator delete(void* p) noexcept {
-  std::free(p);
-}
-__attribute__((noinline)) void operator delete(void* p, std::size_t) noexcept {
-  std::free(p);
-}
 
 namespace navlab::sightlines_normalized {
 namespace {
@@ -193,9 +178,9 @@ TEST(SightlinesNormalizedTest, EncodeDoesNotAllocate) {
   context.input = SightlineSpec(12);
   SightlinesNormalizedEncoder encoder(Resolve(), context);
   std::vector<float> input(24, 1.0f), output(36);
-  const long before = g_allocations;
+  const long before = navlab::test_support::AllocationCount();
   for (int i = 0; i < 100; ++i) encoder.Encode(input, i % 4, output);
-  EXPECT_EQ(g_allocations, before);
+  EXPECT_EQ(navlab::test_support::AllocationCount(), before);
 }
 
 TEST(SightlinesNormalizedTest, RejectsBadParameters) {
