@@ -46,6 +46,10 @@ endif()
 
 add_subdirectory(framework)
 add_subdirectory(plugins)
+# `ninja navlab_runtime`: the host and every plugin, without the tests (what
+# `scripts/dev.sh run` builds).
+get_property(navlab_plugin_targets GLOBAL PROPERTY NAVLAB_PLUGIN_TARGETS)
+add_custom_target(navlab_runtime DEPENDS navlab ${navlab_plugin_targets})
 if(NAVLAB_BUILD_TESTS)
   add_subdirectory(tests)
 endif()

@@ -3,7 +3,9 @@
 #
 #   scripts/dev.sh run [FILE] [navlab run options]   set up, build (Release), run
 #                                                    FILE (default
-#                                                    experiments/quickstart.toml)
+#                                                    experiments/quickstart.toml,
+#                                                    whose runs/quickstart is
+#                                                    replaced on every run)
 #   scripts/dev.sh test                              set up, build, run the whole
 #                                                    test suite (Release, then
 #                                                    ASan+UBSan)
@@ -34,19 +36,19 @@ setup() {
   fi
 }
 
-# build DIR [cmake options...]
+# build DIR TARGET [cmake options...]
 build() {
-  local dir=$1
-  shift
+  local dir=$1 target=$2
+  shift 2
   local werror=OFF
   [ -n "${CI:-}" ] && werror=ON
   if [ ! -f "$dir/build.ninja" ]; then
     cmake -S . -B "$dir" -G Ninja -DNAVLAB_WERROR="$werror" "$@" >/dev/null
   fi
-  ninja -C "$dir"
+  ninja -C "$dir" "$target"
 }
 
-release() { build build -DCMAKE_BUILD_TYPE=Release; }
+release() { build build "${1:-all}" -DCMAKE_BUILD_TYPE=Release; }
 
 cmd=${1:-run}
 [ $# -gt 0 ] && shift
@@ -57,19 +59,20 @@ case "$cmd" in
     ;;
   run)
     setup
-    release
-    file=experiments/quickstart.toml
+    release navlab_runtime
     if [ $# -gt 0 ] && [[ "$1" != -* ]]; then
       file=$1
       shift
+      exec build/bin/navlab run "$file" "$@"
     fi
-    exec build/bin/navlab run "$file" "$@"
+    # The default experiment is a demo: rerunning it replaces its results.
+    exec build/bin/navlab run experiments/quickstart.toml --overwrite "$@"
     ;;
   test)
     setup
     release
     ctest --test-dir build --output-on-failure -j "$(nproc)"
-    build build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNAVLAB_SANITIZE=ON
+    build build-asan all -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNAVLAB_SANITIZE=ON
     ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
       ctest --test-dir build-asan --output-on-failure -j "$(nproc)"
     ;;
