@@ -18,7 +18,7 @@ endforeach()
 
 # The conformance and CLI tests load the real plugins: build them first.
 get_property(plugin_targets GLOBAL PROPERTY NAVLAB_PLUGIN_TARGETS)
-foreach(t conformance_test cli_test)
+foreach(t conformance_test cli_test paper_trace_test)
   if(TARGET ${t} AND plugin_targets)
     add_dependencies(${t} ${plugin_targets} navlab)
   endif()
