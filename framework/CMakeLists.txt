@@ -11,6 +11,7 @@ add_library(navlab_framework SHARED
   src/runner.cc
   src/output.cc
   src/cli.cc
+  src/bench.cc
 )
 add_library(navlab::framework ALIAS navlab_framework)
 navlab_target_options(navlab_framework)

@@ -9,7 +9,9 @@
 #include <optional>
 #include <sstream>
 
+#include "bench.h"
 #include "config.h"
+#include "navlab/io.h"
 #include "navlab/random.h"
 #include "registry.h"
 #include "runner.h"
@@ -34,6 +36,8 @@ commands:
                      run every trial of an experiment file
   replay ENV [--set KEY=VALUE]... [--seed N] --actions 3,3,1,... | --actions @FILE
                      step an environment through actions, print a CSV trace
+  bench [--seconds S] [--json FILE]
+                     throughput of every environment (+ encoder), one core
 
 options:
   --plugin-path DIR  also load plugins from DIR (before the default folders;
@@ -92,6 +96,15 @@ episode ends. LIST is comma- or whitespace-separated action ids; @FILE reads
 them from FILE.
   --set KEY=VALUE  an environment parameter, e.g. --set dynamics=standard
   --seed N         the seed (default 0)
+)";
+
+constexpr const char* kBenchHelp = R"(usage: navlab bench [--seconds S] [--json FILE]
+
+Times every environment plugin, alone and with every encoder plugin, on one
+core with uniformly random actions (default parameters), and prints steps per
+second. Results and the command go into docs/PERFORMANCE.md.
+  --seconds S   time per benchmark (default 1)
+  --json FILE   also write the results as JSON
 )";
 
 // Splits off the value of an option given as "--opt VALUE" or "--opt=VALUE".
@@ -430,6 +443,31 @@ int CmdReplay(const Registry& registry, ArgReader& args, std::ostream& out,
   return 0;
 }
 
+int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out) {
+  double seconds = 1.0;
+  std::string json;
+  while (!args.Done()) {
+    if (auto s = args.Option("--seconds")) {
+      try {
+        seconds = std::stod(*s);
+      } catch (const std::exception&) {
+        seconds = -1;
+      }
+      if (!(seconds > 0 && seconds <= 3600)) {
+        throw UsageError(fmt::format("--seconds must be in (0, 3600], got \"{}\"", *s));
+      }
+    } else if (auto j = args.Option("--json")) {
+      json = *j;
+    } else {
+      UnknownArgument("bench", args.Peek());
+    }
+  }
+  const auto results = RunBenchmarks(registry, seconds);
+  out << BenchTable(results);
+  if (!json.empty()) WriteFileAtomic(json, BenchJson(results));
+  return 0;
+}
+
 }  // namespace
 
 int RunCli(const std::vector<std::string>& argv, std::ostream& out,
@@ -462,7 +500,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     }
     const std::map<std::string, const char*> helps = {
         {"plugins", kPluginsHelp}, {"describe", kDescribeHelp},
-        {"validate", kValidateHelp}, {"run", kRunHelp}, {"replay", kReplayHelp}};
+        {"validate", kValidateHelp}, {"run", kRunHelp}, {"replay", kReplayHelp},
+        {"bench", kBenchHelp}};
     auto help = helps.find(command);
     if (help == helps.end()) {
       std::vector<std::string> names;
@@ -494,6 +533,7 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     if (command == "describe") return CmdDescribe(registry, command_args, out);
     if (command == "validate") return CmdValidate(registry, command_args, out);
     if (command == "run") return CmdRun(registry, command_args, out);
+    if (command == "bench") return CmdBench(registry, command_args, out);
     return CmdReplay(registry, command_args, out, err);
   } catch (const Error& e) {
     err << e.what() << "\n";
