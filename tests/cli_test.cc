@@ -288,7 +288,7 @@ TEST_F(CliTest, ResolvedTomlRerunsTheTrialExactly) {
 
 TEST_F(CliTest, ExistingOutputIsRefusedUnlessOverwrite) {
   const fs::path out = dir_ / "out";
-  fs::create_directories(out);
+  ASSERT_EQ(Cli({"run", Small().string(), "--out", out.string()}).code, 0);
   std::ofstream(out / "precious.txt") << "keep me";
   Result r = Cli({"run", Small().string(), "--out", out.string()});
   EXPECT_EQ(r.code, 2);
@@ -362,6 +362,67 @@ TEST_F(CliTest, AThrowingPluginFailsTheRunWithItsName) {
   EXPECT_EQ(r.code, 1);
   EXPECT_THAT(r.err, AllOf(HasSubstr("`throwing`"), HasSubstr("the factory exploded")));
   EXPECT_FALSE(fs::exists(dir_ / "out"));
+}
+
+// Regressions from review: each of these once crashed, deleted data or wrote
+// a broken file.
+
+TEST_F(CliTest, APluginsOwnParameterCheckExitsTwoWithoutCrashing) {
+  // The plugin throws ConfigError from its constructor; the exception must
+  // survive the plugin library being released.
+  const Result r = Cli({"validate", Small().string(), "--set", "agent.plugin=oracle",
+                        "--set", "agent.heading_tolerance=0"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("heading_tolerance"));
+}
+
+TEST_F(CliTest, OverwriteOnlyReplacesANavlabOutputFolder) {
+  const fs::path notes = dir_ / "notes";
+  fs::create_directories(notes);
+  std::ofstream(notes / "thesis.txt") << "precious";
+  Result r = Cli({"run", Small().string(), "--out", notes.string(), "--overwrite"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("not a navlab output folder"));
+  EXPECT_EQ(Read(notes / "thesis.txt"), "precious");
+
+  const fs::path file = Write("results.txt", "data");
+  r = Cli({"run", Small().string(), "--out", file.string(), "--overwrite"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(Read(file), "data");
+
+  // A navlab output folder that contains the working folder is refused.
+  const fs::path out = dir_ / "out";
+  ASSERT_EQ(Cli({"run", Small().string(), "--out", out.string()}).code, 0);
+  const fs::path cwd = fs::current_path();
+  fs::current_path(out);
+  r = Cli({"run", Small().string(), "--out", ".", "--overwrite"});
+  fs::current_path(cwd);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_TRUE(fs::exists(out / "experiment.toml"));
+}
+
+TEST_F(CliTest, TrialsCsvIsValidCsvWithSeveralSweepKeys) {
+  const fs::path f = Write("sweep.toml", Read(Small()) + R"(
+[sweep]
+"env.platform_radius" = [0.5]
+"env.start" = ["boundary", "random"]
+)");
+  ASSERT_EQ(Cli({"run", f.string(), "--out", (dir_ / "out").string()}).code, 0);
+  const std::string csv = Read(dir_ / "out/trials.csv");
+  EXPECT_THAT(csv, HasSubstr("trial,variant,env.platform_radius,env.start,seed"));
+  EXPECT_THAT(csv, HasSubstr("\"env.platform_radius=0.5,env.start=random/seed_1\",,0.5,random,1,"));
+}
+
+TEST_F(CliTest, NonFiniteAndHugeValuesAreRejected) {
+  EXPECT_EQ(Cli({"validate", Small().string(), "--set", "env.radius=inf"}).code, 2);
+  const Result r = Cli({"validate", Small().string(), "--set",
+                        "experiment.episodes=4294967297"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("at most"));
+}
+
+TEST_F(CliTest, ReplayRejectsAFolderAsActionsFile) {
+  EXPECT_EQ(Cli({"replay", "circular_mwm", "--actions", "@" + dir_.string()}).code, 2);
 }
 
 }  // namespace

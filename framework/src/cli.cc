@@ -354,7 +354,9 @@ std::vector<int> ParseActions(const std::string& spec, int num_actions) {
   if (!spec.empty() && spec[0] == '@') {
     source = spec.substr(1);
     std::ifstream in(source);
-    if (!in) throw UsageError(fmt::format("cannot read actions file {}", source));
+    if (!in || !fs::is_regular_file(source)) {
+      throw UsageError(fmt::format("cannot read actions file {}", source));
+    }
     std::stringstream buffer;
     buffer << in.rdbuf();
     text = buffer.str();
@@ -472,6 +474,7 @@ int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out) {
 
 int RunCli(const std::vector<std::string>& argv, std::ostream& out,
            std::ostream& err) {
+  Registry registry;
   try {
     // Global options come before the command.
     std::vector<fs::path> plugin_dirs;
@@ -528,7 +531,9 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
       }
     }
     ArgReader command_args(rest);
-    const Registry registry = Registry::LoadDefault(plugin_dirs);
+    // The registry (and the plugin libraries) outlive the catch blocks
+    // below, which may still refer to an exception a plugin threw.
+    registry = Registry::LoadDefault(plugin_dirs);
     if (command == "plugins") return CmdPlugins(registry, command_args, out);
     if (command == "describe") return CmdDescribe(registry, command_args, out);
     if (command == "validate") return CmdValidate(registry, command_args, out);

@@ -765,10 +765,13 @@ ExperimentSettings ExtractSettings(const Node* table,
       const std::string example =
           m.key == "episodes" ? "episodes = 100" : "trajectory_every = 10";
       if (m.kind != Node::Kind::kInt) TypeError(m, key, expected, example);
-      if (m.i < min) {
+      // Episode counters are ints in the runner and in episodes.csv.
+      constexpr int64_t kMax = 1'000'000'000;
+      if (m.i < min || m.i > kMax) {
         throw ConfigError(
             m.where, key,
-            fmt::format("`{}` must be {}, got {}", key, expected, m.i),
+            fmt::format("`{}` must be {} and at most {}, got {}", key, expected,
+                        kMax, m.i),
             m.key == "episodes" ? "e.g. episodes = 100"
                                 : "0 writes no trajectories; k > 0 every k-th "
                                   "episode");
@@ -784,6 +787,7 @@ ExperimentSettings ExtractSettings(const Node* table,
             std::string("every trial runs once per seed: ") + example);
       }
       out.seeds.clear();
+      std::set<uint64_t> seen;
       for (const Node& item : m.items) {
         if (item.kind != Node::Kind::kInt) {
           throw ConfigError(
@@ -799,8 +803,7 @@ ExperimentSettings ExtractSettings(const Node* table,
               fmt::format("expected {}, e.g. {}", expected, example));
         }
         const auto seed = static_cast<uint64_t>(item.i);
-        if (std::find(out.seeds.begin(), out.seeds.end(), seed) !=
-            out.seeds.end()) {
+        if (!seen.insert(seed).second) {
           throw ConfigError(
               item.where, key,
               fmt::format("`{}`: seed {} is listed twice", key, item.i),
@@ -1329,6 +1332,7 @@ Experiment LoadExperiment(const std::filesystem::path& file,
         t.seed = seed;
         t.id = prefix + fmt::format("seed_{}", seed);
         t.experiment = parts.settings;
+        t.experiment.seeds = {seed};  // a trial has one seed; keeps size linear
         t.env = parts.env;
         t.encoders = parts.encoders;
         t.agent = parts.agent;

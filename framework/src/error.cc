@@ -25,6 +25,11 @@ std::string FormatConfigError(const SourceLocation& where,
 
 }  // namespace
 
+Error::~Error() = default;
+ConfigError::~ConfigError() = default;
+PluginError::~PluginError() = default;
+UsageError::~UsageError() = default;
+
 ConfigError::ConfigError(SourceLocation where, std::string key,
                          std::string message, std::string hint)
     : Error(FormatConfigError(where, message, hint)),

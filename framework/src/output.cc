@@ -35,6 +35,9 @@ std::string ResolvedToml(const ResolvedTrial& trial) {
   if (!t.experiment.description.empty()) {
     out += fmt::format("description = {}\n", Quoted(t.experiment.description));
   }
+  // A rerun goes to its own folder, never over the original experiment.
+  std::string rerun = "runs/rerun/" + t.experiment.name + "/" + t.id;
+  out += fmt::format("output = {}\n", Quoted(rerun));
   out += fmt::format("seeds = [{}]\n", t.seed);
   out += fmt::format("episodes = {}\n", t.experiment.episodes);
   out += fmt::format("trajectory_every = {}\n", t.experiment.trajectory_every);

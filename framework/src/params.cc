@@ -292,7 +292,14 @@ void CheckValue(const std::string& owner, const ParamSpec& spec,
                 const ParamValue& value, const SourceLocation& where) {
   const std::string key = owner + "." + spec.name;
   auto check_number = [&](double v, const std::string& what) {
-    if (std::isnan(v) || (spec.min && v < *spec.min) ||
+    if (!std::isfinite(v)) {
+      throw ConfigError(where, spec.name,
+                        fmt::format("{} = {}{} is not a finite number", key,
+                                    FormatValue(value), what),
+                        fmt::format("{}{}", spec.doc,
+                                    spec.unit.empty() ? "" : " (in " + spec.unit + ")"));
+    }
+    if ((spec.min && v < *spec.min) ||
         (spec.max && v > *spec.max)) {
       throw ConfigError(
           where, spec.name,

@@ -255,8 +255,10 @@ std::shared_ptr<T> Make(const LoadedPlugin& plugin, const Factory& factory,
   std::unique_ptr<T> object;
   try {
     object = factory(params, context);
-  } catch (const Error&) {
-    throw;
+  } catch (const ConfigError& e) {
+    throw ConfigError(e);  // a copy made here, owned by libnavlab
+  } catch (const Error& e) {
+    throw PluginError(e.what());
   } catch (const std::exception& e) {
     throw PluginError(fmt::format("plugin `{}` ({}) failed to create an "
                                   "instance: {}",

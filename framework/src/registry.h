@@ -69,9 +69,9 @@ class NAVLAB_API Registry {
   const std::vector<std::string>& load_errors() const { return load_errors_; }
 
   // Create plugin objects. Parameters must be resolved already (see
-  // ResolveParams). Exceptions from the plugin's factory come out as the
-  // navlab::Error they were (ConfigError from ParamSet::Invalid keeps exit
-  // code 2), anything else as PluginError naming the plugin.
+  // ResolveParams). Exceptions from the plugin's factory are rethrown as
+  // copies made by the host (a ConfigError from ParamSet::Invalid keeps exit
+  // code 2); anything else becomes a PluginError naming the plugin.
   std::shared_ptr<Environment> MakeEnv(const std::string& name,
                                        const ParamSet& params,
                                        const EnvContext& context) const;

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstdio>
+#include <algorithm>
 #include <deque>
 #include <iostream>
 #include <mutex>
@@ -272,6 +273,14 @@ class ProgressLine {
   std::thread thread_;
 };
 
+// A CSV field, quoted (RFC 4180) when it holds a comma, quote or newline.
+std::string CsvField(const std::string& s) {
+  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  std::string quoted = "\"";
+  for (char c : s) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return quoted + "\"";
+}
+
 std::string TrialsCsv(const Experiment& experiment) {
   std::vector<std::string> sweep_keys;
   if (!experiment.trials.empty()) {
@@ -280,23 +289,69 @@ std::string TrialsCsv(const Experiment& experiment) {
     }
   }
   std::string out = "trial,variant";
-  for (const auto& k : sweep_keys) out += "," + k;
+  for (const auto& k : sweep_keys) out += "," + CsvField(k);
   out += ",seed,env,agent,path\n";
   for (const auto& t : experiment.trials) {
-    out += fmt::format("{},{}", t.id, t.variant);
+    out += CsvField(t.id) + "," + CsvField(t.variant);
     for (const auto& [k, v] : t.sweep_point) {
-      std::string s = FormatValue(v);
-      if (s.find_first_of(",\"") != std::string::npos) {
-        std::string quoted = "\"";
-        for (char c : s) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
-        s = quoted + "\"";
-      }
-      out += "," + s;
+      // Strings bare, so that pandas and R read them as plain values.
+      const std::string* s = std::get_if<std::string>(&v);
+      out += "," + CsvField(s ? *s : FormatValue(v));
     }
-    out += fmt::format(",{},{},{},{}/episodes.csv\n", t.seed, t.env.plugin,
-                       t.agent.plugin, t.id);
+    out += fmt::format(",{},{},{},{}\n", t.seed, CsvField(t.env.plugin),
+                       CsvField(t.agent.plugin), CsvField(t.id + "/episodes.csv"));
   }
   return out;
+}
+
+// Makes `out` an empty folder. An existing non-empty folder is replaced only
+// with `overwrite`, and only if it is a navlab output folder (it holds
+// experiment.toml) that does not contain the working directory: --overwrite
+// never deletes anything else.
+void PrepareOutputFolder(const fs::path& out, bool overwrite) {
+  std::error_code ec;
+  if (out.empty()) throw UsageError("the output folder name is empty");
+  if (fs::exists(out, ec) && !fs::is_directory(out, ec)) {
+    throw UsageError(fmt::format(
+        "output path {} exists and is not a folder; nothing was run\n"
+        "  hint: --out DIR names a folder for the results",
+        out.string()));
+  }
+  if (fs::exists(out, ec) && !fs::is_empty(out, ec)) {
+    if (!overwrite) {
+      throw UsageError(fmt::format(
+          "output folder {} exists and is not empty; nothing was run\n"
+          "  hint: pass --overwrite to replace it, or --out DIR for another "
+          "folder",
+          out.string()));
+    }
+    const fs::path target = fs::weakly_canonical(out, ec);
+    const fs::path cwd = fs::current_path(ec);
+    const auto [t_end, c_it] = std::mismatch(target.begin(), target.end(),
+                                             cwd.begin(), cwd.end());
+    if (t_end == target.end()) {
+      throw UsageError(fmt::format(
+          "--overwrite refuses to delete {}: it contains the working folder",
+          out.string()));
+    }
+    if (!fs::exists(out / "experiment.toml", ec)) {
+      throw UsageError(fmt::format(
+          "--overwrite refuses to delete {}: it is not a navlab output folder "
+          "(no experiment.toml)\n  hint: choose another folder with --out DIR",
+          out.string()));
+    }
+    fs::remove_all(out, ec);
+    if (ec) {
+      throw Error(fmt::format("cannot remove {}: {}", out.string(), ec.message()));
+    }
+  }
+  fs::create_directories(out, ec);
+  if (ec || !fs::is_directory(out)) {
+    throw UsageError(fmt::format(
+        "cannot create output folder {}: {}; nothing was run\n"
+        "  hint: --out DIR names a folder you can write to",
+        out.string(), ec ? ec.message() : "not a folder"));
+  }
 }
 
 }  // namespace
@@ -312,18 +367,7 @@ int RunExperiment(const Registry& registry, const Experiment& experiment,
   }
 
   const fs::path& out = options.output;
-  std::error_code ec;
-  if (fs::exists(out, ec) && !fs::is_empty(out, ec)) {
-    if (!options.overwrite) {
-      throw UsageError(fmt::format(
-          "output folder {} exists and is not empty; nothing was run\n"
-          "  hint: pass --overwrite to replace it, or --out DIR for another "
-          "folder",
-          out.string()));
-    }
-    fs::remove_all(out);
-  }
-  fs::create_directories(out);
+  PrepareOutputFolder(out, options.overwrite);
   WriteFileAtomic(out / "experiment.toml", experiment.merged_toml);
   WriteFileAtomic(out / "trials.csv", TrialsCsv(experiment));
   for (const auto& t : trials) fs::create_directories(out / t.config.id);

@@ -30,6 +30,10 @@ struct NAVLAB_API SourceLocation {
 class NAVLAB_API Error : public std::runtime_error {
  public:
   explicit Error(const std::string& message) : std::runtime_error(message) {}
+  // Defined in libnavlab, not inline: an exception thrown by a plugin must
+  // not need code from the plugin's library to be destroyed, since the
+  // library may be unloaded while the exception propagates.
+  ~Error() override;
   // Process exit code for this error: 2 for bad user input, 1 otherwise.
   virtual int ExitCode() const { return 1; }
 };
@@ -40,6 +44,7 @@ class NAVLAB_API ConfigError : public Error {
  public:
   ConfigError(SourceLocation where, std::string key, std::string message,
               std::string hint = "");
+  ~ConfigError() override;
   int ExitCode() const override { return 2; }
 
   const SourceLocation& where() const { return where_; }
@@ -58,12 +63,14 @@ class NAVLAB_API ConfigError : public Error {
 class NAVLAB_API PluginError : public Error {
  public:
   using Error::Error;
+  ~PluginError() override;
 };
 
 // Bad input to a command (an unknown flag, a missing argument): exit code 2.
 class NAVLAB_API UsageError : public Error {
  public:
   using Error::Error;
+  ~UsageError() override;
   int ExitCode() const override { return 2; }
 };
 

@@ -91,7 +91,7 @@ PluginDescriptor Describe() {
                "actions share the rest equally."),
       IntParam("forward_action", 3)
           .Unit("")
-          .Min(0)
+          .Range(0, 1023)  // EDIT: bound every int so it fits its C++ type
           .Doc("Which action is forward (3 in the water mazes); must be an "
                "action of the environment."),
   };
