@@ -58,6 +58,7 @@ TrialObjects::TrialObjects(const Registry& registry, const ResolvedTrial& trial,
   context.exploration_seed = DeriveSeed(seed, "exploration");
   context.num_threads = agent_threads;
   agent_ = registry.MakeAgent(trial.agent.plugin, trial.agent.params, context);
+  metric_names_ = agent_->MetricNames();
 }
 
 void TrialObjects::ResetEncoders() {
@@ -144,7 +145,7 @@ EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
     }
   }
   agent.EndEpisode();
-  stats.agent_metrics.resize(agent.MetricNames().size());
+  stats.agent_metrics.resize(objects.metric_names().size());
   agent.Metrics(stats.agent_metrics);
   return stats;
 }
@@ -168,8 +169,7 @@ void RunTrial(const Registry& registry, const ResolvedTrial& trial,
   TrialObjects objects(registry, trial, agent_threads);
   WriteFileAtomic(dir / "resolved.toml", ResolvedToml(trial));
 
-  const auto metric_names = objects.agent().MetricNames();
-  std::string episodes_csv = EpisodesCsvHeader(metric_names);
+  std::string episodes_csv = EpisodesCsvHeader(objects.metric_names());
   const int64_t every = trial.config.experiment.trajectory_every;
   std::unique_ptr<AtomicFileWriter> trajectories;
   if (every > 0) {

@@ -53,6 +53,8 @@ class NAVLAB_API TrialObjects {
 
   Environment& env() { return *env_; }
   Agent& agent() { return *agent_; }
+  // The agent's MetricNames(), asked once.
+  const std::vector<std::string>& metric_names() const { return metric_names_; }
   // The agent's observation layout (the chain's output).
   const ObservationSpec& observation_spec() const { return *observation_spec_; }
 
@@ -78,6 +80,7 @@ class NAVLAB_API TrialObjects {
   std::vector<std::shared_ptr<ObservationEncoder>> encoders_;
   std::vector<std::vector<float>> buffers_;
   std::shared_ptr<Agent> agent_;
+  std::vector<std::string> metric_names_;
   const ObservationSpec* observation_spec_ = nullptr;
 };
 

@@ -9,6 +9,8 @@
 #include <tuple>
 #include <vector>
 
+#include "testing/maze_testing.h"
+
 namespace navlab::circular_mwm {
 namespace {
 
@@ -19,9 +21,7 @@ using maze::Pose;
 constexpr double kTol = 1e-9;
 
 ParamSet MakeParams(const std::map<std::string, ParamValue>& values = {}) {
-  std::map<std::string, UserValue> user;
-  for (const auto& [name, value] : values) user[name] = UserValue{value, {}};
-  return ResolveParams("circular_mwm", Params(), {}, user);
+  return test_support::Resolve("circular_mwm", Params(), {}, values);
 }
 
 CircularMwm MakeEnv(const std::map<std::string, ParamValue>& values = {},
@@ -29,17 +29,8 @@ CircularMwm MakeEnv(const std::map<std::string, ParamValue>& values = {},
   return CircularMwm(MakeParams(values), EnvContext{seed});
 }
 
-std::vector<float> ObserveAt(const CircularMwm& env, Pose pose) {
-  std::vector<float> obs(2 * env.config().num_sight_lines);
-  env.ObserveAt(pose, obs);
-  return obs;
-}
-
-// A single straight-ahead sight line: (distance, colour) from `pose`.
-std::pair<double, int> Look(const CircularMwm& env, Pose pose) {
-  const std::vector<float> obs = ObserveAt(env, pose);
-  return {obs[0], static_cast<int>(obs[1])};
-}
+using test_support::Look;
+using test_support::ObserveAt;
 
 // The colour by the definition (polar angle in [0, 2pi) within the arc),
 // written with atan2, as a reference for the cross-product version.

@@ -9,6 +9,8 @@
 #include <string>
 #include <vector>
 
+#include "testing/maze_testing.h"
+
 namespace navlab::square_mwm {
 namespace {
 
@@ -19,9 +21,7 @@ using maze::Pose;
 constexpr double kTol = 1e-9;
 
 ParamSet MakeParams(const std::map<std::string, ParamValue>& values = {}) {
-  std::map<std::string, UserValue> user;
-  for (const auto& [name, value] : values) user[name] = UserValue{value, {}};
-  return ResolveParams("square_mwm", Params(), Presets(), user);
+  return test_support::Resolve("square_mwm", Params(), Presets(), values);
 }
 
 SquareMwm MakeEnv(const std::map<std::string, ParamValue>& values = {},
@@ -29,17 +29,8 @@ SquareMwm MakeEnv(const std::map<std::string, ParamValue>& values = {},
   return SquareMwm(MakeParams(values), EnvContext{seed});
 }
 
-std::vector<float> ObserveAt(const SquareMwm& env, Pose pose) {
-  std::vector<float> obs(2 * env.config().num_sight_lines);
-  env.ObserveAt(pose, obs);
-  return obs;
-}
-
-// One straight-ahead sight line: (distance, colour) from `pose`.
-std::pair<double, int> Look(const SquareMwm& env, Pose pose) {
-  const std::vector<float> obs = ObserveAt(env, pose);
-  return {obs[0], static_cast<int>(obs[1])};
-}
+using test_support::Look;
+using test_support::ObserveAt;
 
 // The heading from (x, y) towards (tx, ty).
 Pose Towards(double x, double y, double tx, double ty) {
