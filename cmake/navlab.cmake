@@ -12,8 +12,9 @@ function(navlab_target_options target)
     -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
     -Wcast-align -Woverloaded-virtual -Wconversion -Wno-sign-conversion
     # GCC 12 reports false -Wrestrict positives inside std::string at -O3
-    # (GCC bug 105651).
-    -Wno-restrict)
+    # (GCC bug 105651), and false -Wmaybe-uninitialized ones inside its own
+    # AVX-512 intrinsics headers when Eigen's kernels are inlined.
+    -Wno-restrict -Wno-maybe-uninitialized)
   if(NAVLAB_WERROR)
     target_compile_options(${target} PRIVATE -Werror)
   endif()

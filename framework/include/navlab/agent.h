@@ -64,6 +64,11 @@ class NAVLAB_API Agent {
   // Switches between training and greedy evaluation.
   virtual void SetMode(Mode mode) { (void)mode; }
 
+  // The action values (e.g. Q-values) behind the last Act, one per action,
+  // or an empty span for agents that have none. Valid until the next Act.
+  // `navlab eval` writes them into trace.csv.
+  virtual std::span<const float> ActionValues() const { return {}; }
+
   // Names of the per-episode metrics this agent reports (e.g. "epsilon",
   // "loss"); they become extra columns of episodes.csv. Constant.
   virtual std::vector<std::string> MetricNames() const { return {}; }
