@@ -3,6 +3,7 @@
 add_library(navlab_framework SHARED
   src/error.cc
   src/io.cc
+  src/safetensors.cc
   src/params.cc
   src/maze.cc
   src/plugin.cc
@@ -12,6 +13,8 @@ add_library(navlab_framework SHARED
   src/output.cc
   src/cli.cc
   src/bench.cc
+  src/rl/replay.cc
+  src/rl/dqn.cc
 )
 add_library(navlab::framework ALIAS navlab_framework)
 navlab_target_options(navlab_framework)

@@ -17,9 +17,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# Debian packages the project needs, and nothing else.
+# Debian packages the project needs, and nothing else. python3-numpy: for
+# scripts/safetensors_torch.py and the test that checks it against navlab.
 packages=(g++ cmake ninja-build pkg-config libeigen3-dev libboost-dev
-          libtomlplusplus-dev libfmt-dev libgtest-dev libgmock-dev)
+          libtomlplusplus-dev libfmt-dev libgtest-dev libgmock-dev
+          python3-numpy)
 
 setup() {
   local missing=()

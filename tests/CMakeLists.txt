@@ -16,6 +16,21 @@ foreach(src ${navlab_tests})
                        WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
 endforeach()
 
+# Cross-check of navlab/safetensors.h with Python: safetensors_test's
+# PythonNumpyReadsWhatNavlabWrites runs scripts/safetensors_torch.py on a file
+# it wrote, if this Python can import numpy; otherwise the test is skipped.
+set(NAVLAB_PYTHON /usr/bin/python3 CACHE FILEPATH
+    "Python with numpy for the safetensors cross-check")
+execute_process(COMMAND ${NAVLAB_PYTHON} -c "import numpy"
+                RESULT_VARIABLE navlab_numpy_status OUTPUT_QUIET ERROR_QUIET)
+if(navlab_numpy_status EQUAL 0 AND TARGET safetensors_test)
+  target_compile_definitions(safetensors_test PRIVATE
+    NAVLAB_PYTHON="${NAVLAB_PYTHON}")
+elseif(NOT navlab_numpy_status EQUAL 0)
+  message(STATUS "${NAVLAB_PYTHON} cannot import numpy: the safetensors "
+                 "Python cross-check is skipped (apt-get install python3-numpy)")
+endif()
+
 # The conformance and CLI tests load the real plugins: build them first.
 get_property(plugin_targets GLOBAL PROPERTY NAVLAB_PLUGIN_TARGETS)
 foreach(t conformance_test cli_test paper_trace_test)

@@ -1,0 +1,197 @@
+// The deep Q-learning loop shared by every sequence-model agent (dtqn, drqn,
+// framestack_dqn): epsilon-greedy acting over a context window, replay of
+// windows, per-position TD targets from a target network, Adam.
+//
+// An agent plugin supplies only its network (a QNetwork) and its network
+// parameters; DqnParams() are the training parameters every such plugin
+// declares, so that a comparison changes the network and nothing else.
+//
+// One environment step in training mode, as the paper's code orders it:
+//   Act:     append o_t to the context; epsilon-greedy on Q(context)[last]
+//   Observe: store (o_t, a_t, r, o_{t+1}, terminated, truncated);
+//            every `train_every` steps: one Adam step on a sampled batch;
+//            every `target_update_every` steps: copy online -> target.
+// Until the replay holds more than `min_replay` transitions the agent acts
+// uniformly at random and these steps count neither for epsilon nor for the
+// training and target counters (the paper code's pre-fill).
+#ifndef NAVLAB_RL_DQN_H_
+#define NAVLAB_RL_DQN_H_
+
+#include <functional>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "navlab/agent.h"
+#include "navlab/export.h"
+#include "navlab/nn/loss.h"
+#include "navlab/nn/tensor.h"
+#include "navlab/params.h"
+#include "navlab/plugin.h"
+#include "navlab/random.h"
+#include "navlab/rl/replay.h"
+
+namespace navlab::rl {
+
+// A network mapping sequences of observations to a Q-value per action at
+// every position.
+class NAVLAB_API QNetwork {
+ public:
+  virtual ~QNetwork();
+
+  virtual int num_actions() const = 0;
+
+  // obs: [batch*length, obs_dim] batch-major -> q: [batch*length, actions].
+  // Position t of a sequence may depend only on positions <= t. Keeps what
+  // Backward needs. `dropout` switches every dropout layer; its masks are
+  // drawn from `rng`.
+  virtual void Forward(const nn::ConstMatrixRef<float>& obs, int batch,
+                       int length, bool dropout, Rng& rng,
+                       nn::MatrixRef<float> q) = 0;
+
+  // dq: [batch*length, actions], the loss gradient for the last Forward.
+  // Accumulates into the parameters' gradients.
+  virtual void Backward(const nn::ConstMatrixRef<float>& dq) = 0;
+
+  // Every trainable tensor, in a fixed order, with checkpoint names.
+  virtual nn::ParameterList<float> Parameters() = 0;
+
+  // Acting: the Q-values for the newest observation of `window` ([n,
+  // obs_dim], oldest first). The default runs Forward over the window and
+  // returns its last row.
+  virtual void Act(const nn::ConstMatrixRef<float>& window, bool dropout,
+                   Rng& rng, std::span<float> q);
+
+  // Forget any state carried between Act calls (a recurrent hidden state).
+  virtual void ResetActingState() {}
+
+  // True if Act depends only on its window (then a step acted at random
+  // need not call Act). A network carrying a hidden state returns false.
+  virtual bool acting_is_stateless() const { return true; }
+
+ private:
+  nn::Workspace<float> act_q_;
+};
+
+enum class EpsilonSchedule { kExponential, kLinear };
+enum class LossReduction { kSum, kMean };
+
+// The training settings, read from the parameters DqnParams() declares.
+struct NAVLAB_API DqnConfig {
+  int context_length = 45;
+  int burn_in = 0;  // leading positions of a training window kept out of the loss
+  int batch_size = 64;
+  double lr = 1e-4;
+  double adam_eps = 1e-8;
+  double gamma = 0.99;
+  int train_every = 21;
+  int target_update_every = 10001;
+  int min_replay = 1000;
+  int replay_capacity = 50000;
+  ReplayMode replay = ReplayMode::kFlat;
+  EpsilonSchedule epsilon_schedule = EpsilonSchedule::kExponential;
+  double epsilon_start = 0.95;
+  double epsilon_end = 0.05;
+  double epsilon_decay = 10000;
+  bool double_dqn = false;
+  nn::LossKind loss = nn::LossKind::kMse;
+  LossReduction loss_reduction = LossReduction::kSum;
+  double huber_delta = 1.0;
+  double max_grad_norm = 0.0;
+  bool dropout_acting = true;
+  bool dropout_target = true;
+  bool clear_context_on_reset = false;
+  bool bootstrap_truncated = true;
+
+  static DqnConfig FromParams(const ParamSet& params);
+  // Epsilon after `steps` counted environment steps.
+  double Epsilon(int64_t steps) const;
+};
+
+// The training parameters (shared by every DQN agent plugin), with the
+// published code's values as defaults.
+NAVLAB_API std::vector<ParamSpec> DqnParams();
+// Training-parameter values of the presets every DQN plugin offers:
+// "paper-code" (the published code of Eggen & Struemke) and "dtqn"
+// (Esslinger et al. 2022). Plugins add their network's values.
+NAVLAB_API std::map<std::string, ParamValue> PaperCodeTraining();
+NAVLAB_API std::map<std::string, ParamValue> DtqnTraining();
+
+class NAVLAB_API DqnAgent : public Agent {
+ public:
+  using NetworkFactory = std::function<std::unique_ptr<QNetwork>(Rng& init)>;
+
+  // Builds the online network from DeriveSeed(context.seed, "init") and a
+  // target copy. `plugin` names the agent in messages and checkpoints.
+  DqnAgent(std::string plugin, const DqnConfig& config,
+           const AgentContext& context, const NetworkFactory& make_network);
+  ~DqnAgent() override;
+
+  void BeginEpisode(int episode) override;
+  int Act(std::span<const float> observation, const StepInfo& info) override;
+  void Observe(const Transition& transition) override;
+  void EndEpisode() override;
+  void SetMode(Mode mode) override { mode_ = mode; }
+  std::span<const float> ActionValues() const override;
+  std::vector<std::string> MetricNames() const override;
+  void Metrics(std::span<double> out) const override;
+  // model.safetensors: the online network's tensors under their names.
+  void Save(const std::filesystem::path& dir) const override;
+  void Load(const std::filesystem::path& dir) override;
+
+  const DqnConfig& config() const { return config_; }
+  QNetwork& online() { return *online_; }
+  int64_t env_steps() const { return steps_; }  // counted (post pre-fill)
+  int64_t updates() const { return updates_; }
+  double epsilon() const { return config_.Epsilon(steps_); }
+  // One training step on a fresh batch; returns the loss. Exposed for the
+  // benchmark and the tests.
+  double TrainStep();
+  const ReplayBuffer& replay() const { return replay_; }
+
+ private:
+  int Greedy() const;
+
+  std::string plugin_;
+  DqnConfig config_;
+  int obs_dim_;
+  int num_actions_;
+  std::unique_ptr<QNetwork> online_;
+  std::unique_ptr<QNetwork> target_;
+  nn::ParameterList<float> online_params_;
+  nn::ParameterList<float> target_params_;
+  struct Optimizer;
+  std::unique_ptr<Optimizer> optimizer_;
+  ReplayBuffer replay_;
+  Rng explore_rng_;
+  Rng dropout_rng_;
+  Rng replay_rng_;
+  Mode mode_ = Mode::kTrain;
+
+  // acting
+  nn::Matrix<float> window_;  // [context_length, obs_dim], oldest first
+  int window_size_ = 0;
+  std::vector<float> q_;
+  bool q_valid_ = false;
+  bool step_counted_ = false;  // the last Act was after the pre-fill
+
+  // counters, as the paper's code keeps them
+  int64_t steps_ = 0;
+  int64_t updates_ = 0;
+  int steps_since_train_ = 0;
+  int steps_since_target_ = 0;
+
+  // training buffers
+  SequenceBatch batch_;
+  nn::Matrix<float> q_batch_, q_next_, q_next_online_, dq_;
+  std::vector<float> error_, weight_, grad_;
+
+  // per-episode metrics
+  double episode_loss_sum_ = 0.0;
+  int episode_updates_ = 0;
+};
+
+}  // namespace navlab::rl
+
+#endif  // NAVLAB_RL_DQN_H_

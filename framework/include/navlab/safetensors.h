@@ -1,0 +1,112 @@
+// Reading and writing safetensors files, the checkpoint format of navlab
+// agents (`model.safetensors`), which PyTorch users load directly.
+//
+// The format (https://github.com/huggingface/safetensors): an 8-byte
+// little-endian unsigned header length N, then N bytes of UTF-8 JSON
+//
+//   {"__metadata__": {"key": "value", ...},
+//    "<name>": {"dtype": "F32", "shape": [2, 3], "data_offsets": [0, 24]}, ...}
+//
+// padded with spaces so that the data starts 8-byte aligned, then the tensors'
+// raw little-endian bytes, each contiguous and row-major (C order). Offsets
+// count bytes from the start of the data section, which the tensors cover
+// without gaps or overlaps.
+//
+// navlab writes and reads 32-bit floats (dtype F32) only. Outside C++, load a
+// file with scripts/safetensors_torch.py (numpy, optionally PyTorch) or with
+// the `safetensors` Python package.
+#ifndef NAVLAB_SAFETENSORS_H_
+#define NAVLAB_SAFETENSORS_H_
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "navlab/export.h"
+
+namespace navlab::safetensors {
+
+// One tensor to write. `data` holds product(shape) values in row-major order;
+// an empty shape is a scalar (one value). An Eigen matrix is column-major
+// unless declared Eigen::RowMajor: write a row-major copy, or the transposed
+// shape. The caller keeps `data` alive for the duration of Write().
+struct TensorView {
+  std::string name;
+  std::vector<int64_t> shape;
+  std::span<const float> data;
+};
+
+// Writes `tensors` (as F32, in the order given) and `metadata` to `file`,
+// atomically: a temporary file beside it is renamed over `file` only when
+// complete, so an existing `file` is replaced whole or not at all. Names and
+// metadata must be valid UTF-8; tensor names must be non-empty, unique and
+// not "__metadata__"; every dimension must be non-negative and
+// product(shape) must equal data.size(). Throws navlab::Error naming the file
+// (and the tensor, if one is at fault) before anything is written when an
+// argument is invalid, and when the file cannot be written.
+NAVLAB_API void Write(const std::filesystem::path& file,
+                      std::span<const TensorView> tensors,
+                      const std::map<std::string, std::string>& metadata = {});
+
+// A safetensors file loaded into memory.
+//
+// Spans returned by Shape() and Data() stay valid for as long as the File, or
+// a File it was moved into, lives.
+class NAVLAB_API File {
+ public:
+  // Loads and validates `file`: the header length against the file size, the
+  // JSON syntax, every entry (dtype, shape, offsets; the size of each tensor
+  // matches its shape) and that the tensors tile the data section exactly.
+  // Throws navlab::Error "<file>: <what is wrong>" if the file cannot be read,
+  // is not a valid safetensors file, or holds a dtype other than F32.
+  static File Read(const std::filesystem::path& file);
+
+  // The file this was read from, as passed to Read().
+  const std::filesystem::path& path() const { return path_; }
+  // The "__metadata__" string map; empty if the file has none.
+  const std::map<std::string, std::string>& metadata() const {
+    return metadata_;
+  }
+
+  // Tensor names in the order of their data in the file, which is the order
+  // Write() was given them in.
+  std::vector<std::string> Names() const;
+  bool Contains(const std::string& name) const;
+
+  // The shape and the values (row-major) of tensor `name`. Throw
+  // navlab::Error naming the file and the tensor if there is no such tensor.
+  std::span<const int64_t> Shape(const std::string& name) const;
+  std::span<const float> Data(const std::string& name) const;
+
+  // Copies tensor `name` into `out`, checking first that its shape equals
+  // `expected_shape` and that `out` has room for exactly that many values.
+  // Throws navlab::Error naming the file, the tensor and both shapes
+  // otherwise, leaving `out` unchanged.
+  void CopyTo(const std::string& name, std::span<const int64_t> expected_shape,
+              std::span<float> out) const;
+
+ private:
+  struct Entry {
+    std::string name;
+    std::vector<int64_t> shape;
+    size_t offset = 0;  // in floats from the start of data_
+    size_t size = 0;    // in floats
+  };
+
+  File() = default;
+  const Entry& Find(const std::string& name) const;
+
+  std::filesystem::path path_;
+  std::map<std::string, std::string> metadata_;
+  std::vector<Entry> entries_;           // in data order
+  std::map<std::string, size_t> index_;  // name -> position in entries_
+  std::vector<float> data_;              // the whole data section
+};
+
+}  // namespace navlab::safetensors
+
+#endif  // NAVLAB_SAFETENSORS_H_

@@ -1,0 +1,406 @@
+#include "navlab/rl/dqn.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <fmt/format.h>
+
+#include "navlab/error.h"
+#include "navlab/nn/adam.h"
+#include "navlab/safetensors.h"
+
+namespace navlab::rl {
+
+QNetwork::~QNetwork() = default;
+
+void QNetwork::Act(const nn::ConstMatrixRef<float>& window, bool dropout,
+                   Rng& rng, std::span<float> q) {
+  const int n = static_cast<int>(window.rows());
+  nn::MatrixMap<float> out = act_q_.Get(n, num_actions());
+  Forward(window, 1, n, dropout, rng, out);
+  for (int a = 0; a < num_actions(); ++a) q[static_cast<size_t>(a)] = out(n - 1, a);
+}
+
+namespace {
+
+ReplayMode ParseReplay(const std::string& s) {
+  return s == "episodic" ? ReplayMode::kEpisodic : ReplayMode::kFlat;
+}
+
+int Int(const ParamSet& p, const char* name) {
+  return static_cast<int>(p.GetInt(name));
+}
+
+}  // namespace
+
+DqnConfig DqnConfig::FromParams(const ParamSet& p) {
+  DqnConfig c;
+  c.context_length = Int(p, "context_length");
+  c.burn_in = p.Has("burn_in") ? Int(p, "burn_in") : 0;
+  c.batch_size = Int(p, "batch_size");
+  c.lr = p.GetFloat("lr");
+  c.adam_eps = p.GetFloat("adam_eps");
+  c.gamma = p.GetFloat("gamma");
+  c.train_every = Int(p, "train_every");
+  c.target_update_every = Int(p, "target_update_every");
+  c.min_replay = Int(p, "min_replay");
+  c.replay_capacity = Int(p, "replay_capacity");
+  c.replay = ParseReplay(p.GetString("replay"));
+  c.epsilon_schedule = p.GetString("epsilon_schedule") == "linear"
+                           ? EpsilonSchedule::kLinear
+                           : EpsilonSchedule::kExponential;
+  c.epsilon_start = p.GetFloat("epsilon_start");
+  c.epsilon_end = p.GetFloat("epsilon_end");
+  c.epsilon_decay = p.GetFloat("epsilon_decay");
+  c.double_dqn = p.GetBool("double_dqn");
+  c.loss = p.GetString("loss") == "huber" ? nn::LossKind::kHuber : nn::LossKind::kMse;
+  c.loss_reduction =
+      p.GetString("loss_reduction") == "mean" ? LossReduction::kMean : LossReduction::kSum;
+  c.max_grad_norm = p.GetFloat("max_grad_norm");
+  c.dropout_acting = p.GetBool("dropout_acting");
+  c.dropout_target = p.GetBool("dropout_target");
+  c.clear_context_on_reset = p.GetBool("clear_context_on_reset");
+  c.bootstrap_truncated = p.GetBool("bootstrap_truncated");
+  if (c.replay_capacity < c.context_length + c.burn_in) {
+    throw p.Invalid("replay_capacity", "is smaller than one training window",
+                    fmt::format("make it at least context_length + burn_in = {}",
+                                c.context_length + c.burn_in));
+  }
+  if (c.batch_size * (c.context_length + c.burn_in) > 50'000'000) {
+    throw p.Invalid("batch_size", "times the window length exceeds 5e7 rows",
+                    "use a smaller batch_size or context_length");
+  }
+  return c;
+}
+
+double DqnConfig::Epsilon(int64_t steps) const {
+  const double t = static_cast<double>(steps);
+  if (epsilon_schedule == EpsilonSchedule::kExponential) {
+    return epsilon_end + (epsilon_start - epsilon_end) * std::exp(-t / epsilon_decay);
+  }
+  const double f = std::min(1.0, t / epsilon_decay);
+  return epsilon_start + f * (epsilon_end - epsilon_start);
+}
+
+std::vector<ParamSpec> DqnParams() {
+  std::vector<ParamSpec> s;
+  s.push_back(IntParam("context_length", 45).Range(1, 4096).Unit("steps").Doc(
+      "Length L of the observation window the network sees, in training and "
+      "when acting."));
+  s.push_back(IntParam("batch_size", 64).Range(1, 65536).Doc(
+      "Windows per training batch."));
+  s.push_back(FloatParam("lr", 1e-4).Range(0.0, 1.0).Doc("Adam learning rate."));
+  s.push_back(FloatParam("adam_eps", 1e-8).Range(0.0, 1.0).Doc(
+      "Adam's epsilon (PyTorch's default)."));
+  s.push_back(FloatParam("gamma", 0.99).Range(0.0, 1.0).Doc("Discount factor."));
+  s.push_back(IntParam("train_every", 21).Range(1, 1'000'000).Unit("env steps").Doc(
+      "One Adam step every this many environment steps (the paper's code: 21)."));
+  s.push_back(IntParam("target_update_every", 10001)
+                  .Range(1, 1'000'000'000)
+                  .Unit("env steps")
+                  .Doc("The online network is copied into the target network "
+                       "every this many environment steps."));
+  s.push_back(IntParam("min_replay", 1000).Range(0, 100'000'000).Unit("transitions").Doc(
+      "Random actions, no learning, until the replay holds more than this "
+      "many transitions."));
+  s.push_back(IntParam("replay_capacity", 50000)
+                  .Range(1, 100'000'000)
+                  .Unit("transitions")
+                  .Doc("Replay memory size; the oldest transitions are evicted."));
+  s.push_back(StringParam("replay", "flat")
+                  .Choices({"flat", "episodic"})
+                  .Doc("flat: windows at uniform offsets crossing episode ends "
+                       "(paper code); episodic: windows inside one episode, "
+                       "padded and masked (DTQN)."));
+  s.push_back(StringParam("epsilon_schedule", "exponential")
+                  .Choices({"exponential", "linear"})
+                  .Doc("exponential: end + (start - end) exp(-t / decay) (paper "
+                       "code); linear: start to end over decay steps (paper text)."));
+  s.push_back(FloatParam("epsilon_start", 0.95).Range(0.0, 1.0).Doc(
+      "Exploration rate at the first counted step."));
+  s.push_back(FloatParam("epsilon_end", 0.05).Range(0.0, 1.0).Doc(
+      "Exploration rate it decays to."));
+  s.push_back(FloatParam("epsilon_decay", 10000).Min(1.0).Unit("env steps").Doc(
+      "Time constant (exponential) or duration (linear) of the decay."));
+  s.push_back(BoolParam("double_dqn", false).Doc(
+      "Double DQN targets: the online network picks the next action, the "
+      "target network values it."));
+  s.push_back(StringParam("loss", "mse").Choices({"mse", "huber"}).Doc(
+      "TD loss per position: squared error, or Huber with delta 1."));
+  s.push_back(StringParam("loss_reduction", "sum")
+                  .Choices({"sum", "mean"})
+                  .Doc("sum: summed over the window's positions, averaged over "
+                       "the batch (paper code); mean: averaged over all "
+                       "positions."));
+  s.push_back(FloatParam("max_grad_norm", 0.0).Min(0.0).Doc(
+      "Clip the global gradient norm to this value; 0 disables clipping."));
+  s.push_back(BoolParam("dropout_acting", true).Doc(
+      "Dropout stays on when acting in training (the paper code never calls "
+      "eval()); greedy evaluation always turns it off."));
+  s.push_back(BoolParam("dropout_target", true).Doc(
+      "Dropout is on in the target network's forward pass (paper code)."));
+  s.push_back(BoolParam("clear_context_on_reset", false).Doc(
+      "Empty the acting window (and recurrent state) at each episode start; "
+      "the paper code keeps the last L observations across episodes."));
+  s.push_back(BoolParam("bootstrap_truncated", true).Doc(
+      "A time-limit truncation bootstraps from the next observation; false "
+      "treats it as terminal. (The paper code's maze reports time-outs as "
+      "terminated, so this only matters for truncating environments.)"));
+  return s;
+}
+
+std::map<std::string, ParamValue> PaperCodeTraining() {
+  return {
+      {"context_length", int64_t{45}},
+      {"batch_size", int64_t{64}},
+      {"lr", 1e-4},
+      {"gamma", 0.99},
+      {"train_every", int64_t{21}},
+      {"target_update_every", int64_t{10001}},
+      {"min_replay", int64_t{1000}},
+      {"replay_capacity", int64_t{50000}},
+      {"replay", std::string("flat")},
+      {"epsilon_schedule", std::string("exponential")},
+      {"epsilon_start", 0.95},
+      {"epsilon_end", 0.05},
+      {"epsilon_decay", 10000.0},
+      {"double_dqn", false},
+      {"loss", std::string("mse")},
+      {"loss_reduction", std::string("sum")},
+      {"max_grad_norm", 0.0},
+      {"dropout_acting", true},
+      {"dropout_target", true},
+      {"clear_context_on_reset", false},
+      {"bootstrap_truncated", false},
+  };
+}
+
+std::map<std::string, ParamValue> DtqnTraining() {
+  return {
+      {"context_length", int64_t{50}},
+      {"batch_size", int64_t{32}},
+      {"lr", 3e-4},
+      {"train_every", int64_t{1}},
+      {"target_update_every", int64_t{10000}},
+      {"replay", std::string("episodic")},
+      {"epsilon_schedule", std::string("linear")},
+      {"double_dqn", true},
+      {"loss_reduction", std::string("mean")},
+      {"max_grad_norm", 1.0},
+      {"dropout_acting", false},
+      {"dropout_target", false},
+      {"clear_context_on_reset", true},
+      {"bootstrap_truncated", true},
+  };
+}
+
+struct DqnAgent::Optimizer {
+  nn::Adam<float> adam;
+};
+
+DqnAgent::DqnAgent(std::string plugin, const DqnConfig& config,
+                   const AgentContext& context, const NetworkFactory& make_network)
+    : plugin_(std::move(plugin)),
+      config_(config),
+      obs_dim_(context.observation.size()),
+      num_actions_(context.env != nullptr ? context.env->num_actions : 0),
+      replay_(config.replay_capacity, std::max(1, context.observation.size())),
+      explore_rng_(context.exploration_seed),
+      dropout_rng_(DeriveSeed(context.seed, "dropout")),
+      replay_rng_(DeriveSeed(context.seed, "replay")) {
+  if (num_actions_ < 1 || obs_dim_ < 1) {
+    throw PluginError(plugin_ + ": needs an environment with actions and a non-empty observation");
+  }
+  Rng init(DeriveSeed(context.seed, "init"));
+  online_ = make_network(init);
+  Rng unused(0);
+  target_ = make_network(unused);
+  if (online_->num_actions() != num_actions_) {
+    throw PluginError(plugin_ + ": the network's action count differs from the environment's");
+  }
+  online_params_ = online_->Parameters();
+  target_params_ = target_->Parameters();
+  nn::CopyValues(online_params_, target_params_);
+  optimizer_.reset(new Optimizer{nn::Adam<float>(
+      online_params_, {.lr = config_.lr, .eps = config_.adam_eps,
+                       .max_grad_norm = config_.max_grad_norm})});
+  window_.setZero(config_.context_length, obs_dim_);
+  q_.assign(static_cast<size_t>(num_actions_), 0.0f);
+}
+
+DqnAgent::~DqnAgent() = default;
+
+void DqnAgent::BeginEpisode(int episode) {
+  (void)episode;
+  episode_loss_sum_ = 0.0;
+  episode_updates_ = 0;
+  if (config_.clear_context_on_reset) {
+    window_size_ = 0;
+    online_->ResetActingState();
+  }
+  replay_.EndEpisode();
+}
+
+int DqnAgent::Greedy() const {
+  int best = 0;
+  for (int a = 1; a < num_actions_; ++a) {
+    if (q_[static_cast<size_t>(a)] > q_[static_cast<size_t>(best)]) best = a;
+  }
+  return best;
+}
+
+int DqnAgent::Act(std::span<const float> observation, const StepInfo& info) {
+  (void)info;
+  // slide the window: drop the oldest row when full
+  const int L = config_.context_length;
+  if (window_size_ == L) {
+    for (int i = 1; i < L; ++i) window_.row(i - 1) = window_.row(i);
+    --window_size_;
+  }
+  std::copy(observation.begin(), observation.end(), window_.row(window_size_).data());
+  ++window_size_;
+  const auto window = window_.topRows(window_size_);
+
+  q_valid_ = false;
+  if (mode_ == Mode::kEval) {
+    online_->Act(window, false, dropout_rng_, q_);
+    q_valid_ = true;
+    return Greedy();
+  }
+  step_counted_ = replay_.size() > config_.min_replay;
+  const double eps = step_counted_ ? config_.Epsilon(steps_) : 1.0;
+  const bool explore = explore_rng_.Uniform() < eps;
+  if (!explore || !online_->acting_is_stateless()) {
+    online_->Act(window, config_.dropout_acting, dropout_rng_, q_);
+    q_valid_ = true;
+  }
+  if (explore) {
+    return static_cast<int>(explore_rng_.UniformInt(static_cast<uint64_t>(num_actions_)));
+  }
+  return Greedy();
+}
+
+void DqnAgent::Observe(const Transition& transition) {
+  if (mode_ == Mode::kEval) return;
+  replay_.Add(transition);
+  if (!step_counted_) return;
+  if (steps_since_train_ >= config_.train_every &&
+      replay_.CanSample(config_.replay, config_.context_length + config_.burn_in)) {
+    episode_loss_sum_ += TrainStep();
+    ++episode_updates_;
+    steps_since_train_ = 0;
+  }
+  if (steps_since_target_ >= config_.target_update_every) {
+    nn::CopyValues(online_params_, target_params_);
+    steps_since_target_ = 0;
+  }
+  ++steps_since_train_;
+  ++steps_since_target_;
+  ++steps_;
+}
+
+void DqnAgent::EndEpisode() { replay_.EndEpisode(); }
+
+double DqnAgent::TrainStep() {
+  const int B = config_.batch_size;
+  const int L = config_.context_length + config_.burn_in;
+  const int A = num_actions_;
+  const Eigen::Index n = static_cast<Eigen::Index>(B) * L;
+  replay_.Sample(config_.replay, B, L, config_.bootstrap_truncated, replay_rng_, batch_);
+  q_batch_.resize(n, A);
+  q_next_.resize(n, A);
+  dq_.resize(n, A);
+
+  // targets first: the online network's Forward below must be the last one
+  // before its Backward
+  target_->Forward(batch_.next_obs, B, L, config_.dropout_target, dropout_rng_, q_next_);
+  if (config_.double_dqn) {
+    q_next_online_.resize(n, A);
+    online_->Forward(batch_.next_obs, B, L, config_.dropout_target, dropout_rng_,
+                     q_next_online_);
+  }
+  online_->Forward(batch_.obs, B, L, true, dropout_rng_, q_batch_);
+
+  error_.resize(static_cast<size_t>(n));
+  weight_.resize(static_cast<size_t>(n));
+  grad_.resize(static_cast<size_t>(n));
+  double valid = 0.0;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const size_t k = static_cast<size_t>(i);
+    const bool counted = batch_.mask[k] > 0.0f && (i % L) >= config_.burn_in;
+    weight_[k] = counted ? 1.0f : 0.0f;
+    valid += counted ? 1.0 : 0.0;
+    float next = 0.0f;
+    if (config_.double_dqn) {
+      Eigen::Index best;
+      q_next_online_.row(i).maxCoeff(&best);
+      next = q_next_(i, best);
+    } else {
+      next = q_next_.row(i).maxCoeff();
+    }
+    const float y = batch_.reward[k] + static_cast<float>(config_.gamma) *
+                                           batch_.bootstrap[k] * next;
+    error_[k] = q_batch_(i, batch_.action[k]) - y;
+  }
+  const float scale = config_.loss_reduction == LossReduction::kSum
+                          ? 1.0f / static_cast<float>(B)
+                          : 1.0f / static_cast<float>(std::max(1.0, valid));
+  for (float& w : weight_) w *= scale;
+  const float loss = nn::WeightedLoss(config_.loss, error_.data(), weight_.data(),
+                                      static_cast<int>(n), grad_.data(),
+                                      static_cast<float>(config_.huber_delta));
+  dq_.setZero();
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const size_t k = static_cast<size_t>(i);
+    dq_(i, batch_.action[k]) = grad_[k];
+  }
+  nn::ZeroGrad(online_params_);
+  online_->Backward(dq_);
+  optimizer_->adam.Step();
+  ++updates_;
+  return static_cast<double>(loss);
+}
+
+std::span<const float> DqnAgent::ActionValues() const {
+  if (!q_valid_) return {};
+  return q_;
+}
+
+std::vector<std::string> DqnAgent::MetricNames() const {
+  return {"epsilon", "loss", "updates"};
+}
+
+void DqnAgent::Metrics(std::span<double> out) const {
+  out[0] = epsilon();
+  out[1] = episode_updates_ > 0 ? episode_loss_sum_ / episode_updates_
+                                : std::numeric_limits<double>::quiet_NaN();
+  out[2] = static_cast<double>(episode_updates_);
+}
+
+void DqnAgent::Save(const std::filesystem::path& dir) const {
+  std::vector<safetensors::TensorView> tensors;
+  for (const nn::Parameter<float>* p : online_params_) {
+    tensors.push_back({p->name, p->shape,
+                       std::span<const float>(p->value.data(),
+                                              static_cast<size_t>(p->value.size()))});
+  }
+  safetensors::Write(dir / "model.safetensors", tensors,
+                     {{"format", "pt"},
+                      {"navlab.plugin", plugin_},
+                      {"navlab.obs_dim", std::to_string(obs_dim_)},
+                      {"navlab.num_actions", std::to_string(num_actions_)},
+                      {"navlab.env_steps", std::to_string(steps_)},
+                      {"navlab.updates", std::to_string(updates_)}});
+}
+
+void DqnAgent::Load(const std::filesystem::path& dir) {
+  const safetensors::File file = safetensors::File::Read(dir / "model.safetensors");
+  for (nn::Parameter<float>* p : online_params_) {
+    file.CopyTo(p->name, p->shape,
+                std::span<float>(p->value.data(), static_cast<size_t>(p->value.size())));
+  }
+  nn::CopyValues(online_params_, target_params_);
+}
+
+}  // namespace navlab::rl

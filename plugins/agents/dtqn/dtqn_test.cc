@@ -1,0 +1,272 @@
+#include "dtqn.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "navlab/error.h"
+#include "navlab/params.h"
+#include "testing/gradient_check.h"
+
+namespace navlab::dtqn {
+namespace {
+
+using test_support::GradientError;
+using test_support::MatrixD;
+using test_support::ParameterGradientError;
+using test_support::RandomMatrix;
+
+ModelConfig Small() {
+  ModelConfig c;
+  c.obs_dim = 5;
+  c.num_actions = 3;
+  c.max_len = 6;
+  c.d_model = 8;
+  c.heads = 2;
+  c.layers = 2;
+  c.ffn = 12;
+  c.init_std = 0.3;  // large enough that every path carries gradient
+  return c;
+}
+
+struct Variant {
+  const char* name;
+  bool pre_ln, gelu, mlp_head, qkv_bias;
+  double dropout;
+};
+
+class ModelGradientTest : public ::testing::TestWithParam<Variant> {};
+
+// The whole network, end to end, against finite differences in double.
+TEST_P(ModelGradientTest, MatchesFiniteDifferences) {
+  const Variant v = GetParam();
+  ModelConfig c = Small();
+  c.pre_ln = v.pre_ln;
+  c.gelu = v.gelu;
+  c.mlp_head = v.mlp_head;
+  c.qkv_bias = v.qkv_bias;
+  c.dropout = v.dropout;
+  Model<double> model(c);
+  Rng rng(1);
+  model.Init(rng);
+  const int batch = 2, length = 5;
+  MatrixD obs = RandomMatrix(batch * length, c.obs_dim, rng);
+  MatrixD r = RandomMatrix(batch * length, c.num_actions, rng);
+  MatrixD q(batch * length, c.num_actions);
+  auto loss = [&] {
+    Rng fixed(7);  // the same dropout masks at every evaluation
+    model.Forward(obs, batch, length, v.dropout > 0, fixed, q);
+    return (q.array() * r.array()).sum();
+  };
+  nn::ParameterList<double> params = model.Parameters();
+  nn::ZeroGrad(params);
+  loss();
+  model.Backward(r);
+  std::string worst;
+  EXPECT_LT(ParameterGradientError(params, loss, &worst), 1e-6) << worst;
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Variants, ModelGradientTest,
+    ::testing::Values(Variant{"paper", true, true, false, false, 0.0},
+                      Variant{"paper_dropout", true, true, false, false, 0.4},
+                      Variant{"dtqn", false, false, true, true, 0.0},
+                      Variant{"dtqn_dropout", false, false, true, true, 0.3}),
+    [](const auto& test) { return std::string(test.param.name); });
+
+TEST(ModelTest, ParameterNamesAndShapesFollowThePyTorchPeer) {
+  ModelConfig c;  // the paper's network
+  Model<float> model(c);
+  std::map<std::string, std::vector<int64_t>> shapes;
+  int64_t count = 0;
+  for (const auto* p : model.Parameters()) {
+    shapes[p->name] = p->shape;
+    count += p->size();
+  }
+  EXPECT_EQ(shapes["embed.weight"], (std::vector<int64_t>{128, 24}));
+  EXPECT_EQ(shapes["pos"], (std::vector<int64_t>{1, 45, 128}));
+  EXPECT_EQ(shapes["blocks.1.attn.qkv.weight"], (std::vector<int64_t>{384, 128}));
+  EXPECT_EQ(shapes.count("blocks.1.attn.qkv.bias"), 0u);  // paper code: no bias
+  EXPECT_EQ(shapes["blocks.0.fc1.weight"], (std::vector<int64_t>{512, 128}));
+  EXPECT_EQ(shapes["ln_f.weight"], (std::vector<int64_t>{128}));
+  EXPECT_EQ(shapes["head.weight"], (std::vector<int64_t>{4, 128}));
+  // per block: 2 LN (512) + qkv 49152 + proj 16512 + fc1 66048 + fc2 65664
+  const int64_t block = 512 + 49152 + 16512 + 66048 + 65664;
+  EXPECT_EQ(count, 24 * 128 + 128 + 45 * 128 + 2 * block + 256 + 4 * 128 + 4);
+}
+
+TEST(ModelTest, PositionsSeeOnlyThePast) {
+  ModelConfig c = Small();
+  c.dropout = 0.0;
+  Model<float> model(c);
+  Rng rng(2);
+  model.Init(rng);
+  nn::Matrix<float> obs = nn::Matrix<float>::Random(6, c.obs_dim), q1(6, 3), q2(6, 3);
+  model.Forward(obs, 1, 6, false, rng, q1);
+  obs.row(5).setConstant(3.0f);
+  model.Forward(obs, 1, 6, false, rng, q2);
+  EXPECT_EQ(q1.topRows(5), q2.topRows(5));
+  EXPECT_NE(q1.row(5), q2.row(5));
+}
+
+// --- the agent ------------------------------------------------------------
+
+EnvSpec Spec() {
+  EnvSpec env;
+  env.name = "fake";
+  env.num_actions = 4;
+  env.max_episode_steps = 50;
+  for (int i = 0; i < 6; ++i) env.observation.elements.push_back({"o" + std::to_string(i)});
+  return env;
+}
+
+std::map<std::string, UserValue> SmallAgent() {
+  return {{"d_model", {int64_t{16}, {}}},  {"heads", {int64_t{2}, {}}},
+          {"ffn", {int64_t{32}, {}}},      {"context_length", {int64_t{8}, {}}},
+          {"batch_size", {int64_t{4}, {}}}, {"min_replay", {int64_t{20}, {}}},
+          {"train_every", {int64_t{2}, {}}}, {"target_update_every", {int64_t{15}, {}}},
+          {"lr", {1e-3, {}}}};
+}
+
+std::unique_ptr<Agent> MakeAgent(const EnvSpec& env,
+                                 std::map<std::string, UserValue> user = SmallAgent(),
+                                 uint64_t seed = 3) {
+  const PluginDescriptor d = Describe();
+  const ParamSet params = ResolveParams(d.name, d.params, d.presets, user);
+  AgentContext context;
+  context.env = &env;
+  context.observation = env.observation;
+  context.seed = seed;
+  context.exploration_seed = seed + 100;
+  return d.make_agent(params, context);
+}
+
+// Plays `steps` steps of a fake environment whose observations and rewards
+// come from a fixed stream, so two agents see the same world.
+void Play(Agent& agent, int steps, uint64_t world_seed = 5) {
+  Rng world(world_seed);
+  std::vector<float> obs(6), next(6);
+  for (float& x : obs) x = world.UniformFloat();
+  int episode = 0, t = 0;
+  agent.BeginEpisode(episode);
+  for (int i = 0; i < steps; ++i) {
+    const int a = agent.Act(obs, StepInfo{});
+    for (float& x : next) x = world.UniformFloat();
+    Transition tr;
+    tr.observation = obs;
+    tr.action = a;
+    tr.reward = a == 2 ? 1.0 : -0.1;
+    tr.next_observation = next;
+    tr.terminated = ++t == 12;
+    agent.Observe(tr);
+    obs = next;
+    if (tr.terminated) {
+      agent.EndEpisode();
+      agent.BeginEpisode(++episode);
+      t = 0;
+    }
+  }
+}
+
+std::vector<float> GreedyQ(Agent& agent, const std::vector<std::vector<float>>& inputs) {
+  agent.SetMode(Agent::Mode::kEval);
+  agent.BeginEpisode(0);
+  std::vector<float> out;
+  for (const auto& obs : inputs) {
+    agent.Act(obs, StepInfo{});
+    const auto q = agent.ActionValues();
+    out.insert(out.end(), q.begin(), q.end());
+  }
+  return out;
+}
+
+TEST(DtqnAgentTest, TrainsAndIsDeterministic) {
+  const EnvSpec env = Spec();
+  auto a = MakeAgent(env), b = MakeAgent(env), c = MakeAgent(env, SmallAgent(), 4);
+  Play(*a, 200);
+  Play(*b, 200);
+  Play(*c, 200);
+  auto& da = dynamic_cast<rl::DqnAgent&>(*a);
+  EXPECT_GT(da.updates(), 50);
+  std::vector<std::vector<float>> probe(5, std::vector<float>(6, 0.25f));
+  const auto qa = GreedyQ(*a, probe), qb = GreedyQ(*b, probe), qc = GreedyQ(*c, probe);
+  EXPECT_EQ(qa, qb);  // same seed: bit for bit
+  EXPECT_NE(qa, qc);  // another seed: another network
+}
+
+TEST(DtqnAgentTest, SaveLoadGivesIdenticalQValues) {
+  // the acting window must start empty in both agents
+  const EnvSpec env = Spec();
+  auto user = SmallAgent();
+  user["clear_context_on_reset"] = {true, {}};
+  auto a = MakeAgent(env, user);
+  Play(*a, 150);
+  const auto dir = std::filesystem::temp_directory_path() / "dtqn_test_checkpoint";
+  std::filesystem::create_directories(dir);
+  a->Save(dir);
+  EXPECT_TRUE(std::filesystem::exists(dir / "model.safetensors"));
+  auto b = MakeAgent(env, user, 99);  // other initial weights
+  b->Load(dir);
+  std::vector<std::vector<float>> probe;
+  Rng rng(8);
+  for (int i = 0; i < 10; ++i) {
+    probe.emplace_back(6);
+    for (float& x : probe.back()) x = rng.UniformFloat();
+  }
+  EXPECT_EQ(GreedyQ(*a, probe), GreedyQ(*b, probe));
+  // a checkpoint of another shape is refused with the tensor's name
+  user["d_model"] = {int64_t{32}, {}};
+  auto wrong = MakeAgent(env, user);
+  try {
+    wrong->Load(dir);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("embed.weight"), std::string::npos) << e.what();
+  }
+  std::filesystem::remove_all(dir);
+}
+
+TEST(DtqnAgentTest, PaperCounters) {
+  // Pre-fill: random and uncounted until the replay holds > min_replay; then
+  // a train step every train_every counted steps.
+  const EnvSpec env = Spec();
+  auto user = SmallAgent();
+  user["min_replay"] = {int64_t{30}, {}};
+  user["train_every"] = {int64_t{21}, {}};
+  auto a = MakeAgent(env, user);
+  auto& da = dynamic_cast<rl::DqnAgent&>(*a);
+  Play(*a, 31);
+  EXPECT_EQ(da.env_steps(), 0);
+  Play(*a, 21);  // counted steps 0..20: none trains (the counter reaches 21 at step 21)
+  EXPECT_EQ(da.updates(), 0);
+  Play(*a, 1);
+  EXPECT_EQ(da.updates(), 1);
+  Play(*a, 42);
+  EXPECT_EQ(da.updates(), 3);
+  EXPECT_NEAR(da.epsilon(), 0.05 + 0.9 * std::exp(-64.0 / 10000.0), 1e-12);
+}
+
+TEST(DtqnParamsTest, PresetsSetTheirValuesAndKeysOverrideThem) {
+  const PluginDescriptor d = Describe();
+  auto resolve = [&](std::map<std::string, UserValue> user) {
+    return ResolveParams(d.name, d.params, d.presets, user);
+  };
+  const ParamSet paper = resolve({{"preset", {std::string("paper-code"), {}}}});
+  EXPECT_EQ(paper.GetInt("train_every"), 21);
+  EXPECT_EQ(paper.GetInt("target_update_every"), 10001);
+  EXPECT_FALSE(paper.GetBool("bootstrap_truncated"));
+  const ParamSet dtqn = resolve({{"preset", {std::string("dtqn"), {}}},
+                                 {"batch_size", {int64_t{16}, {}}}});
+  EXPECT_EQ(dtqn.GetString("norm"), "post");
+  EXPECT_EQ(dtqn.GetString("replay"), "episodic");
+  EXPECT_EQ(dtqn.GetInt("batch_size"), 16);
+  const ParamSet seven = resolve({{"heads", {int64_t{7}, {}}}});
+  EXPECT_THROW(ModelConfigFromParams(seven, 24, 4), ConfigError);
+}
+
+}  // namespace
+}  // namespace navlab::dtqn
