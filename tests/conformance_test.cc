@@ -251,12 +251,17 @@ INSTANTIATE_TEST_SUITE_P(
 using AgentEnv = std::tuple<std::string, std::string>;
 class EveryAgent : public ::testing::TestWithParam<AgentEnv> {};
 
+// Learning agents offer a "tiny" preset (a small network that starts
+// learning within the first episode); the suite uses it when it exists.
 TrialConfig MakeTrial(const std::string& agent, const std::string& env) {
   TrialConfig t;
   t.seed = 4;
   t.id = "conformance";
   t.env.plugin = env;
   t.agent.plugin = agent;
+  for (const Preset& p : TheRegistry().Find(agent)->descriptor->presets) {
+    if (p.name == "tiny") t.agent.params["preset"] = UserValue{std::string("tiny"), {}};
+  }
   t.experiment.episodes = 3;
   return t;
 }
@@ -294,6 +299,19 @@ TEST_P(EveryAgent, SaveAndLoadRoundTrip) {
   TrialObjects fresh(TheRegistry(), trial);
   EXPECT_NO_THROW(fresh.agent().Load(dir));
   std::filesystem::remove_all(dir);
+  // greedy episodes of the saved and the loaded agent are identical, for
+  // agents whose greedy policy is their saved values
+  auto greedy = [](TrialObjects& o) {
+    o.agent().SetMode(Agent::Mode::kEval);
+    std::vector<TrajectoryPoint> trajectory;
+    RunEpisode(o, 1, 7, &trajectory);
+    std::vector<int> actions;
+    for (const auto& p : trajectory) actions.push_back(p.action);
+    return actions;
+  };
+  const std::vector<int> saved = greedy(objects);
+  if (objects.agent().ActionValues().empty()) return;
+  EXPECT_EQ(saved, greedy(fresh));
 }
 
 INSTANTIATE_TEST_SUITE_P(

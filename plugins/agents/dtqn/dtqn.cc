@@ -1,5 +1,6 @@
 #include "dtqn.h"
 
+#include <map>
 #include <memory>
 #include <string>
 
@@ -8,7 +9,7 @@ namespace navlab::dtqn {
 std::vector<ParamSpec> Params() {
   std::vector<ParamSpec> s;
   s.push_back(StringParam("preset", "none")
-                  .Choices({"none", "paper-code", "dtqn"})
+                  .Choices({"none", "paper-code", "dtqn", "tiny"})
                   .Doc("A bundle of settings (see the presets below); keys set "
                        "explicitly override it."));
   s.push_back(IntParam("d_model", 128).Range(1, 4096).Doc("Embedding width d."));
@@ -77,7 +78,32 @@ std::vector<Preset> Presets() {
            {"qkv_bias", true}}) {
     dtqn.values[k] = v;
   }
-  return {paper, dtqn};
+  Preset tiny;
+  tiny.name = "tiny";
+  tiny.doc =
+      "A tiny network and short schedules that learn within the first "
+      "episodes: for smoke runs and the conformance suite, not for science.";
+  tiny.values = {
+      {"context_length", int64_t{8}},
+      {"batch_size", int64_t{8}},
+      {"min_replay", int64_t{100}},
+      {"train_every", int64_t{4}},
+      {"target_update_every", int64_t{200}},
+      {"replay_capacity", int64_t{5000}},
+      {"epsilon_decay", 500.0},
+      {"lr", 1e-3},
+      {"clear_context_on_reset", true},
+  };
+  for (const auto& [k, v] : std::map<std::string, ParamValue>{
+           {"d_model", int64_t{16}},
+           {"heads", int64_t{2}},
+           {"layers", int64_t{1}},
+           {"ffn", int64_t{32}},
+           {"dropout", 0.1}
+       }) {
+    tiny.values[k] = v;
+  }
+  return {paper, dtqn, tiny};
 }
 
 ModelConfig ModelConfigFromParams(const ParamSet& p, int obs_dim, int num_actions) {

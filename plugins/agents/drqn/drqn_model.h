@@ -1,0 +1,129 @@
+// The recurrent Q-network (DRQN, Hausknecht & Stone 2015, in the form of the
+// PyTorch peer's GRU baseline):
+//
+//   e = relu(embed(obs))          obs: [B*L, obs_dim] -> [B*L, E]
+//   h = GRU(e) or LSTM(e)         from the state given (zero for training)
+//   q = head(h)                   [B*L, A]
+//
+// Tensor names follow the peer's DRQN_GRU module: embed.{weight,bias},
+// gru.{weight_ih_l0, weight_hh_l0, bias_ih_l0, bias_hh_l0} (lstm.* for the
+// LSTM cell), head.{weight,bias}.
+#ifndef NAVLAB_PLUGINS_AGENTS_DRQN_MODEL_H_
+#define NAVLAB_PLUGINS_AGENTS_DRQN_MODEL_H_
+
+#include <algorithm>
+
+#include "navlab/nn/activations.h"
+#include "navlab/nn/gru.h"
+#include "navlab/nn/linear.h"
+#include "navlab/nn/lstm.h"
+#include "navlab/nn/tensor.h"
+
+namespace navlab::drqn {
+
+struct ModelConfig {
+  int obs_dim = 24;
+  int num_actions = 4;
+  int embed = 128;
+  int hidden = 128;
+  bool lstm = false;
+  double init_std = 0.02;
+};
+
+template <typename T>
+class Model {
+ public:
+  explicit Model(const ModelConfig& c)
+      : config_(c),
+        embed_("embed", c.obs_dim, c.embed),
+        gru_("gru", c.embed, c.hidden),
+        lstm_("lstm", c.embed, c.hidden),
+        head_("head", c.hidden, c.num_actions) {}
+
+  const ModelConfig& config() const { return config_; }
+  // Floats of recurrent state per sequence: H (GRU) or 2H (LSTM: h, c).
+  int state_size() const { return config_.lstm ? lstm_.state_size() : gru_.state_size(); }
+
+  // Linear layers ~ N(0, init_std^2) with zero biases (the paper code's
+  // initialisation); the recurrent cell as PyTorch initialises it.
+  void Init(Rng& rng) {
+    embed_.Init(config_.init_std, rng);
+    if (config_.lstm) {
+      lstm_.Init(rng);
+    } else {
+      gru_.Init(rng);
+    }
+    head_.Init(config_.init_std, rng);
+  }
+
+  // obs: [batch*length, obs_dim] -> q: [batch*length, A]. state0: [batch,
+  // state_size()] or nullptr for zeros.
+  void Forward(const nn::ConstMatrixRef<T>& obs, int batch, int length,
+               const T* state0, nn::MatrixRef<T> q) {
+    const Eigen::Index n = static_cast<Eigen::Index>(batch) * length;
+    auto o = obs_.Get(n, config_.obs_dim);
+    o = obs;
+    auto e = e_.Get(n, config_.embed);
+    auto a = a_.Get(n, config_.embed);
+    auto h = h_.Get(n, config_.hidden);
+    embed_.Forward(o, e);
+    relu_.Forward(e, a);
+    if (config_.lstm) {
+      lstm_.Forward(a, batch, length, state0, h);
+    } else {
+      gru_.Forward(a, batch, length, state0, h);
+    }
+    head_.Forward(h, q);
+    rows_ = n;
+  }
+
+  // Writes the state after the last Forward ([batch, state_size()]).
+  void FinalState(T* out) {
+    if (config_.lstm) {
+      lstm_.FinalState(out);
+    } else {
+      auto s = gru_.final_state();
+      std::copy(s.data(), s.data() + s.size(), out);
+    }
+  }
+
+  void Backward(const nn::ConstMatrixRef<T>& dq) {
+    auto h = h_.View(rows_, config_.hidden);
+    auto dh = dh_.Get(rows_, config_.hidden);
+    auto da = da_.Get(rows_, config_.embed);
+    head_.Backward(h, dq, dh);
+    if (config_.lstm) {
+      lstm_.Backward(dh, da);
+    } else {
+      gru_.Backward(dh, da);
+    }
+    relu_.Backward(da, da);
+    embed_.BackwardParams(obs_.View(rows_, config_.obs_dim), da);
+  }
+
+  nn::ParameterList<T> Parameters() {
+    nn::ParameterList<T> out;
+    embed_.CollectParameters(out);
+    if (config_.lstm) {
+      lstm_.CollectParameters(out);
+    } else {
+      gru_.CollectParameters(out);
+    }
+    head_.CollectParameters(out);
+    return out;
+  }
+
+ private:
+  ModelConfig config_;
+  nn::Linear<T> embed_;
+  nn::Relu<T> relu_;
+  nn::Gru<T> gru_;
+  nn::Lstm<T> lstm_;
+  nn::Linear<T> head_;
+  Eigen::Index rows_ = 0;
+  nn::Workspace<T> obs_, e_, a_, h_, dh_, da_;
+};
+
+}  // namespace navlab::drqn
+
+#endif  // NAVLAB_PLUGINS_AGENTS_DRQN_MODEL_H_

@@ -1,0 +1,209 @@
+#include "drqn.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "navlab/error.h"
+#include "navlab/params.h"
+#include "testing/allocation_counter.h"
+#include "testing/gradient_check.h"
+
+namespace navlab::drqn {
+namespace {
+
+using test_support::MatrixD;
+using test_support::ParameterGradientError;
+using test_support::RandomMatrix;
+
+class ModelGradientTest : public ::testing::TestWithParam<bool> {};
+
+// The whole network against finite differences in double, GRU and LSTM.
+TEST_P(ModelGradientTest, MatchesFiniteDifferences) {
+  ModelConfig c;
+  c.obs_dim = 5;
+  c.num_actions = 3;
+  c.embed = 6;
+  c.hidden = 7;
+  c.lstm = GetParam();
+  c.init_std = 0.4;
+  Model<double> model(c);
+  Rng rng(1);
+  model.Init(rng);
+  const int batch = 3, length = 4;
+  MatrixD obs = RandomMatrix(batch * length, c.obs_dim, rng);
+  MatrixD r = RandomMatrix(batch * length, c.num_actions, rng);
+  MatrixD q(batch * length, c.num_actions);
+  auto loss = [&] {
+    model.Forward(obs, batch, length, nullptr, q);
+    return (q.array() * r.array()).sum();
+  };
+  nn::ParameterList<double> params = model.Parameters();
+  nn::ZeroGrad(params);
+  loss();
+  model.Backward(r);
+  std::string worst;
+  EXPECT_LT(ParameterGradientError(params, loss, &worst), 1e-6) << worst;
+}
+
+INSTANTIATE_TEST_SUITE_P(Cells, ModelGradientTest, ::testing::Values(false, true),
+                         [](const auto& test) { return test.param ? "lstm" : "gru"; });
+
+TEST(ModelTest, ParameterNamesFollowThePyTorchPeer) {
+  Model<float> model(ModelConfig{});
+  std::map<std::string, std::vector<int64_t>> shapes;
+  for (const auto* p : model.Parameters()) shapes[p->name] = p->shape;
+  EXPECT_EQ(shapes.size(), 8u);
+  EXPECT_EQ(shapes["embed.weight"], (std::vector<int64_t>{128, 24}));
+  EXPECT_EQ(shapes["gru.weight_ih_l0"], (std::vector<int64_t>{384, 128}));
+  EXPECT_EQ(shapes["gru.weight_hh_l0"], (std::vector<int64_t>{384, 128}));
+  EXPECT_EQ(shapes["gru.bias_hh_l0"], (std::vector<int64_t>{384}));
+  EXPECT_EQ(shapes["head.weight"], (std::vector<int64_t>{4, 128}));
+}
+
+TEST(ModelTest, WarmedUpTrainingStepDoesNotAllocate) {
+  Model<float> model(ModelConfig{});
+  Rng rng(2);
+  model.Init(rng);
+  nn::Matrix<float> obs = nn::Matrix<float>::Random(8 * 10, 24), q(8 * 10, 4);
+  auto step = [&] {
+    model.Forward(obs, 8, 10, nullptr, q);
+    model.Backward(q);
+  };
+  step();
+  const int64_t before = test_support::AllocationCount();
+  step();
+  EXPECT_EQ(test_support::AllocationCount(), before);
+}
+
+// Carrying the state step by step gives what recomputing over the whole
+// episode gives (up to float rounding).
+TEST(DrqnNetworkTest, CarriedActingEqualsWindowActing) {
+  ModelConfig c;
+  c.obs_dim = 6;
+  DrqnNetwork carried(c, true), window(c, false);
+  Rng a(3), b(3);
+  carried.model().Init(a);
+  window.model().Init(b);
+  nn::Matrix<float> obs = nn::Matrix<float>::Random(12, 6);
+  std::vector<float> q1(4), q2(4);
+  Rng unused(0);
+  for (int t = 0; t < 12; ++t) {
+    carried.Act(obs.topRows(t + 1), false, unused, q1);
+    window.Act(obs.topRows(t + 1), false, unused, q2);
+    for (int k = 0; k < 4; ++k) EXPECT_NEAR(q1[k], q2[k], 1e-5f) << t;
+  }
+  carried.ResetActingState();
+  carried.Act(obs.topRows(1), false, unused, q1);
+  window.Act(obs.topRows(1), false, unused, q2);
+  EXPECT_NEAR(q1[0], q2[0], 1e-6f);
+}
+
+EnvSpec Spec() {
+  EnvSpec env;
+  env.name = "fake";
+  env.num_actions = 4;
+  env.max_episode_steps = 50;
+  for (int i = 0; i < 6; ++i) env.observation.elements.push_back({"o" + std::to_string(i)});
+  return env;
+}
+
+std::unique_ptr<Agent> MakeAgent(const EnvSpec& env, std::map<std::string, UserValue> user,
+                                 uint64_t seed = 3) {
+  const PluginDescriptor d = Describe();
+  user.insert({"hidden", {int64_t{16}, {}}});
+  user.insert({"embed", {int64_t{16}, {}}});
+  user.insert({"context_length", {int64_t{8}, {}}});
+  user.insert({"batch_size", {int64_t{4}, {}}});
+  user.insert({"min_replay", {int64_t{20}, {}}});
+  user.insert({"train_every", {int64_t{2}, {}}});
+  user.insert({"lr", {1e-3, {}}});
+  user.insert({"clear_context_on_reset", {true, {}}});
+  const ParamSet params = ResolveParams(d.name, d.params, d.presets, user);
+  AgentContext context;
+  context.env = &env;
+  context.observation = env.observation;
+  context.seed = seed;
+  context.exploration_seed = seed + 100;
+  return d.make_agent(params, context);
+}
+
+void Play(Agent& agent, int steps) {
+  Rng world(5);
+  std::vector<float> obs(6), next(6);
+  for (float& x : obs) x = world.UniformFloat();
+  int episode = 0, t = 0;
+  agent.BeginEpisode(episode);
+  for (int i = 0; i < steps; ++i) {
+    const int a = agent.Act(obs, StepInfo{});
+    for (float& x : next) x = world.UniformFloat();
+    Transition tr;
+    tr.observation = obs;
+    tr.action = a;
+    tr.reward = a == 1 ? 1.0 : 0.0;
+    tr.next_observation = next;
+    tr.truncated = ++t == 10;
+    agent.Observe(tr);
+    obs = next;
+    if (tr.truncated) {
+      agent.EndEpisode();
+      agent.BeginEpisode(++episode);
+      t = 0;
+    }
+  }
+}
+
+std::vector<float> GreedyQ(Agent& agent) {
+  agent.SetMode(Agent::Mode::kEval);
+  agent.BeginEpisode(0);
+  Rng rng(8);
+  std::vector<float> out, obs(6);
+  for (int i = 0; i < 10; ++i) {
+    for (float& x : obs) x = rng.UniformFloat();
+    agent.Act(obs, StepInfo{});
+    const auto q = agent.ActionValues();
+    out.insert(out.end(), q.begin(), q.end());
+  }
+  return out;
+}
+
+class DrqnAgentTest : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(DrqnAgentTest, TrainsDeterministicallyAndSavesExactly) {
+  const EnvSpec env = Spec();
+  const std::map<std::string, UserValue> user = {{"cell", {GetParam(), {}}},
+                                                 {"burn_in", {int64_t{2}, {}}}};
+  auto a = MakeAgent(env, user), b = MakeAgent(env, user), c = MakeAgent(env, user, 4);
+  Play(*a, 200);
+  Play(*b, 200);
+  Play(*c, 200);
+  EXPECT_GT(dynamic_cast<rl::DqnAgent&>(*a).updates(), 50);
+  const auto qa = GreedyQ(*a);
+  EXPECT_EQ(qa, GreedyQ(*b));
+  EXPECT_NE(qa, GreedyQ(*c));
+
+  const auto dir = std::filesystem::temp_directory_path() / ("drqn_test_" + GetParam());
+  std::filesystem::create_directories(dir);
+  a->Save(dir);
+  auto loaded = MakeAgent(env, user, 77);
+  loaded->Load(dir);
+  EXPECT_EQ(GreedyQ(*loaded), qa);
+  std::filesystem::remove_all(dir);
+}
+
+INSTANTIATE_TEST_SUITE_P(Cells, DrqnAgentTest, ::testing::Values("gru", "lstm"));
+
+TEST(DrqnParamsTest, SharesTheTrainingPresetsWithDtqn) {
+  const PluginDescriptor d = Describe();
+  const ParamSet p = ResolveParams(d.name, d.params, d.presets,
+                                   {{"preset", {std::string("paper-code"), {}}}});
+  EXPECT_EQ(p.GetInt("train_every"), 21);
+  EXPECT_EQ(p.GetString("replay"), "flat");
+  EXPECT_FALSE(p.GetBool("clear_context_on_reset"));
+}
+
+}  // namespace
+}  // namespace navlab::drqn

@@ -1,0 +1,136 @@
+// A small deterministic learning test for every learning agent: in a small
+// pool with a large platform, 300 training episodes must bring each agent
+// far below the random agent's escape latency. It fails when learning
+// breaks (a wrong gradient, a broken target, replay or optimiser) and runs
+// in a few seconds. Also: a training run is bit-for-bit reproducible.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "cli.h"
+
+namespace navlab {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Summary {
+  int episodes = 0;
+  double mean_steps = 0.0;       // over all episodes
+  double last_mean_steps = 0.0;  // over the last 50
+  double last_success = 0.0;     // over the last 50
+};
+
+std::string Read(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// episodes.csv columns: episode,steps,return,success,...
+Summary Summarise(const fs::path& csv) {
+  std::ifstream in(csv);
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::pair<int, int>> rows;
+  while (std::getline(in, line)) {
+    std::stringstream s(line);
+    std::string episode, steps, ret, success;
+    std::getline(s, episode, ',');
+    std::getline(s, steps, ',');
+    std::getline(s, ret, ',');
+    std::getline(s, success, ',');
+    rows.emplace_back(std::stoi(steps), std::stoi(success));
+  }
+  Summary out;
+  out.episodes = static_cast<int>(rows.size());
+  const size_t last = rows.size() > 50 ? rows.size() - 50 : 0;
+  int n_last = 0;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    out.mean_steps += rows[i].first;
+    if (i >= last) {
+      out.last_mean_steps += rows[i].first;
+      out.last_success += rows[i].second;
+      ++n_last;
+    }
+  }
+  out.mean_steps /= static_cast<double>(std::max<size_t>(1, rows.size()));
+  out.last_mean_steps /= std::max(1, n_last);
+  out.last_success /= std::max(1, n_last);
+  return out;
+}
+
+class LearningTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = fs::temp_directory_path() / "navlab_learning_test";
+    fs::remove_all(dir_);
+    std::ostringstream out, err;
+    code_ = RunCli({"run", std::string(NAVLAB_TEST_DATA_DIR) + "/learning/small_maze.toml",
+                    "--out", (dir_ / "a").string(), "--jobs", "2", "--quiet"},
+                   out, err);
+    error_ = err.str();
+  }
+  static void TearDownTestSuite() { fs::remove_all(dir_); }
+
+  static inline fs::path dir_;
+  static inline int code_ = -1;
+  static inline std::string error_;
+};
+
+TEST_F(LearningTest, EveryLearnerBeatsTheRandomAgentByAWideMargin) {
+  ASSERT_EQ(code_, 0) << error_;
+  const Summary random = Summarise(dir_ / "a" / "random" / "seed_0" / "episodes.csv");
+  ASSERT_EQ(random.episodes, 300);
+  // the random agent needs ~50 steps; a learner that found the platform
+  // needs ~10
+  EXPECT_GT(random.mean_steps, 40.0);
+  for (const char* agent : {"dtqn", "drqn"}) {
+    const Summary s = Summarise(dir_ / "a" / agent / "seed_0" / "episodes.csv");
+    SCOPED_TRACE(agent);
+    ASSERT_EQ(s.episodes, 300);
+    EXPECT_LT(s.last_mean_steps, 0.4 * random.mean_steps);
+    EXPECT_GE(s.last_success, 0.9);
+  }
+}
+
+TEST_F(LearningTest, TrainingIsReproducibleBitForBit) {
+  ASSERT_EQ(code_, 0) << error_;
+  std::ostringstream out, err;
+  ASSERT_EQ(RunCli({"run", std::string(NAVLAB_TEST_DATA_DIR) + "/learning/small_maze.toml",
+                    "--out", (dir_ / "b").string(), "--jobs", "1", "--quiet",
+                    "--set", "experiment.episodes=60"},
+                   out, err),
+            0)
+      << err.str();
+  // a shorter run is a prefix of the longer one, with 1 job instead of 2
+  for (const char* agent : {"dtqn", "drqn"}) {
+    SCOPED_TRACE(agent);
+    const std::string full = Read(dir_ / "a" / agent / "seed_0" / "episodes.csv");
+    const std::string part = Read(dir_ / "b" / agent / "seed_0" / "episodes.csv");
+    ASSERT_GT(part.size(), 100u);
+    EXPECT_EQ(full.substr(0, part.size()), part);
+  }
+  std::ostringstream out2, err2;
+  ASSERT_EQ(RunCli({"run", std::string(NAVLAB_TEST_DATA_DIR) + "/learning/small_maze.toml",
+                    "--out", (dir_ / "c").string(), "--jobs", "2", "--quiet",
+                    "--set", "experiment.episodes=60"},
+                   out2, err2),
+            0)
+      << err2.str();
+  for (const char* agent : {"dtqn", "drqn"}) {
+    SCOPED_TRACE(agent);
+    EXPECT_EQ(Read(dir_ / "b" / agent / "seed_0" / "model.safetensors"),
+              Read(dir_ / "c" / agent / "seed_0" / "model.safetensors"));
+    EXPECT_EQ(Read(dir_ / "b" / agent / "seed_0" / "episodes.csv"),
+              Read(dir_ / "c" / agent / "seed_0" / "episodes.csv"));
+  }
+}
+
+}  // namespace
+}  // namespace navlab
