@@ -11,6 +11,7 @@ add_library(navlab_framework SHARED
   src/config.cc
   src/runner.cc
   src/output.cc
+  src/eval.cc
   src/cli.cc
   src/bench.cc
   src/rl/replay.cc

@@ -10,6 +10,14 @@
 #                                                    test suite (Release, then
 #                                                    ASan+UBSan)
 #   scripts/dev.sh build                             set up and build only
+#   scripts/dev.sh bench [OUT_DIR] [bench options]   set up (plus PyTorch for the
+#                                                    peer), build (Release), time
+#                                                    the agents against the
+#                                                    PyTorch peer:
+#                                                    scripts/bench_vs_torch.sh
+#   scripts/dev.sh analyze RUN_DIR [options]         set up (plus matplotlib),
+#                                                    summarise and plot a run:
+#                                                    scripts/analyze.py
 #
 # Idempotent and fast when nothing changed: packages are installed only when
 # missing, the build is incremental. Build trees: build/ (Release) and
@@ -23,9 +31,11 @@ packages=(g++ cmake ninja-build pkg-config libeigen3-dev libboost-dev
           libtomlplusplus-dev libfmt-dev libgtest-dev libgmock-dev
           python3-numpy)
 
+# setup [EXTRA_PACKAGE...]: installs what is missing of `packages` and the
+# extras.
 setup() {
   local missing=()
-  for p in "${packages[@]}"; do
+  for p in "${packages[@]}" "$@"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" ||
       missing+=("$p")
   done
@@ -78,8 +88,18 @@ case "$cmd" in
     ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
       ctest --test-dir build-asan --output-on-failure -j "$(nproc)"
     ;;
+  bench)
+    # The PyTorch peer's packages: only this command needs them.
+    setup python3-torch python3-numpy libtcmalloc-minimal4
+    release navlab_runtime
+    exec scripts/bench_vs_torch.sh "$@"
+    ;;
+  analyze)
+    setup python3-matplotlib
+    exec /usr/bin/python3 scripts/analyze.py "$@"
+    ;;
   *)
-    echo "usage: scripts/dev.sh run [FILE] [options] | test | build" >&2
+    echo "usage: scripts/dev.sh run [FILE] [options] | test | build | bench [OUT_DIR] [options] | analyze RUN_DIR" >&2
     exit 2
     ;;
 esac

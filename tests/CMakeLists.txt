@@ -33,7 +33,7 @@ endif()
 
 # The conformance and CLI tests load the real plugins: build them first.
 get_property(plugin_targets GLOBAL PROPERTY NAVLAB_PLUGIN_TARGETS)
-foreach(t conformance_test cli_test eval_test paper_trace_test learning_test)
+foreach(t conformance_test cli_test eval_test paper_trace_test learning_test bench_test)
   if(TARGET ${t} AND plugin_targets)
     add_dependencies(${t} ${plugin_targets} navlab)
   endif()
@@ -65,3 +65,14 @@ target_compile_definitions(plugins_test PRIVATE NAVLAB_BROKEN_PLUGIN_DIR="${brok
 add_test(NAME install_and_run
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh
                  ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+
+# Test-only plugins that work, for what the shipped ones do not show: an
+# agent whose saved state the tests read (checkpoints, eval's Load). Loaded
+# with --plugin-path ${PROJECT_BINARY_DIR}/test_plugins/agents.
+add_library(navlab_agent_checkpoint_probe MODULE test_plugins/checkpoint_probe.cc)
+navlab_target_options(navlab_agent_checkpoint_probe)
+target_link_libraries(navlab_agent_checkpoint_probe PRIVATE navlab::framework)
+set_target_properties(navlab_agent_checkpoint_probe PROPERTIES PREFIX ""
+  OUTPUT_NAME navlab_agent_checkpoint_probe
+  LIBRARY_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/test_plugins/agents")
+add_dependencies(eval_test navlab_agent_checkpoint_probe)

@@ -83,7 +83,7 @@ plugin = "random"
 };
 
 TEST_F(CliTest, HelpForEveryCommand) {
-  for (const char* c : {"plugins", "describe", "validate", "run", "replay"}) {
+  for (const char* c : {"plugins", "describe", "validate", "run", "eval", "replay"}) {
     const Result r = Cli({c, "--help"});
     EXPECT_EQ(r.code, 0) << c;
     EXPECT_THAT(r.out, HasSubstr(std::string("usage: navlab ") + c));

@@ -86,6 +86,7 @@ TEST_F(ConfigTest, ExperimentDefaults) {
   EXPECT_EQ(e.settings.episodes, 100);
   EXPECT_EQ(e.settings.output, "");
   EXPECT_EQ(e.settings.trajectory_every, 0);
+  EXPECT_EQ(e.settings.checkpoint_every, 0);
   EXPECT_TRUE(e.variants.empty());
   ASSERT_EQ(e.trials.size(), 1u);
   const TrialConfig& t = e.trials[0];
@@ -109,6 +110,7 @@ seeds = [4, 0, 2]
 episodes = 7
 output = "runs/x"
 trajectory_every = 3
+checkpoint_every = 5
 [env]
 plugin = "circular_mwm"
 [agent]
@@ -127,6 +129,7 @@ plugin = "random"
   EXPECT_EQ(e.trials[2].seed, 2u);
   EXPECT_EQ(e.trials[1].experiment.episodes, 7);
   EXPECT_EQ(e.trials[1].experiment.trajectory_every, 3);
+  EXPECT_EQ(e.trials[1].experiment.checkpoint_every, 5);
 }
 
 TEST_F(ConfigTest, UnknownExperimentKeySuggests) {
@@ -170,6 +173,10 @@ TEST_F(ConfigTest, ExperimentTypeErrors) {
        "an integer >= 1"},
       {"trajectory_every = -1", 3, 20, "experiment.trajectory_every",
        "an integer >= 0", "0 writes no trajectories"},
+      {"checkpoint_every = -1", 3, 20, "experiment.checkpoint_every",
+       "an integer >= 0", "0 saves the agent only at the end"},
+      {"checkpoint_every = 2.0", 3, 20, "experiment.checkpoint_every",
+       "got the float 2.0", "checkpoint_every = 10"},
       {"output = 3", 3, 10, "experiment.output", "must be a string",
        "output = \"runs/baseline\""},
       {"description = true", 3, 15, "experiment.description",

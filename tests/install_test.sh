@@ -10,10 +10,13 @@ cmake --install "$build" --prefix "$prefix" >/dev/null
 unset NAVLAB_PLUGIN_PATH
 cd "$prefix"
 out=$("$prefix/bin/navlab" plugins)
-for name in circular_mwm square_mwm sightlines_raw random oracle; do
+for name in circular_mwm square_mwm sightlines_raw sightlines_normalized random oracle dtqn drqn; do
   grep -q "^$name " <<<"$out" || { echo "installed navlab misses $name:"; echo "$out"; exit 1; }
 done
 "$prefix/bin/navlab" run "$source/experiments/quickstart.toml" \
   --set experiment.episodes=2 --out "$prefix/run" >/dev/null
-test -s "$prefix/run/oracle/seed_4/episodes.csv"
+test -s "$prefix/run/dtqn/seed_2/episodes.csv"
+test -s "$prefix/run/dtqn/seed_2/model.safetensors"
+"$prefix/bin/navlab" eval "$prefix/run/dtqn/seed_2" --episodes 2 >/dev/null
+test -s "$prefix/run/dtqn/seed_2/eval/trace.csv"
 echo "install test passed"

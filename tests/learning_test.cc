@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include <unistd.h>
+
 #include "cli.h"
 
 namespace navlab {
@@ -68,7 +70,9 @@ Summary Summarise(const fs::path& csv) {
 class LearningTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = fs::temp_directory_path() / "navlab_learning_test";
+    // ctest runs each test in its own process, possibly at the same time
+    dir_ = fs::temp_directory_path() /
+           ("navlab_learning_test_" + std::to_string(::getpid()));
     fs::remove_all(dir_);
     std::ostringstream out, err;
     code_ = RunCli({"run", std::string(NAVLAB_TEST_DATA_DIR) + "/learning/small_maze.toml",

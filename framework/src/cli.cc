@@ -11,6 +11,7 @@
 
 #include "bench.h"
 #include "config.h"
+#include "eval.h"
 #include "navlab/io.h"
 #include "navlab/random.h"
 #include "registry.h"
@@ -34,10 +35,14 @@ commands:
                      check an experiment file against the plugins; run nothing
   run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--overwrite] [--quiet]
                      run every trial of an experiment file
+  eval TRIAL_DIR [--episodes N] [--checkpoint DIR] [--output DIR] [--seed S]
+       [--set KEY=VALUE]... [--overwrite]
+                     run a trained trial's agent greedily; write a per-step trace
   replay ENV [--set KEY=VALUE]... [--seed N] --actions 3,3,1,... | --actions @FILE
                      step an environment through actions, print a CSV trace
-  bench [--seconds S] [--json FILE]
-                     throughput of every environment (+ encoder), one core
+  bench [--only env|train|act] [--filter TEXT] [--lengths 5,45,75] [--json FILE]
+                     speed, one core: environment (+ encoder) steps; the
+                     learning agents' training and acting steps
 
 options:
   --plugin-path DIR  also load plugins from DIR (before the default folders;
@@ -83,7 +88,34 @@ Runs every trial (variant x sweep point x seed) of experiment FILE.
   --quiet          no progress line (it is shown only on a terminal anyway)
 
 Writes DIR/experiment.toml, DIR/trials.csv and per trial DIR/<trial>/
-{resolved.toml, episodes.csv[, trajectories.csv]}. See docs/experiments.md.
+{resolved.toml, episodes.csv[, trajectories.csv]}, the agent's saved state
+and, with experiment.checkpoint_every = k, checkpoints/episode_<n>/ every k
+episodes. See docs/experiments.md.
+)";
+
+constexpr const char* kEvalHelp = R"(usage: navlab eval TRIAL_DIR [--episodes N] [--checkpoint DIR] [--output DIR] [--seed S] [--set KEY=VALUE]... [--overwrite]
+
+Evaluates the agent of a trial that `navlab run` wrote: rebuilds the trial
+from TRIAL_DIR/resolved.toml (with the --set overrides), loads the agent's
+state from the checkpoint folder, switches it to greedy evaluation and runs N
+episodes. The platform is the trial's (drawn from the trial seed); the start
+poses are new: episode k resets with DeriveSeed(S, "eval.episode", k).
+  --episodes N      evaluation episodes (default 100)
+  --checkpoint DIR  the folder the agent loads (default TRIAL_DIR, the final
+                    state; e.g. TRIAL_DIR/checkpoints/episode_000500)
+  --output DIR      output folder (default TRIAL_DIR/eval); also --out DIR
+  --seed S          base of the episode seeds (default: the trial seed)
+  --set KEY=VALUE   override a value of resolved.toml, as for `navlab run`,
+                    e.g. --set env.max_steps=500
+  --overwrite       replace an existing eval folder (one holding eval.toml)
+
+Writes DIR/eval.toml (the configuration used), DIR/episodes.csv (the columns
+of training's) and DIR/trace.csv, one row per step:
+  episode,step,x,y,heading,action,reward,q_<action>...,obs_<element>...
+where x, y, heading are the pose the action was chosen in (before the step),
+reward what the step earned, q_* the agent's action values (omitted for
+agents without them) and obs_* the encoded observation it saw. Prints a
+summary line. See docs/experiments.md.
 )";
 
 constexpr const char* kReplayHelp = R"(usage: navlab replay ENV [--set KEY=VALUE]... [--seed N] --actions LIST | --actions @FILE
@@ -98,13 +130,34 @@ them from FILE.
   --seed N         the seed (default 0)
 )";
 
-constexpr const char* kBenchHelp = R"(usage: navlab bench [--seconds S] [--json FILE]
+constexpr const char* kBenchHelp = R"(usage: navlab bench [--only PHASES] [--filter TEXT] [--seconds S] [--lengths LIST] [--batch B] [--reps N] [--warmup N] [--json FILE]
 
-Times every environment plugin, alone and with every encoder plugin, on one
-core with uniformly random actions (default parameters), and prints steps per
-second. Results and the command go into docs/PERFORMANCE.md.
-  --seconds S   time per benchmark (default 1)
-  --json FILE   also write the results as JSON
+Speed benchmarks on one thread, in three phases:
+  env    every environment plugin, alone and with every encoder plugin,
+         uniformly random actions, default parameters: steps per second
+  train  one training step of each learning agent (dtqn, drqn; agents not
+         installed are skipped): preset paper-code, batch B, context L,
+         train_every 1, so each Observe after a short pre-fill is one online
+         forward + backward + Adam step + target forward
+  act    one greedy Act (eval mode): dtqn over a full window of L
+         observations, drqn one step of its carried state
+Agents see a synthetic stream of 24 observation values (12 sight lines) and
+4 actions. train and act print the median and minimum time per step and
+GFLOP/s, from the FLOP count of the PyTorch peer (../shared/bench), which
+scripts/bench_vs_torch.sh compares them with. The table starts with the
+machine and the build. Results and the command go into docs/PERFORMANCE.md.
+  --only PHASES   comma-separated phases among env, train, act (default: all)
+  --filter TEXT   only benchmarks whose name contains TEXT ("dtqn", "L=45",
+                  "square_mwm")
+  --seconds S     time per env benchmark (default 1)
+  --lengths LIST  context lengths L, comma-separated (default 5,45,75)
+  --batch B       training batch size (default 64)
+  --reps N        timed steps per train benchmark (default 30); act: 10 N
+  --warmup N      untimed steps before them (default 5); act: 10 N, after
+                  the window has filled
+  --json FILE     also write the results as JSON (machine, build, and per
+                  benchmark: name, phase, model, B, L, median_ms, min_ms,
+                  flops, ...)
 )";
 
 // Splits off the value of an option given as "--opt VALUE" or "--opt=VALUE".
@@ -346,6 +399,45 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
   return failed == 0 ? 0 : 1;
 }
 
+// --- eval ---------------------------------------------------------------------------
+
+int CmdEval(const Registry& registry, ArgReader& args, std::ostream& out) {
+  EvalOptions options;
+  while (!args.Done()) {
+    if (ReadSet(args, options.sets)) continue;
+    if (auto n = args.Option("--episodes")) {
+      options.episodes = ParseInt(*n, "--episodes");  // range: RunEval
+    } else if (auto c = args.Option("--checkpoint")) {
+      options.checkpoint = *c;
+    } else if (auto o = args.Option("--output")) {
+      options.output = *o;
+    } else if (auto o2 = args.Option("--out")) {
+      options.output = *o2;
+    } else if (auto s = args.Option("--seed")) {
+      const int64_t v = ParseInt(*s, "--seed");
+      if (v < 0) throw UsageError("--seed must be >= 0");
+      options.seed = static_cast<uint64_t>(v);
+    } else if (args.Flag("--overwrite")) {
+      options.overwrite = true;
+    } else if (options.trial_dir.empty() && args.Peek().rfind("-", 0) != 0) {
+      options.trial_dir = args.Next();
+    } else {
+      UnknownArgument("eval", args.Peek());
+    }
+  }
+  if (options.trial_dir.empty()) {
+    throw UsageError(
+        "eval needs a trial folder\n  hint: navlab eval runs/quickstart/seed_0");
+  }
+  const EvalSummary s = RunEval(registry, options);
+  out << fmt::format(
+      "eval: {} episode(s), success rate {:.3f} ({}/{}), mean steps {:.2f}; "
+      "results in {}\n",
+      s.episodes, static_cast<double>(s.successes) / s.episodes, s.successes,
+      s.episodes, s.mean_steps, s.output.string());
+  return 0;
+}
+
 // --- replay -------------------------------------------------------------------------
 
 std::vector<int> ParseActions(const std::string& spec, int num_actions) {
@@ -445,28 +537,104 @@ int CmdReplay(const Registry& registry, ArgReader& args, std::ostream& out,
   return 0;
 }
 
-int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out) {
-  double seconds = 1.0;
+// "a,b,c" -> {"a", "b", "c"}; "" -> {""}.
+std::vector<std::string> SplitCommas(const std::string& text) {
+  std::vector<std::string> parts;
+  size_t start = 0;
+  while (start <= text.size()) {
+    const size_t end = std::min(text.find(',', start), text.size());
+    parts.push_back(text.substr(start, end - start));
+    start = end + 1;
+  }
+  return parts;
+}
+
+// A comma-separated list of integers in [lo, hi], for option `what`.
+std::vector<int> ParseIntList(const std::string& text, const std::string& what,
+                              int lo, int hi) {
+  std::vector<int> values;
+  for (const std::string& part : SplitCommas(text)) {
+    const int64_t v = ParseInt(part, what);
+    if (v < lo || v > hi) {
+      throw UsageError(
+          fmt::format("{} must be in [{}, {}], got {}", what, lo, hi, v));
+    }
+    values.push_back(static_cast<int>(v));
+  }
+  return values;
+}
+
+int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out,
+             std::ostream& err) {
+  BenchOptions options;
   std::string json;
+  auto one_int = [](const std::string& text, const std::string& what, int lo,
+                    int hi) {
+    const std::vector<int> v = ParseIntList(text, what, lo, hi);
+    if (v.size() != 1) throw UsageError(what + " takes one integer");
+    return v.front();
+  };
   while (!args.Done()) {
     if (auto s = args.Option("--seconds")) {
       try {
-        seconds = std::stod(*s);
+        options.seconds = std::stod(*s);
       } catch (const std::exception&) {
-        seconds = -1;
+        options.seconds = -1;
       }
-      if (!(seconds > 0 && seconds <= 3600)) {
-        throw UsageError(fmt::format("--seconds must be in (0, 3600], got \"{}\"", *s));
+      if (!(options.seconds > 0 && options.seconds <= 3600)) {
+        throw UsageError(
+            fmt::format("--seconds must be in (0, 3600], got \"{}\"", *s));
       }
+    } else if (auto o = args.Option("--only")) {
+      const auto& phases = BenchPhases();
+      options.phases = SplitCommas(*o);
+      for (const std::string& p : options.phases) {
+        if (std::find(phases.begin(), phases.end(), p) != phases.end()) continue;
+        const std::string near = NearestName(p, phases);
+        throw UsageError(fmt::format(
+            "--only: unknown phase \"{}\" (phases: env, train, act)\n  hint: {}",
+            p,
+            near.empty() ? "navlab bench --only train,act"
+                         : "did you mean `" + near + "`?"));
+      }
+    } else if (auto f = args.Option("--filter")) {
+      options.filter = *f;
+    } else if (auto l = args.Option("--lengths")) {
+      options.lengths = ParseIntList(*l, "--lengths", 1, 4096);
+    } else if (auto b = args.Option("--batch")) {
+      options.batch_size = one_int(*b, "--batch", 1, 65536);
+    } else if (auto r = args.Option("--reps")) {
+      options.reps = one_int(*r, "--reps", 1, 1'000'000);
+    } else if (auto w = args.Option("--warmup")) {
+      options.warmup = one_int(*w, "--warmup", 0, 1'000'000);
     } else if (auto j = args.Option("--json")) {
       json = *j;
     } else {
       UnknownArgument("bench", args.Peek());
     }
   }
-  const auto results = RunBenchmarks(registry, seconds);
-  out << BenchTable(results);
-  if (!json.empty()) WriteFileAtomic(json, BenchJson(results));
+  // a full run takes minutes: say what is done
+  options.progress = [&err](const BenchResult& r) {
+    err << (r.phase == "env" ? fmt::format("bench: {}: {:.2f} M steps/s\n",
+                                           r.name, r.rate / 1e6)
+                             : fmt::format("bench: {}: median {:.4f} ms\n",
+                                           r.name, r.median_ms));
+  };
+  const BenchMachine machine = DescribeMachine();
+  const auto results = RunBenchmarks(registry, options);
+  if (results.empty()) {
+    std::string agents;
+    for (const auto& a : BenchAgents()) {
+      agents += (agents.empty() ? "" : ", ") + a;
+    }
+    throw UsageError(fmt::format(
+        "no benchmark matches --only and --filter\n  hint: the agents "
+        "benchmarked, if installed, are {}; navlab plugins --kind agent lists "
+        "those installed",
+        agents));
+  }
+  out << BenchTable(results, machine);
+  if (!json.empty()) WriteFileAtomic(json, BenchJson(results, machine));
   return 0;
 }
 
@@ -503,8 +671,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     }
     const std::map<std::string, const char*> helps = {
         {"plugins", kPluginsHelp}, {"describe", kDescribeHelp},
-        {"validate", kValidateHelp}, {"run", kRunHelp}, {"replay", kReplayHelp},
-        {"bench", kBenchHelp}};
+        {"validate", kValidateHelp}, {"run", kRunHelp}, {"eval", kEvalHelp},
+        {"replay", kReplayHelp}, {"bench", kBenchHelp}};
     auto help = helps.find(command);
     if (help == helps.end()) {
       std::vector<std::string> names;
@@ -538,7 +706,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     if (command == "describe") return CmdDescribe(registry, command_args, out);
     if (command == "validate") return CmdValidate(registry, command_args, out);
     if (command == "run") return CmdRun(registry, command_args, out);
-    if (command == "bench") return CmdBench(registry, command_args, out);
+    if (command == "eval") return CmdEval(registry, command_args, out);
+    if (command == "bench") return CmdBench(registry, command_args, out, err);
     return CmdReplay(registry, command_args, out, err);
   } catch (const Error& e) {
     err << e.what() << "\n";

@@ -44,7 +44,8 @@ struct Node {
 const std::vector<std::string> kTopKeys = {
     "extends", "experiment", "env", "encoder", "agent", "sweep", "variant"};
 const std::vector<std::string> kExperimentKeys = {
-    "name", "description", "seeds", "episodes", "output", "trajectory_every"};
+    "name",   "description",      "seeds",           "episodes",
+    "output", "trajectory_every", "checkpoint_every"};
 const std::vector<std::string> kVariantKeys = {"name", "experiment", "env",
                                                "encoder", "agent"};
 
@@ -759,24 +760,34 @@ ExperimentSettings ExtractSettings(const Node* table,
       } else {
         out.output = m.s;
       }
-    } else if (m.key == "episodes" || m.key == "trajectory_every") {
-      const int64_t min = m.key == "episodes" ? 1 : 0;
+    } else if (m.key == "episodes" || m.key == "trajectory_every" ||
+               m.key == "checkpoint_every") {
+      const bool episodes = m.key == "episodes";
+      const int64_t min = episodes ? 1 : 0;
       const std::string expected = fmt::format("an integer >= {}", min);
-      const std::string example =
-          m.key == "episodes" ? "episodes = 100" : "trajectory_every = 10";
+      const std::string example = m.key + (episodes ? " = 100" : " = 10");
       if (m.kind != Node::Kind::kInt) TypeError(m, key, expected, example);
       // Episode counters are ints in the runner and in episodes.csv.
       constexpr int64_t kMax = 1'000'000'000;
       if (m.i < min || m.i > kMax) {
-        throw ConfigError(
-            m.where, key,
-            fmt::format("`{}` must be {} and at most {}, got {}", key, expected,
-                        kMax, m.i),
-            m.key == "episodes" ? "e.g. episodes = 100"
-                                : "0 writes no trajectories; k > 0 every k-th "
-                                  "episode");
+        const char* hint =
+            episodes ? "e.g. episodes = 100"
+            : m.key == "trajectory_every"
+                ? "0 writes no trajectories; k > 0 every k-th episode"
+                : "0 saves the agent only at the end of the trial; k > 0 "
+                  "also after every k-th episode";
+        throw ConfigError(m.where, key,
+                          fmt::format("`{}` must be {} and at most {}, got {}",
+                                      key, expected, kMax, m.i),
+                          hint);
       }
-      (m.key == "episodes" ? out.episodes : out.trajectory_every) = m.i;
+      if (episodes) {
+        out.episodes = m.i;
+      } else if (m.key == "trajectory_every") {
+        out.trajectory_every = m.i;
+      } else {
+        out.checkpoint_every = m.i;
+      }
     } else if (m.key == "seeds") {
       const char* expected = "a non-empty array of distinct integers >= 0";
       const char* example = "seeds = [0, 1, 2, 3, 4]";

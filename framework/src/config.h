@@ -77,6 +77,10 @@ struct ExperimentSettings {
   // Write trajectories.csv for every k-th episode (0: never). Episode 0 is
   // always included when k > 0.
   int64_t trajectory_every = 0;
+  // Also save the agent into <trial>/checkpoints/episode_<n> after every
+  // k-th episode (n = episodes completed: k, 2k, ...); 0: only at the end,
+  // into the trial folder itself.
+  int64_t checkpoint_every = 0;
 };
 
 // One run: a variant, a sweep point and a seed.

@@ -1,4 +1,5 @@
-// What the runner writes: resolved.toml and the rows of episodes.csv.
+// What the runner writes: resolved.toml, the rows of episodes.csv and the
+// CSV quoting they share.
 #include <fmt/format.h>
 
 #include "runner.h"
@@ -30,7 +31,12 @@ std::string ResolvedToml(const ResolvedTrial& trial) {
   for (const auto& [key, value] : t.sweep_point) {
     out += fmt::format("# sweep: {} = {}\n", key, FormatValue(value));
   }
-  out += "\n[experiment]\n";
+  return out + "\n" + ResolvedTomlTables(trial);
+}
+
+std::string ResolvedTomlTables(const ResolvedTrial& trial) {
+  const TrialConfig& t = trial.config;
+  std::string out = "[experiment]\n";
   out += fmt::format("name = {}\n", Quoted(t.experiment.name));
   if (!t.experiment.description.empty()) {
     out += fmt::format("description = {}\n", Quoted(t.experiment.description));
@@ -41,10 +47,18 @@ std::string ResolvedToml(const ResolvedTrial& trial) {
   out += fmt::format("seeds = [{}]\n", t.seed);
   out += fmt::format("episodes = {}\n", t.experiment.episodes);
   out += fmt::format("trajectory_every = {}\n", t.experiment.trajectory_every);
+  out += fmt::format("checkpoint_every = {}\n", t.experiment.checkpoint_every);
   AppendComponent(out, "[env]", trial.env);
   for (const auto& e : trial.encoders) AppendComponent(out, "[[encoder]]", e);
   AppendComponent(out, "[agent]", trial.agent);
   return out;
+}
+
+std::string CsvField(const std::string& s) {
+  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  std::string quoted = "\"";
+  for (char c : s) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return quoted + "\"";
 }
 
 std::string EpisodesCsvHeader(const std::vector<std::string>& metric_names) {

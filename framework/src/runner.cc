@@ -78,7 +78,8 @@ std::span<const float> TrialObjects::Encode(std::span<const float> observation,
 // --- the episode loop -------------------------------------------------------------
 
 EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
-                        std::vector<TrajectoryPoint>* trajectory) {
+                        std::vector<TrajectoryPoint>* trajectory,
+                        const StepCallback& on_step) {
   Environment& env = objects.env();
   Agent& agent = objects.agent();
   auto& results = objects.scratch().results;
@@ -107,6 +108,9 @@ EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
     StepResult& now = results[cur];
     StepResult& next = results[1 - cur];
     const int action = agent.Act(encoded[cur], now.info);
+    // Asked only for a callback: the values are valid until the next Act.
+    const std::span<const float> action_values =
+        on_step ? agent.ActionValues() : std::span<const float>();
     env.Step(action, next);
     {
       auto e = objects.Encode(next.observation, action);
@@ -120,6 +124,10 @@ EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
     if (trajectory) {
       trajectory->push_back({stats.steps, next.info.x, next.info.y,
                              next.info.heading, action, next.reward});
+    }
+    if (on_step) {
+      on_step(StepView{stats.steps - 1, &now.info, encoded[cur], action,
+                       action_values, &next});
     }
     Transition t;
     t.observation = encoded[cur];
@@ -163,11 +171,35 @@ std::string TrajectoryRows(int episode, const std::vector<TrajectoryPoint>& t) {
   return out;
 }
 
+// Saves the agent into <dir>/checkpoints/episode_<n>. The agent writes into
+// a hidden temporary folder that is renamed when Save returns, so a
+// checkpoint folder is always complete.
+void SaveCheckpoint(const Agent& agent, const fs::path& dir, int64_t n) {
+  const std::string name = fmt::format("episode_{:06d}", n);
+  const fs::path parent = dir / "checkpoints";
+  const fs::path folder = parent / name;
+  const fs::path temp = parent / ("." + name + ".tmp");
+  std::error_code ec;
+  fs::remove_all(temp, ec);
+  fs::create_directories(temp, ec);
+  if (ec) {
+    throw Error(fmt::format("cannot create checkpoint folder {}: {}",
+                            temp.string(), ec.message()));
+  }
+  agent.Save(temp);
+  fs::rename(temp, folder, ec);
+  if (ec) {
+    throw Error(fmt::format("cannot rename {} to {}: {}", temp.string(),
+                            folder.string(), ec.message()));
+  }
+}
+
 // Runs one trial into `dir` (which exists and is empty).
 void RunTrial(const Registry& registry, const ResolvedTrial& trial,
               const fs::path& dir, int agent_threads, RunProgress& progress) {
   TrialObjects objects(registry, trial, agent_threads);
   WriteFileAtomic(dir / "resolved.toml", ResolvedToml(trial));
+  const int64_t checkpoint_every = trial.config.experiment.checkpoint_every;
 
   std::string episodes_csv = EpisodesCsvHeader(objects.metric_names());
   const int64_t every = trial.config.experiment.trajectory_every;
@@ -189,6 +221,12 @@ void RunTrial(const Registry& registry, const ResolvedTrial& trial,
                    record ? &trajectory : nullptr);
     episodes_csv += EpisodesCsvRow(stats);
     if (record) trajectories->Write(TrajectoryRows(k, trajectory));
+    // Checkpoints follow the episode count, never the clock, so the same
+    // file gives the same checkpoints.
+    const int64_t completed = k + 1;
+    if (checkpoint_every > 0 && completed % checkpoint_every == 0) {
+      SaveCheckpoint(objects.agent(), dir, completed);
+    }
 
     recent.push_back(stats.success);
     recent_successes += stats.success ? 1 : 0;
@@ -200,16 +238,19 @@ void RunTrial(const Registry& registry, const ResolvedTrial& trial,
     progress.recent_success_x1000.store(
         1000 * recent_successes / static_cast<int64_t>(recent.size()),
         std::memory_order_relaxed);
-    // Long trials: keep a complete, readable episodes.csv on disk.
+    // Long trials: keep a complete, readable episodes.csv on disk (not
+    // after the last episode: see below).
     const auto now = std::chrono::steady_clock::now();
-    if (now - last_flush > std::chrono::seconds(30)) {
+    if (k + 1 < episodes && now - last_flush > std::chrono::seconds(30)) {
       WriteFileAtomic(dir / "episodes.csv", episodes_csv);
       last_flush = now;
     }
   }
-  WriteFileAtomic(dir / "episodes.csv", episodes_csv);
-  if (trajectories) trajectories->Commit();
+  // The final state first: an episodes.csv with every row means the trial
+  // completed, model included.
   objects.agent().Save(dir);
+  if (trajectories) trajectories->Commit();
+  WriteFileAtomic(dir / "episodes.csv", episodes_csv);
 }
 
 std::string FormatDuration(double seconds) {
@@ -273,14 +314,6 @@ class ProgressLine {
   std::thread thread_;
 };
 
-// A CSV field, quoted (RFC 4180) when it holds a comma, quote or newline.
-std::string CsvField(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string quoted = "\"";
-  for (char c : s) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return quoted + "\"";
-}
-
 std::string TrialsCsv(const Experiment& experiment) {
   std::vector<std::string> sweep_keys;
   if (!experiment.trials.empty()) {
@@ -304,41 +337,54 @@ std::string TrialsCsv(const Experiment& experiment) {
   return out;
 }
 
-// Makes `out` an empty folder. An existing non-empty folder is replaced only
-// with `overwrite`, and only if it is a navlab output folder (it holds
-// experiment.toml) that does not contain the working directory: --overwrite
-// never deletes anything else.
-void PrepareOutputFolder(const fs::path& out, bool overwrite) {
+// True if `inner` is `outer` or lies inside it, both resolved. When a path
+// cannot be resolved `outer` counts as containing it: refusing is safe.
+bool IsWithin(const fs::path& inner, const fs::path& outer) {
+  std::error_code ec;
+  const fs::path o = fs::weakly_canonical(outer, ec);
+  if (ec) return true;
+  const fs::path i = fs::weakly_canonical(inner, ec);
+  if (ec) return true;
+  return std::mismatch(o.begin(), o.end(), i.begin(), i.end()).first == o.end();
+}
+
+}  // namespace
+
+void PrepareOutputFolder(const fs::path& out, bool overwrite,
+                         const OutputFolderPolicy& policy) {
   std::error_code ec;
   if (out.empty()) throw UsageError("the output folder name is empty");
   if (fs::exists(out, ec) && !fs::is_directory(out, ec)) {
     throw UsageError(fmt::format(
         "output path {} exists and is not a folder; nothing was run\n"
-        "  hint: --out DIR names a folder for the results",
-        out.string()));
+        "  hint: {} names a folder for the results",
+        out.string(), policy.option));
   }
   if (fs::exists(out, ec) && !fs::is_empty(out, ec)) {
     if (!overwrite) {
       throw UsageError(fmt::format(
           "output folder {} exists and is not empty; nothing was run\n"
-          "  hint: pass --overwrite to replace it, or --out DIR for another "
+          "  hint: pass --overwrite to replace it, or {} for another "
           "folder",
-          out.string()));
+          out.string(), policy.option));
     }
-    const fs::path target = fs::weakly_canonical(out, ec);
-    const fs::path cwd = fs::current_path(ec);
-    const auto [t_end, c_it] = std::mismatch(target.begin(), target.end(),
-                                             cwd.begin(), cwd.end());
-    if (t_end == target.end()) {
+    if (IsWithin(fs::current_path(ec), out)) {
       throw UsageError(fmt::format(
           "--overwrite refuses to delete {}: it contains the working folder",
           out.string()));
     }
-    if (!fs::exists(out / "experiment.toml", ec)) {
+    for (const fs::path& keep : policy.keep) {
+      if (IsWithin(keep, out)) {
+        throw UsageError(fmt::format(
+            "--overwrite refuses to delete {}: it contains {}", out.string(),
+            keep.string()));
+      }
+    }
+    if (!fs::exists(out / policy.marker, ec)) {
       throw UsageError(fmt::format(
-          "--overwrite refuses to delete {}: it is not a navlab output folder "
-          "(no experiment.toml)\n  hint: choose another folder with --out DIR",
-          out.string()));
+          "--overwrite refuses to delete {}: it is not a {} (no {})\n"
+          "  hint: choose another folder with {}",
+          out.string(), policy.kind, policy.marker, policy.option));
     }
     fs::remove_all(out, ec);
     if (ec) {
@@ -349,12 +395,10 @@ void PrepareOutputFolder(const fs::path& out, bool overwrite) {
   if (ec || !fs::is_directory(out)) {
     throw UsageError(fmt::format(
         "cannot create output folder {}: {}; nothing was run\n"
-        "  hint: --out DIR names a folder you can write to",
-        out.string(), ec ? ec.message() : "not a folder"));
+        "  hint: {} names a folder you can write to",
+        out.string(), ec ? ec.message() : "not a folder", policy.option));
   }
 }
-
-}  // namespace
 
 int RunExperiment(const Registry& registry, const Experiment& experiment,
                   const RunOptions& options) {

@@ -6,9 +6,9 @@
 //   episodes.csv, trajectories.csv}
 //
 // The episode loop lives in RunEpisode, the single place that drives
-// environment, encoders and agent; later protocol phases (probe trials,
-// reversal, greedy evaluation) are sequences of RunEpisode calls with other
-// settings.
+// environment, encoders and agent; other protocol phases are sequences of
+// RunEpisode calls with other settings: greedy evaluation (eval.h) is one,
+// probe trials and reversal can be others.
 #ifndef NAVLAB_SRC_RUNNER_H_
 #define NAVLAB_SRC_RUNNER_H_
 
@@ -16,6 +16,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -106,10 +107,26 @@ struct TrajectoryPoint {
   double reward = 0.0;
 };
 
+// One step as the agent took it, for outputs that need more than the
+// trajectory (navlab eval's trace.csv). Everything points into the episode
+// loop's buffers and is valid only during the callback.
+struct StepView {
+  int step = 0;                        // index of the action, from 0
+  const StepInfo* before = nullptr;    // the state the action was chosen in
+  std::span<const float> observation;  // the encoded observation it saw
+  int action = 0;
+  std::span<const float> action_values;  // ActionValues() after this Act
+  const StepResult* after = nullptr;     // what the step produced
+};
+using StepCallback = std::function<void(const StepView&)>;
+
 // Runs one episode. `seed` is the environment's reset seed. When
-// `trajectory` is non-null it receives every pose.
-NAVLAB_API EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
-                        std::vector<TrajectoryPoint>* trajectory);
+// `trajectory` is non-null it receives every pose. When `on_step` is set it
+// is called after every Step, before the agent observes the transition.
+NAVLAB_API EpisodeStats RunEpisode(TrialObjects& objects, int episode,
+                                   uint64_t seed,
+                                   std::vector<TrajectoryPoint>* trajectory,
+                                   const StepCallback& on_step = {});
 
 struct RunOptions {
   std::filesystem::path output;  // the experiment's output folder
@@ -130,13 +147,44 @@ struct RunProgress {
 // Resolves and instantiates every trial first (so a bad value anywhere stops
 // the run before anything is written), prepares the output folder, then runs
 // the trials. Returns the number of failed trials (0 on success).
+//
+// A trial ends with Agent::Save(<trial folder>), before its final
+// episodes.csv and trajectories.csv are written. With checkpoint_every = k
+// the agent is also saved after episodes k, 2k, ... (counted from 1) into
+// <trial folder>/checkpoints/episode_<n, 6 digits>.
 NAVLAB_API int RunExperiment(const Registry& registry, const Experiment& experiment,
                   const RunOptions& options);
 
+// What PrepareOutputFolder may replace, and how its messages name things.
+struct OutputFolderPolicy {
+  // A non-empty folder is replaced (with `overwrite`) only if it holds this
+  // file, which marks it as made by navlab.
+  std::string marker = "experiment.toml";
+  std::string kind = "navlab output folder";  // for messages
+  std::string option = "--out DIR";           // for hints
+  // Never deleted, nor any folder that contains one of them (besides the
+  // working folder, which is always kept).
+  std::vector<std::filesystem::path> keep;
+};
+
+// Makes `out` an empty folder. An existing non-empty folder is replaced only
+// with `overwrite`, and only if it holds `policy.marker` and contains neither
+// the working folder nor a path of `policy.keep`: --overwrite never deletes
+// anything else. Throws UsageError (exit code 2) when it refuses.
+NAVLAB_API void PrepareOutputFolder(const std::filesystem::path& out,
+                                    bool overwrite,
+                                    const OutputFolderPolicy& policy = {});
+
 // The resolved configuration of a trial as TOML: an experiment file that
 // reruns exactly this trial (`navlab run <trial>/resolved.toml`), every
-// parameter written out, defaults included.
+// parameter written out, defaults included. ResolvedTomlTables is the same
+// without the comment header: the [experiment], [env], [[encoder]] and
+// [agent] tables.
 NAVLAB_API std::string ResolvedToml(const ResolvedTrial& trial);
+NAVLAB_API std::string ResolvedTomlTables(const ResolvedTrial& trial);
+
+// A CSV field, quoted (RFC 4180) when it holds a comma, quote or newline.
+NAVLAB_API std::string CsvField(const std::string& s);
 
 // The header of episodes.csv for `agent_metric_names`, and one row.
 NAVLAB_API std::string EpisodesCsvHeader(const std::vector<std::string>& agent_metric_names);

@@ -1,0 +1,75 @@
+// Greedy evaluation of a trained trial: `navlab eval`.
+//
+//   <trial>/resolved.toml (+ --set) --LoadExperiment, ResolveTrial-->
+//   TrialObjects --Agent::Load(checkpoint), SetMode(kEval)--> N RunEpisode
+//   calls --> <output>/{eval.toml, episodes.csv, trace.csv}
+//
+// The trial objects are built exactly as the runner builds them, from the
+// trial seed, so the platform is the training one; only the episode starts
+// differ: eval episode k resets with DeriveSeed(seed, "eval.episode", k),
+// `seed` being the trial seed unless EvalOptions::seed says otherwise.
+//
+// trace.csv has one row per action (per Step call):
+//
+//   episode,step,x,y,heading,action,reward[,q_<action>...],obs_<element>...
+//
+// Row (episode e, step t), t from 0, is the agent's t-th decision: x, y,
+// heading are the pose it was taken in (the state before the step, which is
+// the pose of trajectories.csv's row with step t), `action` is a_t, `reward`
+// r_{t+1} (what the step earned), q_<action name> the agent's
+// ActionValues() right after it chose a_t, and obs_<element name> the
+// encoded observation o_t it chose from. The q columns are left out when
+// the agent returns no action values at the first step; names come from the
+// environment's action names and the encoder chain's output elements,
+// repeats made unique with a suffix ("_2", "_3", ...). Floats are written
+// with the shortest text that reads back to the same value.
+#ifndef NAVLAB_SRC_EVAL_H_
+#define NAVLAB_SRC_EVAL_H_
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "navlab/export.h"
+#include "registry.h"
+
+namespace navlab {
+
+struct EvalOptions {
+  std::filesystem::path trial_dir;  // holds resolved.toml
+  std::vector<std::string> sets;    // --set KEY=VALUE, as for `navlab run`
+  int64_t episodes = 100;
+  std::filesystem::path
+      checkpoint;                // the folder the agent loads; "" -> trial_dir
+  std::filesystem::path output;  // "" -> trial_dir/eval
+  std::optional<uint64_t>
+      seed;  // base of the episode seeds; default: trial seed
+  bool overwrite = false;
+};
+
+struct EvalSummary {
+  std::filesystem::path output;
+  int episodes = 0;
+  int successes = 0;
+  double mean_steps = 0.0;
+};
+
+// Checks everything (the trial folder, its resolved.toml with the overrides,
+// the plugins, the checkpoint folder, the agent's Load) before it writes
+// anything, then prepares the output folder under the runner's rules (an
+// existing one is replaced only with `overwrite`, and only if it holds
+// eval.toml), writes eval.toml, runs the episodes and writes trace.csv and
+// episodes.csv, each atomically. Bad input throws ConfigError or UsageError
+// (exit code 2) naming the file, key or option.
+NAVLAB_API EvalSummary RunEval(const Registry& registry,
+                               const EvalOptions& options);
+
+// `names` with repeats made unique: the first keeps its name, later ones get
+// "_2", "_3", ... (skipping names already taken).
+NAVLAB_API std::vector<std::string> UniqueNames(std::vector<std::string> names);
+
+}  // namespace navlab
+
+#endif  // NAVLAB_SRC_EVAL_H_

@@ -1,0 +1,252 @@
+#!/usr/bin/python3
+"""Summaries and figures of a navlab output folder, for docs/RESULTS.md.
+
+    /usr/bin/python3 scripts/analyze.py RUN_DIR [--out DIR] [--smoothing 0.99]
+                                        [--milestones 100,500,1000,...]
+
+Reads RUN_DIR/trials.csv and every trial's episodes.csv (and, where
+`navlab eval` wrote one, the trial's eval/episodes.csv and eval/trace.csv).
+Trials that differ only by seed form a group. Writes into --out (default
+RUN_DIR/analysis):
+
+  curves.csv         group, episode, return/steps: mean and std over seeds of
+                     the exponential moving average of each seed's curve
+  curves.md          the same at the milestone episodes, as a markdown table
+  learning_curves.png  (if matplotlib is installed) return and steps per
+                     episode, mean +- std over seeds
+  eval.csv, eval.md  greedy evaluation per trial and per group (mean +- std
+                     over seeds): success rate, mean steps of successful
+                     episodes, mean steps, share of stuck episodes
+
+Smoothing: ema_t = s * ema_{t-1} + (1 - s) * x_t, debiased by 1 - s^t as
+TensorBoard's smoothing slider does (the paper's curves are TensorBoard's).
+
+A greedy episode is *stuck* when it fails (no platform within the step limit)
+and, over its last 100 steps, every position lies within 1.0 pool unit (one
+forward step) of their mean: the agent turns in place instead of swimming.
+Among stuck episodes, *oscillating* ones alternate left and right turns at
+least 10 times in those steps (the paper's "rotating back and forth").
+
+Needs only the standard library; matplotlib for the figure.
+"""
+import argparse
+import csv
+import math
+import os
+import statistics
+import sys
+from collections import OrderedDict, defaultdict
+
+STUCK_WINDOW = 100
+STUCK_RADIUS = 1.0
+OSCILLATION_REVERSALS = 10
+ACTION_RIGHT, ACTION_LEFT = 1, 2  # the mazes' action ids (0 stay, 3 forward)
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def ema(values, s):
+    out, m = [], 0.0
+    for t, x in enumerate(values, 1):
+        m = s * m + (1.0 - s) * x
+        out.append(m / (1.0 - s ** t) if s > 0 else x)
+    return out
+
+
+def mean_std(xs):
+    if not xs:
+        return float("nan"), float("nan")
+    if len(xs) == 1:
+        return xs[0], 0.0
+    return statistics.fmean(xs), statistics.stdev(xs)
+
+
+def group_trials(run_dir):
+    trials = read_csv(os.path.join(run_dir, "trials.csv"))
+    groups = OrderedDict()
+    for t in trials:
+        key = t["trial"].rsplit("/seed_", 1)[0] if "/seed_" in t["trial"] else ""
+        if t["trial"].startswith("seed_"):
+            key = "(all)"
+        groups.setdefault(key or "(all)", []).append(t)
+    return groups
+
+
+def trial_dir(run_dir, t):
+    p = t.get("path") or t["trial"]
+    return p if os.path.isabs(p) else os.path.join(run_dir, t["trial"])
+
+
+def learning_curves(run_dir, groups, s):
+    curves = OrderedDict()
+    for g, trials in groups.items():
+        per_seed_ret, per_seed_steps = [], []
+        for t in trials:
+            path = os.path.join(trial_dir(run_dir, t), "episodes.csv")
+            if not os.path.exists(path):
+                continue
+            rows = read_csv(path)
+            per_seed_ret.append(ema([float(r["return"]) for r in rows], s))
+            per_seed_steps.append(ema([float(r["steps"]) for r in rows], s))
+        if not per_seed_ret:
+            continue
+        n = min(len(c) for c in per_seed_ret)
+        stats = []
+        for k in range(n):
+            rm, rs = mean_std([c[k] for c in per_seed_ret])
+            sm, ss = mean_std([c[k] for c in per_seed_steps])
+            stats.append((k, rm, rs, sm, ss))
+        curves[g] = (len(per_seed_ret), stats)
+    return curves
+
+
+def stuck_flags(trace_rows):
+    """episode -> (stuck, oscillating), from one trial's eval trace."""
+    by_ep = defaultdict(list)
+    for r in trace_rows:
+        by_ep[int(r["episode"])].append(r)
+    out = {}
+    for ep, rows in by_ep.items():
+        tail = rows[-STUCK_WINDOW:]
+        xs = [float(r["x"]) for r in tail]
+        ys = [float(r["y"]) for r in tail]
+        cx, cy = statistics.fmean(xs), statistics.fmean(ys)
+        radius = max(math.hypot(x - cx, y - cy) for x, y in zip(xs, ys))
+        turns = [int(r["action"]) for r in tail if int(r["action"]) in (ACTION_LEFT, ACTION_RIGHT)]
+        reversals = sum(1 for a, b in zip(turns, turns[1:]) if a != b)
+        stuck = len(rows) >= STUCK_WINDOW and radius <= STUCK_RADIUS
+        out[ep] = (stuck, stuck and reversals >= OSCILLATION_REVERSALS)
+    return out
+
+
+def evaluation(run_dir, groups):
+    per_trial, per_group = [], OrderedDict()
+    for g, trials in groups.items():
+        metrics = defaultdict(list)
+        for t in trials:
+            d = os.path.join(trial_dir(run_dir, t), "eval")
+            if not os.path.exists(os.path.join(d, "episodes.csv")):
+                continue
+            eps = read_csv(os.path.join(d, "episodes.csv"))
+            flags = {}
+            if os.path.exists(os.path.join(d, "trace.csv")):
+                flags = stuck_flags(read_csv(os.path.join(d, "trace.csv")))
+            n = len(eps)
+            succ = [int(r["success"]) for r in eps]
+            steps = [int(r["steps"]) for r in eps]
+            won = [s for s, w in zip(steps, succ) if w]
+            stuck = [flags.get(int(r["episode"]), (False, False)) for r, w in zip(eps, succ) if not w]
+            row = dict(group=g, trial=t["trial"], episodes=n,
+                       success_rate=sum(succ) / n,
+                       mean_steps_success=statistics.fmean(won) if won else float("nan"),
+                       mean_steps=statistics.fmean(steps),
+                       stuck_share=sum(1 for s, _ in stuck if s) / n,
+                       oscillating_share=sum(1 for _, o in stuck if o) / n)
+            per_trial.append(row)
+            for k in ("success_rate", "mean_steps_success", "mean_steps", "stuck_share",
+                      "oscillating_share"):
+                if not math.isnan(row[k]):
+                    metrics[k].append(row[k])
+        if metrics:
+            per_group[g] = {k: mean_std(v) for k, v in metrics.items()}
+            per_group[g]["seeds"] = (len(metrics["success_rate"]), 0)
+    return per_trial, per_group
+
+
+def write_csv(path, header, rows):
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def write_text(path, text):
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("run_dir")
+    ap.add_argument("--out", default="")
+    ap.add_argument("--smoothing", type=float, default=0.99)
+    ap.add_argument("--milestones", default="")
+    args = ap.parse_args()
+    run_dir = args.run_dir
+    if not os.path.exists(os.path.join(run_dir, "trials.csv")):
+        sys.exit(f"analyze.py: {run_dir}/trials.csv not found: is this a navlab output folder?")
+    out = args.out or os.path.join(run_dir, "analysis")
+    os.makedirs(out, exist_ok=True)
+    groups = group_trials(run_dir)
+
+    curves = learning_curves(run_dir, groups, args.smoothing)
+    write_csv(os.path.join(out, "curves.csv"),
+              ["group", "seeds", "episode", "return_mean", "return_std", "steps_mean", "steps_std"],
+              [[g, n, k, f"{rm:.6g}", f"{rs:.6g}", f"{sm:.6g}", f"{ss:.6g}"]
+               for g, (n, st) in curves.items() for k, rm, rs, sm, ss in st])
+    longest = max((len(st) for _, st in curves.values()), default=0)
+    if args.milestones:
+        marks = [int(m) for m in args.milestones.split(",")]
+    else:
+        marks = sorted({m for m in (100, 250, 500, 1000, 1500, 2000, 2500, 3000) if m <= longest}
+                       | ({longest} if longest else set()))
+    lines = [f"EMA (smoothing {args.smoothing}) of each seed's curve; mean ± std over seeds.", "",
+             "| group | seeds | episode | return | steps |", "| --- | --- | --- | --- | --- |"]
+    for g, (n, st) in curves.items():
+        for m in marks:
+            if m <= len(st):
+                _, rm, rs, sm, ss = st[m - 1]
+                lines.append(f"| {g} | {n} | {m} | {rm:.3f} ± {rs:.3f} | {sm:.1f} ± {ss:.1f} |")
+    write_text(os.path.join(out, "curves.md"), "\n".join(lines) + "\n")
+
+    per_trial, per_group = evaluation(run_dir, groups)
+    if per_trial:
+        keys = ["group", "trial", "episodes", "success_rate", "mean_steps_success", "mean_steps",
+                "stuck_share", "oscillating_share"]
+        write_csv(os.path.join(out, "eval.csv"), keys, [[r[k] for k in keys] for r in per_trial])
+        lines = ["| group | seeds | success rate | steps (successful) | steps (all) | stuck | oscillating |",
+                 "| --- | --- | --- | --- | --- | --- | --- |"]
+        for g, m in per_group.items():
+            f = lambda k, p=2: f"{m[k][0]:.{p}f} ± {m[k][1]:.{p}f}" if k in m else "–"
+            lines.append(f"| {g} | {m['seeds'][0]} | {f('success_rate')} | {f('mean_steps_success', 1)} | "
+                         f"{f('mean_steps', 1)} | {f('stuck_share')} | {f('oscillating_share')} |")
+        write_text(os.path.join(out, "eval.md"), "\n".join(lines) + "\n")
+
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("analyze.py: matplotlib not installed (apt-get install python3-matplotlib): no figure",
+              file=sys.stderr)
+        plt = None
+    if plt is not None and curves:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+        for g, (n, st) in curves.items():
+            ks = [k + 1 for k, *_ in st]
+            for ax, i, label in ((axes[0], 1, "return"), (axes[1], 3, "steps per episode")):
+                m = [row[i] for row in st]
+                s = [row[i + 1] for row in st]
+                ax.plot(ks, m, label=f"{g} (n={n})")
+                ax.fill_between(ks, [a - b for a, b in zip(m, s)], [a + b for a, b in zip(m, s)],
+                                alpha=0.2)
+                ax.set_xlabel("episode")
+                ax.set_ylabel(label)
+        axes[0].legend(fontsize=8)
+        fig.suptitle(f"{os.path.basename(os.path.normpath(run_dir))}: EMA {args.smoothing}, mean ± std over seeds")
+        fig.tight_layout()
+        tmp = os.path.join(out, "learning_curves.tmp.png")
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, os.path.join(out, "learning_curves.png"))
+    print(f"analyze.py: wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,540 @@
+// End-to-end tests of checkpoints (experiment.checkpoint_every) and of
+// `navlab eval`, run in-process: a trial is trained with `navlab run`, then
+// evaluated from its folder. The checkpoint_probe test agent
+// (test_plugins/checkpoint_probe.cc) makes saved and loaded state visible.
+#include "eval.h"
+
+#include <fmt/format.h>
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <toml++/toml.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "cli.h"
+#include "registry.h"
+#include "runner.h"
+
+namespace navlab {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::AllOf;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+using ::testing::Not;
+
+const std::string kProbeDir = NAVLAB_BINARY_DIR "/test_plugins/agents";
+
+struct Result {
+  int code;
+  std::string out;
+  std::string err;
+};
+
+Result Cli(std::vector<std::string> args) {
+  std::ostringstream out, err;
+  const int code = RunCli(args, out, err);
+  return {code, out.str(), err.str()};
+}
+
+std::string Read(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::vector<std::string> Split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::string item;
+  std::istringstream in(s);
+  while (std::getline(in, item, sep)) out.push_back(item);
+  return out;
+}
+
+// A CSV file (no quoted fields) as a header and rows of named fields.
+struct Csv {
+  std::vector<std::string> header;
+  std::vector<std::map<std::string, std::string>> rows;
+};
+
+Csv ReadCsv(const fs::path& p) {
+  Csv csv;
+  const std::vector<std::string> lines = Split(Read(p), '\n');
+  if (lines.empty()) return csv;
+  csv.header = Split(lines[0], ',');
+  for (size_t i = 1; i < lines.size(); ++i) {
+    const std::vector<std::string> fields = Split(lines[i], ',');
+    EXPECT_EQ(fields.size(), csv.header.size()) << p << " line " << i + 1;
+    std::map<std::string, std::string> row;
+    for (size_t k = 0; k < fields.size() && k < csv.header.size(); ++k) {
+      row[csv.header[k]] = fields[k];
+    }
+    csv.rows.push_back(std::move(row));
+  }
+  return csv;
+}
+
+class EvalTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ =
+        fs::temp_directory_path() /
+        ("navlab_eval_" +
+         std::string(
+             ::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  fs::path Write(const std::string& name, const std::string& text) {
+    const fs::path p = dir_ / name;
+    std::ofstream(p) << text;
+    return p;
+  }
+
+  // Runs a one-seed experiment with `agent` (and `extra` appended) and
+  // returns its trial folder.
+  fs::path Train(const std::string& agent, const std::string& extra = "",
+                 std::vector<std::string> more_args = {}) {
+    const fs::path f = Write("train.toml", R"([experiment]
+name = "train"
+seeds = [3]
+episodes = 3
+trajectory_every = 1
+
+[env]
+plugin = "circular_mwm"
+
+[encoder]
+plugin = "sightlines_raw"
+
+[agent]
+plugin = ")" + agent + "\"\n" + extra);
+    std::vector<std::string> args = {
+        "--plugin-path", kProbeDir, "run",
+        f.string(),      "--out",   (dir_ / "train").string()};
+    args.insert(args.end(), more_args.begin(), more_args.end());
+    const Result r = Cli(args);
+    EXPECT_EQ(r.code, 0) << r.err;
+    return dir_ / "train" / "seed_3";
+  }
+
+  Result Eval(const fs::path& trial, std::vector<std::string> args = {}) {
+    std::vector<std::string> all = {"--plugin-path", kProbeDir, "eval",
+                                    trial.string()};
+    all.insert(all.end(), args.begin(), args.end());
+    return Cli(all);
+  }
+
+  fs::path dir_;
+};
+
+int SumSteps(const Csv& episodes) {
+  int steps = 0;
+  for (const auto& row : episodes.rows) steps += std::stoi(row.at("steps"));
+  return steps;
+}
+
+// trace.csv: within each episode the steps count 0, 1, ... and the row
+// count per episode is its `steps` in episodes.csv.
+void ExpectTraceMatchesEpisodes(const Csv& trace, const Csv& episodes) {
+  ASSERT_EQ(static_cast<int>(trace.rows.size()), SumSteps(episodes));
+  size_t row = 0;
+  for (const auto& e : episodes.rows) {
+    const int steps = std::stoi(e.at("steps"));
+    for (int t = 0; t < steps; ++t, ++row) {
+      ASSERT_EQ(trace.rows[row].at("episode"), e.at("episode"));
+      ASSERT_EQ(trace.rows[row].at("step"), std::to_string(t));
+    }
+  }
+}
+
+// --- checkpoints
+// -------------------------------------------------------------------
+
+TEST_F(EvalTest, CheckpointsAreSavedAfterEveryKthEpisode) {
+  const fs::path trial = Train("checkpoint_probe", "",
+                               {"--set", "experiment.episodes=5", "--set",
+                                "experiment.checkpoint_every=2"});
+  // The probe saves how many episodes it has completed.
+  EXPECT_EQ(Read(trial / "checkpoints/episode_000002/state.txt"), "2");
+  EXPECT_EQ(Read(trial / "checkpoints/episode_000004/state.txt"), "4");
+  EXPECT_EQ(Read(trial / "state.txt"), "5") << "the final state, in the trial";
+  std::vector<std::string> folders;
+  for (const auto& e : fs::directory_iterator(trial / "checkpoints")) {
+    folders.push_back(e.path().filename().string());
+  }
+  std::sort(folders.begin(), folders.end());
+  EXPECT_THAT(folders, ElementsAre("episode_000002", "episode_000004"))
+      << "no other folder, no temporary one left";
+  EXPECT_THAT(Read(trial / "resolved.toml"),
+              HasSubstr("\ncheckpoint_every = 2\n"));
+}
+
+TEST_F(EvalTest, WithoutCheckpointEveryOnlyTheFinalStateIsSaved) {
+  const fs::path trial = Train("checkpoint_probe");
+  EXPECT_EQ(Read(trial / "state.txt"), "3");
+  EXPECT_FALSE(fs::exists(trial / "checkpoints"));
+  EXPECT_THAT(Read(trial / "resolved.toml"),
+              HasSubstr("\ncheckpoint_every = 0\n"));
+}
+
+TEST_F(EvalTest, CheckpointEveryIsCheckedLikeTrajectoryEvery) {
+  const fs::path f = Write("c.toml", R"([experiment]
+name = "c"
+checkpoint_every = -2
+[env]
+plugin = "circular_mwm"
+[agent]
+plugin = "random"
+)");
+  Result r = Cli({"validate", f.string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("c.toml:3:"),
+                           HasSubstr("experiment.checkpoint_every"),
+                           HasSubstr("an integer >= 0")));
+  r = Cli({"run", f.string(), "--set", "experiment.checkpoint_every=1.5",
+           "--out", (dir_ / "out").string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("--set experiment.checkpoint_every=1.5"),
+                           HasSubstr("an integer")));
+  EXPECT_FALSE(fs::exists(dir_ / "out"));
+  r = Cli({"validate", f.string(), "--set", "experiment.checkpoint_every=4"});
+  EXPECT_EQ(r.code, 0) << r.err;
+}
+
+// --- eval
+// ----------------------------------------------------------------------------
+
+TEST_F(EvalTest, EvalOfARandomAgentWritesEpisodesTraceAndConfig) {
+  const fs::path trial = Train("random");
+  const Result r = Eval(trial, {"--episodes", "4"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, AllOf(HasSubstr("eval: 4 episode(s), success rate"),
+                           HasSubstr("mean steps"),
+                           HasSubstr((trial / "eval").string())));
+  const Csv episodes = ReadCsv(trial / "eval/episodes.csv");
+  EXPECT_EQ(episodes.header, ReadCsv(trial / "episodes.csv").header)
+      << "the columns of training's episodes.csv";
+  ASSERT_EQ(episodes.rows.size(), 4u);
+  EXPECT_EQ(episodes.rows[3].at("episode"), "3");
+
+  const Csv trace = ReadCsv(trial / "eval/trace.csv");
+  // No q columns: the random agent has no action values.
+  std::vector<std::string> expected = {"episode", "step",   "x",     "y",
+                                       "heading", "action", "reward"};
+  for (int i = 0; i < 12; ++i) {
+    expected.push_back("obs_d" + std::to_string(i));
+    expected.push_back("obs_c" + std::to_string(i));
+  }
+  EXPECT_EQ(trace.header, expected);
+  ExpectTraceMatchesEpisodes(trace, episodes);
+
+  // eval.toml: valid TOML holding the eval settings and the trial's tables.
+  const toml::table t = toml::parse_file((trial / "eval/eval.toml").string());
+  EXPECT_EQ(t["eval"]["episodes"].value<int64_t>(), 4);
+  EXPECT_EQ(t["eval"]["seed"].value<int64_t>(), 3) << "the trial seed";
+  EXPECT_EQ(fs::path(*t["eval"]["checkpoint"].value<std::string>()),
+            fs::absolute(trial).lexically_normal());
+  EXPECT_EQ(t["agent"]["plugin"].value<std::string>(), "random");
+  EXPECT_EQ(t["env"]["platform_radius"].value<double>(), 0.75);
+  for (const auto& e : fs::recursive_directory_iterator(trial / "eval")) {
+    EXPECT_NE(e.path().extension(), ".tmp") << e.path();
+  }
+}
+
+TEST_F(EvalTest, TheOracleReachesThePlatformInEveryEvalEpisode) {
+  const fs::path trial = Train("oracle");
+  const Result r = Eval(trial, {"--episodes", "20"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("success rate 1.000 (20/20)"));
+  const Csv episodes = ReadCsv(trial / "eval/episodes.csv");
+  ASSERT_EQ(episodes.rows.size(), 20u);
+  for (const auto& row : episodes.rows) EXPECT_EQ(row.at("success"), "1");
+  ExpectTraceMatchesEpisodes(ReadCsv(trial / "eval/trace.csv"), episodes);
+}
+
+// trace.csv is written from RunEpisode's StepView: check its meaning against
+// the trajectory of the same episode. Step t is taken in the pose of
+// trajectory point t (the state before the step) and its action and reward
+// are those of trajectory point t + 1.
+TEST_F(EvalTest, AStepViewHoldsTheStateBeforeTheStep) {
+  const Registry registry = Registry::LoadDefault();
+  TrialConfig config;
+  config.seed = 5;
+  config.id = "view";
+  config.env.plugin = "circular_mwm";
+  config.agent.plugin = "oracle";
+  const ResolvedTrial trial = ResolveTrial(registry, config);
+  TrialObjects objects(registry, trial);
+  std::vector<TrajectoryPoint> trajectory;
+  std::vector<StepView> views;
+  std::vector<StepInfo> before;
+  std::vector<std::vector<float>> observations;
+  const EpisodeStats stats =
+      RunEpisode(objects, 0, 17, &trajectory, [&](const StepView& v) {
+        views.push_back(v);
+        before.push_back(*v.before);
+        observations.emplace_back(v.observation.begin(), v.observation.end());
+      });
+  ASSERT_EQ(static_cast<int>(views.size()), stats.steps);
+  ASSERT_EQ(trajectory.size(), views.size() + 1);
+  for (size_t t = 0; t < views.size(); ++t) {
+    EXPECT_EQ(views[t].step, static_cast<int>(t));
+    EXPECT_EQ(before[t].x, trajectory[t].x);
+    EXPECT_EQ(before[t].y, trajectory[t].y);
+    EXPECT_EQ(before[t].heading, trajectory[t].heading);
+    EXPECT_EQ(views[t].action, trajectory[t + 1].action);
+    EXPECT_EQ(observations[t].size(), 24u);
+    EXPECT_TRUE(views[t].action_values.empty()) << "the oracle has none";
+  }
+  EXPECT_TRUE(stats.success);
+  EXPECT_FALSE(before.back().on_platform) << "the last row is before the step";
+}
+
+TEST_F(EvalTest, EvalStartsDifferFromTrainingButThePlatformIsTheSame) {
+  const fs::path trial = Train("oracle");
+  ASSERT_EQ(Eval(trial, {"--episodes", "3"}).code, 0);
+  const Csv train = ReadCsv(trial / "trajectories.csv");
+  const Csv eval = ReadCsv(trial / "eval/trace.csv");
+  // Episode 0's start pose: step 0 of trajectories.csv, step 0 of trace.csv.
+  EXPECT_NE(train.rows[0].at("x") + "," + train.rows[0].at("y"),
+            eval.rows[0].at("x") + "," + eval.rows[0].at("y"));
+  // The same trial: the same environment parameters and trial seed, which
+  // draws the platform.
+  const toml::table t = toml::parse_file((trial / "eval/eval.toml").string());
+  const toml::table resolved =
+      toml::parse_file((trial / "resolved.toml").string());
+  EXPECT_EQ(*t["env"].as_table(), *resolved["env"].as_table());
+  EXPECT_EQ(*t["experiment"]["seeds"].as_array(),
+            *resolved["experiment"]["seeds"].as_array());
+  // --seed moves the starts again.
+  ASSERT_EQ(Eval(trial, {"--episodes", "3", "--seed", "11", "--output",
+                         (dir_ / "other").string()})
+                .code,
+            0);
+  EXPECT_NE(Read(dir_ / "other/trace.csv"), Read(trial / "eval/trace.csv"));
+  EXPECT_THAT(Read(dir_ / "other/eval.toml"), HasSubstr("\nseed = 11"));
+}
+
+TEST_F(EvalTest, EvalIsDeterministic) {
+  const fs::path trial = Train("checkpoint_probe");
+  ASSERT_EQ(
+      Eval(trial, {"--episodes", "3", "--output", (dir_ / "a").string()}).code,
+      0);
+  ASSERT_EQ(
+      Eval(trial, {"--episodes", "3", "--output", (dir_ / "b").string()}).code,
+      0);
+  for (const char* file : {"trace.csv", "episodes.csv", "eval.toml"}) {
+    EXPECT_EQ(Read(dir_ / "a" / file), Read(dir_ / "b" / file)) << file;
+    EXPECT_FALSE(Read(dir_ / "a" / file).empty()) << file;
+  }
+}
+
+TEST_F(EvalTest, EpisodesOptionSetsTheCount) {
+  const fs::path trial = Train("random");
+  ASSERT_EQ(Eval(trial, {"--episodes", "7"}).code, 0);
+  EXPECT_EQ(ReadCsv(trial / "eval/episodes.csv").rows.size(), 7u);
+  ASSERT_EQ(Eval(trial, {"--overwrite"}).code, 0);
+  EXPECT_EQ(ReadCsv(trial / "eval/episodes.csv").rows.size(), 100u)
+      << "the default";
+  for (const char* bad : {"0", "-3", "x", "1000000001"}) {
+    const Result r =
+        Eval(trial, {"--episodes", bad, "--output", (dir_ / "bad").string()});
+    EXPECT_EQ(r.code, 2) << bad;
+    EXPECT_THAT(r.err, HasSubstr("--episodes")) << bad;
+  }
+  EXPECT_FALSE(fs::exists(dir_ / "bad"));
+}
+
+TEST_F(EvalTest, SetOverridesAreApplied) {
+  const fs::path trial = Train("random");
+  const Result r = Eval(trial, {"--episodes", "5", "--set", "env.max_steps=7"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const Csv episodes = ReadCsv(trial / "eval/episodes.csv");
+  for (const auto& row : episodes.rows) {
+    EXPECT_LE(std::stoi(row.at("steps")), 7);
+  }
+  EXPECT_EQ(episodes.rows[0].at("steps"), "7") << "a random walk times out";
+  ExpectTraceMatchesEpisodes(ReadCsv(trial / "eval/trace.csv"), episodes);
+  const std::string config = Read(trial / "eval/eval.toml");
+  EXPECT_THAT(config, AllOf(HasSubstr("\nmax_steps = 7\n"),
+                            HasSubstr("overrides = [\"env.max_steps=7\"]")));
+  EXPECT_THAT(Read(trial / "resolved.toml"), Not(HasSubstr("max_steps = 7")));
+}
+
+TEST_F(EvalTest, EvalLoadsTheCheckpointAndWritesActionValues) {
+  const fs::path trial = Train("checkpoint_probe", "",
+                               {"--set", "experiment.episodes=4", "--set",
+                                "experiment.checkpoint_every=2"});
+  const fs::path checkpoint = trial / "checkpoints/episode_000002";
+  Result r =
+      Eval(trial, {"--episodes", "2", "--checkpoint", checkpoint.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  Csv episodes = ReadCsv(trial / "eval/episodes.csv");
+  EXPECT_EQ(episodes.rows[0].at("loaded"), "2");
+  EXPECT_EQ(episodes.rows[0].at("eval_mode"), "1");
+  EXPECT_THAT(Read(trial / "eval/eval.toml"),
+              HasSubstr("checkpoint = \"" +
+                        fs::absolute(checkpoint).lexically_normal().string()));
+  const Csv trace = ReadCsv(trial / "eval/trace.csv");
+  EXPECT_EQ(std::vector<std::string>(trace.header.begin() + 7,
+                                     trace.header.begin() + 12),
+            (std::vector<std::string>{"q_stay", "q_right", "q_left",
+                                      "q_forward", "obs_d0"}));
+  // The probe's values are obs_d0 + a / 3, written to full float precision.
+  const float d0 = std::stof(trace.rows[0].at("obs_d0"));
+  EXPECT_EQ(std::stof(trace.rows[0].at("q_left")), d0 + 2.0f / 3.0f);
+  EXPECT_EQ(trace.rows[0].at("q_left"), fmt::format("{}", d0 + 2.0f / 3.0f));
+
+  // The default checkpoint is the trial folder: the final state.
+  r = Eval(trial, {"--episodes", "1", "--overwrite"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(ReadCsv(trial / "eval/episodes.csv").rows[0].at("loaded"), "4");
+}
+
+TEST_F(EvalTest, AnAgentWithoutValuesGetsNoQColumnsAndAChangingCountFails) {
+  const fs::path trial =
+      Train("checkpoint_probe", "action_values = \"none\"\n");
+  ASSERT_EQ(Eval(trial, {"--episodes", "1"}).code, 0);
+  const Csv trace = ReadCsv(trial / "eval/trace.csv");
+  EXPECT_EQ(trace.header[7], "obs_d0");
+
+  const Result r = Eval(trial, {"--episodes", "1", "--overwrite", "--set",
+                                "agent.action_values=change"});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("`checkpoint_probe`"),
+                           HasSubstr("returned 1 action values"),
+                           HasSubstr("but 4 at the first step")));
+  EXPECT_FALSE(fs::exists(trial / "eval/trace.csv")) << "no half trace";
+}
+
+TEST_F(EvalTest, RepeatedObservationNamesAreMadeUnique) {
+  const fs::path f = Write("chain.toml", R"([experiment]
+name = "chain"
+seeds = [0]
+episodes = 1
+[env]
+plugin = "circular_mwm"
+[[encoder]]
+plugin = "previous_action"
+[[encoder]]
+plugin = "previous_action"
+[agent]
+plugin = "random"
+)");
+  ASSERT_EQ(Cli({"run", f.string(), "--out", (dir_ / "chain").string()}).code,
+            0);
+  ASSERT_EQ(Eval(dir_ / "chain/seed_0", {"--episodes", "1"}).code, 0);
+  const Csv trace = ReadCsv(dir_ / "chain/seed_0/eval/trace.csv");
+  EXPECT_THAT(trace.header,
+              AllOf(::testing::Contains("obs_prev_action=stay"),
+                    ::testing::Contains("obs_prev_action=stay_2"),
+                    ::testing::Contains("obs_prev_action=forward_2")));
+  EXPECT_EQ(
+      std::set<std::string>(trace.header.begin(), trace.header.end()).size(),
+      trace.header.size());
+}
+
+TEST_F(EvalTest, UniqueNamesSkipsNamesAlreadyTaken) {
+  EXPECT_THAT(UniqueNames({"a", "b", "a", "a_2", "a", "b"}),
+              ElementsAre("a", "b", "a_3", "a_2", "a_4", "b_2"));
+}
+
+TEST_F(EvalTest, BadInputExitsTwoNamingTheFileOrKey) {
+  Result r = Eval(dir_ / "nope");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr((dir_ / "nope").string()),
+                           HasSubstr("does not exist")));
+
+  fs::create_directories(dir_ / "empty");
+  r = Eval(dir_ / "empty");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr((dir_ / "empty/resolved.toml").string()),
+                           HasSubstr("not a trial folder")));
+
+  const fs::path trial = Train("random");
+  r = Eval(dir_ / "train");  // the experiment's folder, not a trial's
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("trials.csv lists them"));
+
+  r = Eval(trial, {"--set", "env.platform_radiu=1"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("--set env.platform_radiu=1"),
+                           HasSubstr("did you mean `platform_radius`?")));
+  r = Eval(trial, {"--set", "experiment.episodez=1"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("did you mean `episodes`?"));
+  r = Eval(trial, {"--set", "experiment.seeds=[1,2]"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("evaluates one"));
+  r = Eval(trial, {"--checkpoint", (dir_ / "nowhere").string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("checkpoint folder"));
+  r = Eval(trial, {"--bogus"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("navlab eval --help"));
+  EXPECT_EQ(Cli({"eval"}).code, 2);
+
+  // An error in resolved.toml itself names its line.
+  std::string text = Read(trial / "resolved.toml");
+  text.replace(text.find("platform_radius = 0.75"), 22,
+               "platform_radius = -1.0");
+  std::ofstream(trial / "resolved.toml") << text;
+  r = Eval(trial);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr((trial / "resolved.toml").string() + ":"),
+                           HasSubstr("platform_radius")));
+  EXPECT_FALSE(fs::exists(trial / "eval")) << "a refused eval wrote files";
+}
+
+TEST_F(EvalTest, AnExistingOutputIsRefusedUnlessOverwrite) {
+  const fs::path trial = Train("random");
+  ASSERT_EQ(Eval(trial, {"--episodes", "2"}).code, 0);
+  Result r = Eval(trial, {"--episodes", "3"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("--overwrite"));
+  EXPECT_EQ(ReadCsv(trial / "eval/episodes.csv").rows.size(), 2u);
+  r = Eval(trial, {"--episodes", "3", "--overwrite"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(ReadCsv(trial / "eval/episodes.csv").rows.size(), 3u);
+
+  // --overwrite replaces only an eval folder: never the trial, nor a
+  // folder of other files.
+  r = Eval(trial, {"--output", trial.string(), "--overwrite"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_TRUE(fs::exists(trial / "episodes.csv"));
+  fs::create_directories(dir_ / "notes");
+  std::ofstream(dir_ / "notes/thesis.txt") << "precious";
+  r = Eval(trial, {"--output", (dir_ / "notes").string(), "--overwrite"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("not a navlab eval folder"));
+  EXPECT_EQ(Read(dir_ / "notes/thesis.txt"), "precious");
+  // An eval folder that holds the trial is kept too.
+  std::ofstream(dir_ / "train/eval.toml") << "";
+  r = Eval(trial, {"--output", (dir_ / "train").string(), "--overwrite"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("it contains"));
+  EXPECT_TRUE(fs::exists(trial / "resolved.toml"));
+}
+
+TEST_F(EvalTest, HelpIsShown) {
+  Result r = Cli({"eval", "--help"});
+  EXPECT_EQ(r.code, 0);
+  EXPECT_THAT(r.out,
+              AllOf(HasSubstr("usage: navlab eval TRIAL_DIR"),
+                    HasSubstr("--checkpoint DIR"), HasSubstr("trace.csv")));
+  r = Cli({"--help"});
+  EXPECT_THAT(r.out, HasSubstr("eval TRIAL_DIR"));
+}
+
+}  // namespace
+}  // namespace navlab
