@@ -14,7 +14,7 @@ RUN_DIR/analysis):
   curves.md          the same at the milestone episodes, as a markdown table
   learning_curves.png  (if matplotlib is installed) return and steps per
                      episode, mean +- std over seeds
-  eval.csv, eval.md  greedy evaluation per trial and per group (mean +- std
+  eval.csv, eval.md  (eval_<name>.* with --eval NAME) the evaluation per trial and per group (mean +- std
                      over seeds): success rate, mean steps of successful
                      episodes, mean steps, share of stuck episodes
 
@@ -122,12 +122,12 @@ def stuck_flags(trace_rows):
     return out
 
 
-def evaluation(run_dir, groups):
+def evaluation(run_dir, groups, eval_name="eval"):
     per_trial, per_group = [], OrderedDict()
     for g, trials in groups.items():
         metrics = defaultdict(list)
         for t in trials:
-            d = os.path.join(trial_dir(run_dir, t), "eval")
+            d = os.path.join(trial_dir(run_dir, t), eval_name)
             if not os.path.exists(os.path.join(d, "episodes.csv")):
                 continue
             eps = read_csv(os.path.join(d, "episodes.csv"))
@@ -178,6 +178,8 @@ def main():
     ap.add_argument("--out", default="")
     ap.add_argument("--smoothing", type=float, default=0.99)
     ap.add_argument("--milestones", default="")
+    ap.add_argument("--eval", default="eval",
+                    help="the evaluation folder inside each trial (navlab eval --output)")
     args = ap.parse_args()
     run_dir = args.run_dir
     if not os.path.exists(os.path.join(run_dir, "trials.csv")):
@@ -206,18 +208,19 @@ def main():
                 lines.append(f"| {g} | {n} | {m} | {rm:.3f} ± {rs:.3f} | {sm:.1f} ± {ss:.1f} |")
     write_text(os.path.join(out, "curves.md"), "\n".join(lines) + "\n")
 
-    per_trial, per_group = evaluation(run_dir, groups)
+    per_trial, per_group = evaluation(run_dir, groups, args.eval)
     if per_trial:
         keys = ["group", "trial", "episodes", "success_rate", "mean_steps_success", "mean_steps",
                 "stuck_share", "oscillating_share"]
-        write_csv(os.path.join(out, "eval.csv"), keys, [[r[k] for k in keys] for r in per_trial])
+        suffix = "" if args.eval == "eval" else "_" + args.eval
+        write_csv(os.path.join(out, f"eval{suffix}.csv"), keys, [[r[k] for k in keys] for r in per_trial])
         lines = ["| group | seeds | success rate | steps (successful) | steps (all) | stuck | oscillating |",
                  "| --- | --- | --- | --- | --- | --- | --- |"]
         for g, m in per_group.items():
             f = lambda k, p=2: f"{m[k][0]:.{p}f} ± {m[k][1]:.{p}f}" if k in m else "–"
             lines.append(f"| {g} | {m['seeds'][0]} | {f('success_rate')} | {f('mean_steps_success', 1)} | "
                          f"{f('mean_steps', 1)} | {f('stuck_share')} | {f('oscillating_share')} |")
-        write_text(os.path.join(out, "eval.md"), "\n".join(lines) + "\n")
+        write_text(os.path.join(out, f"eval{suffix}.md"), "\n".join(lines) + "\n")
 
     try:
         import matplotlib

@@ -62,6 +62,8 @@ DqnConfig DqnConfig::FromParams(const ParamSet& p) {
   c.dropout_target = p.GetBool("dropout_target");
   c.clear_context_on_reset = p.GetBool("clear_context_on_reset");
   c.bootstrap_truncated = p.GetBool("bootstrap_truncated");
+  c.eval_epsilon = p.GetFloat("eval_epsilon");
+  c.eval_dropout = p.GetBool("eval_dropout");
   if (c.replay_capacity < c.context_length + c.burn_in) {
     throw p.Invalid("replay_capacity", "is smaller than one training window",
                     fmt::format("make it at least context_length + burn_in = {}",
@@ -137,7 +139,7 @@ std::vector<ParamSpec> DqnParams() {
       "Clip the global gradient norm to this value; 0 disables clipping."));
   s.push_back(BoolParam("dropout_acting", true).Doc(
       "Dropout stays on when acting in training (the paper code never calls "
-      "eval()); greedy evaluation always turns it off."));
+      "eval()); evaluation mode follows eval_dropout instead."));
   s.push_back(BoolParam("dropout_target", true).Doc(
       "Dropout is on in the target network's forward pass (paper code)."));
   s.push_back(BoolParam("clear_context_on_reset", false).Doc(
@@ -147,6 +149,13 @@ std::vector<ParamSpec> DqnParams() {
       "A time-limit truncation bootstraps from the next observation; false "
       "treats it as terminal. (The paper code's maze reports time-outs as "
       "terminated, so this only matters for truncating environments.)"));
+  s.push_back(FloatParam("eval_epsilon", 0.0).Range(0.0, 1.0).Doc(
+      "Exploration rate in evaluation mode (navlab eval); 0 is greedy. A "
+      "small value (0.05, as in Atari evaluations) breaks the loops a "
+      "deterministic policy can fall into."));
+  s.push_back(BoolParam("eval_dropout", false).Doc(
+      "Dropout on in evaluation mode, as a network never put in eval mode "
+      "(the paper code) acts."));
   return s;
 }
 
@@ -264,8 +273,11 @@ int DqnAgent::Act(std::span<const float> observation, const StepInfo& info) {
 
   q_valid_ = false;
   if (mode_ == Mode::kEval) {
-    online_->Act(window, false, dropout_rng_, q_);
+    online_->Act(window, config_.eval_dropout, dropout_rng_, q_);
     q_valid_ = true;
+    if (config_.eval_epsilon > 0.0 && explore_rng_.Uniform() < config_.eval_epsilon) {
+      return static_cast<int>(explore_rng_.UniformInt(static_cast<uint64_t>(num_actions_)));
+    }
     return Greedy();
   }
   step_counted_ = replay_.size() > config_.min_replay;
@@ -372,7 +384,7 @@ std::vector<std::string> DqnAgent::MetricNames() const {
 }
 
 void DqnAgent::Metrics(std::span<double> out) const {
-  out[0] = epsilon();
+  out[0] = mode_ == Mode::kEval ? config_.eval_epsilon : epsilon();
   out[1] = episode_updates_ > 0 ? episode_loss_sum_ / episode_updates_
                                 : std::numeric_limits<double>::quiet_NaN();
   out[2] = static_cast<double>(episode_updates_);

@@ -103,6 +103,9 @@ struct NAVLAB_API DqnConfig {
   bool dropout_target = true;
   bool clear_context_on_reset = false;
   bool bootstrap_truncated = true;
+  // evaluation mode (navlab eval): exploration rate and dropout
+  double eval_epsilon = 0.0;
+  bool eval_dropout = false;
 
   static DqnConfig FromParams(const ParamSet& params);
   // Epsilon after `steps` counted environment steps.
