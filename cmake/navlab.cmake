@@ -31,7 +31,10 @@ function(navlab_target_options target)
                          -ffp-contract=off)
   if(NAVLAB_SANITIZE)
     target_compile_options(${target} PUBLIC
-      -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+      -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
+      # GCC 12 reports false -Wuninitialized inside its AVX-512 intrinsics
+      # (Eigen's ptranspose) in this configuration only.
+      -Wno-uninitialized)
     target_link_options(${target} PUBLIC -fsanitize=address,undefined)
   endif()
 endfunction()

@@ -27,6 +27,12 @@ target_link_libraries(navlab_framework
   PRIVATE Boost::headers tomlplusplus::tomlplusplus fmt::fmt Threads::Threads ${CMAKE_DL_LIBS})
 # Boost.DLL on std::filesystem: no Boost.Filesystem library needed.
 target_compile_definitions(navlab_framework PRIVATE BOOST_DLL_USE_STD_FS)
+# Eigen's matrix products take their packing buffers from the heap above this
+# many bytes (default 128 KiB); the weight gradients of a training step (B*L
+# deep products) need ~1.5 MiB at L = 45. On the stack (threads have 8 MiB),
+# a training step makes no allocation at all. Every target that links the
+# framework inherits the definition.
+target_compile_definitions(navlab_framework PUBLIC EIGEN_STACK_ALLOCATION_LIMIT=4194304)
 target_compile_definitions(navlab_framework PRIVATE
   NAVLAB_VERSION="${PROJECT_VERSION}"
   NAVLAB_PLUGIN_SUBDIR="${NAVLAB_PLUGIN_SUBDIR}"

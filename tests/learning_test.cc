@@ -5,6 +5,7 @@
 // in a few seconds. Also: a training run is bit-for-bit reproducible.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -25,6 +26,7 @@ struct Summary {
   double mean_steps = 0.0;       // over all episodes
   double last_mean_steps = 0.0;  // over the last 50
   double last_success = 0.0;     // over the last 50
+  double best_block_steps = 1e9;  // the best of the 50-episode blocks
 };
 
 std::string Read(const fs::path& p) {
@@ -60,6 +62,11 @@ Summary Summarise(const fs::path& csv) {
       out.last_success += rows[i].second;
       ++n_last;
     }
+  }
+  for (size_t b = 0; b + 50 <= rows.size(); b += 50) {
+    double sum = 0.0;
+    for (size_t i = b; i < b + 50; ++i) sum += rows[i].first;
+    out.best_block_steps = std::min(out.best_block_steps, sum / 50.0);
   }
   out.mean_steps /= static_cast<double>(std::max<size_t>(1, rows.size()));
   out.last_mean_steps /= std::max(1, n_last);
@@ -101,6 +108,12 @@ TEST_F(LearningTest, EveryLearnerBeatsTheRandomAgentByAWideMargin) {
     EXPECT_LT(s.last_mean_steps, 0.4 * random.mean_steps);
     EXPECT_GE(s.last_success, 0.9);
   }
+  // The memory-less control learns (~28 steps by episodes 50-150) and then
+  // falls into loops as epsilon reaches its floor, as a reactive policy in a
+  // partially observable maze does; its best stretch must beat random.
+  const Summary f = Summarise(dir_ / "a" / "framestack_dqn" / "seed_0" / "episodes.csv");
+  ASSERT_EQ(f.episodes, 300);
+  EXPECT_LT(f.best_block_steps, 0.7 * random.mean_steps);
 }
 
 TEST_F(LearningTest, TrainingIsReproducibleBitForBit) {

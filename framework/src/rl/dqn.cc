@@ -204,6 +204,20 @@ std::map<std::string, ParamValue> DtqnTraining() {
   };
 }
 
+std::map<std::string, ParamValue> TinyTraining() {
+  return {
+      {"context_length", int64_t{8}},
+      {"batch_size", int64_t{8}},
+      {"min_replay", int64_t{100}},
+      {"train_every", int64_t{4}},
+      {"target_update_every", int64_t{200}},
+      {"replay_capacity", int64_t{5000}},
+      {"epsilon_decay", 500.0},
+      {"lr", 1e-3},
+      {"clear_context_on_reset", true},
+  };
+}
+
 struct DqnAgent::Optimizer {
   nn::Adam<float> adam;
 };

@@ -83,17 +83,7 @@ std::vector<Preset> Presets() {
   tiny.doc =
       "A tiny network and short schedules that learn within the first "
       "episodes: for smoke runs and the conformance suite, not for science.";
-  tiny.values = {
-      {"context_length", int64_t{8}},
-      {"batch_size", int64_t{8}},
-      {"min_replay", int64_t{100}},
-      {"train_every", int64_t{4}},
-      {"target_update_every", int64_t{200}},
-      {"replay_capacity", int64_t{5000}},
-      {"epsilon_decay", 500.0},
-      {"lr", 1e-3},
-      {"clear_context_on_reset", true},
-  };
+  tiny.values = rl::TinyTraining();
   for (const auto& [k, v] : std::map<std::string, ParamValue>{
            {"d_model", int64_t{16}},
            {"heads", int64_t{2}},

@@ -10,6 +10,7 @@
 
 #include "navlab/error.h"
 #include "navlab/params.h"
+#include "testing/allocation_counter.h"
 #include "testing/gradient_check.h"
 
 namespace navlab::dtqn {
@@ -182,6 +183,34 @@ std::vector<float> GreedyQ(Agent& agent, const std::vector<std::vector<float>>& 
     out.insert(out.end(), q.begin(), q.end());
   }
   return out;
+}
+
+// At the paper's size (B = 64, L = 45, d = 128), once warmed up, a training
+// step (sample, target forward, forward, backward, Adam) and an acting step
+// allocate nothing.
+TEST(DtqnAgentTest, PaperSizeTrainingStepDoesNotAllocate) {
+  EnvSpec env = Spec();
+  const auto agent = MakeAgent(env, {{"preset", {std::string("paper-code"), {}}},
+                                     {"min_replay", {int64_t{60}, {}}},
+                                     {"train_every", {int64_t{1}, {}}}});
+  auto& dqn = dynamic_cast<rl::DqnAgent&>(*agent);
+  std::vector<float> obs(6, 0.5f), next(6, 0.25f);
+  Transition tr;
+  tr.observation = obs;
+  tr.next_observation = next;
+  agent->BeginEpisode(0);
+  auto step = [&] {
+    tr.action = agent->Act(obs, StepInfo{});
+    agent->Observe(tr);
+  };
+  for (int i = 0; i < 64; ++i) step();
+  ASSERT_GE(dqn.updates(), 2);
+  const int64_t updates = dqn.updates();
+  const long before = test_support::AllocationCount();
+  step();
+  step();
+  EXPECT_EQ(test_support::AllocationCount(), before);
+  EXPECT_EQ(dqn.updates(), updates + 2);
 }
 
 TEST(DtqnAgentTest, TrainsAndIsDeterministic) {

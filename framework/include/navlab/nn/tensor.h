@@ -37,7 +37,7 @@ using MatrixRef = Eigen::Ref<Matrix<T>>;
 template <typename T>
 using ConstMatrixRef = Eigen::Ref<const Matrix<T>>;
 template <typename T>
-using MatrixMap = Eigen::Map<Matrix<T>, Eigen::Aligned64>;
+using MatrixMap = Eigen::Map<Matrix<T>, Eigen::AlignedMax>;
 // A view with a row stride (e.g. one head's columns of a fused QKV matrix).
 template <typename T>
 using StridedMap = Eigen::Map<Matrix<T>, 0, Eigen::OuterStride<>>;

@@ -120,6 +120,9 @@ NAVLAB_API std::vector<ParamSpec> DqnParams();
 // (Esslinger et al. 2022). Plugins add their network's values.
 NAVLAB_API std::map<std::string, ParamValue> PaperCodeTraining();
 NAVLAB_API std::map<std::string, ParamValue> DtqnTraining();
+// The training half of every DQN plugin's "tiny" preset: short schedules
+// that learn within the first episodes (smoke runs, the conformance suite).
+NAVLAB_API std::map<std::string, ParamValue> TinyTraining();
 
 class NAVLAB_API DqnAgent : public Agent {
  public:
