@@ -76,3 +76,18 @@ set_target_properties(navlab_agent_checkpoint_probe PROPERTIES PREFIX ""
   OUTPUT_NAME navlab_agent_checkpoint_probe
   LIBRARY_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/test_plugins/agents")
 add_dependencies(eval_test navlab_agent_checkpoint_probe)
+
+# navlab's networks against PyTorch (the peer's modules loaded with navlab's
+# weights): only where python3-torch is installed (scripts/dev.sh bench
+# installs it); the test suite does not need it.
+execute_process(COMMAND ${NAVLAB_PYTHON} -c "import torch, numpy"
+                RESULT_VARIABLE navlab_torch_status OUTPUT_QUIET ERROR_QUIET)
+set(navlab_torch_peer "${PROJECT_SOURCE_DIR}/../shared/bench/dtqn_torch.py")
+if(navlab_torch_status EQUAL 0 AND EXISTS "${navlab_torch_peer}")
+  add_test(NAME torch_crosscheck
+           COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/crosscheck/torch_crosscheck.py
+                   --navlab $<TARGET_FILE:navlab> --peer ${navlab_torch_peer}
+                   --work ${PROJECT_BINARY_DIR}/torch_crosscheck)
+else()
+  message(STATUS "torch or the PyTorch peer not found: the torch cross-check is not registered")
+endif()

@@ -292,6 +292,8 @@ std::shared_ptr<Agent> MakeBenchAgent(const Registry& registry,
       {"min_replay", {int64_t{MinReplay(length)}, where}},
       // no target copy while timing
       {"target_update_every", {int64_t{1'000'000'000}, where}},
+      // the PyTorch peer's target network runs in eval mode (no dropout)
+      {"dropout_target", {false, where}},
   };
   for (const auto& [k, v] : bench.params) user[k] = {v, where};
   const ParamSet params = ResolvePluginParams(registry, bench.plugin,
