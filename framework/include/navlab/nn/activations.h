@@ -8,6 +8,8 @@
 
 #include <cmath>
 
+#include <unsupported/Eigen/SpecialFunctions>
+
 #include "navlab/nn/tensor.h"
 
 namespace navlab::nn {
@@ -18,31 +20,22 @@ class Gelu {
   void Forward(const ConstMatrixRef<T>& x, MatrixRef<T> y) {
     MatrixMap<T> xs = x_.Get(x.rows(), x.cols());
     xs = x;
-    const T inv_sqrt2 = static_cast<T>(M_SQRT1_2);
-    for (Eigen::Index i = 0; i < x.rows(); ++i) {
-      for (Eigen::Index j = 0; j < x.cols(); ++j) {
-        const T v = xs(i, j);
-        y(i, j) = T(0.5) * v * (T(1) + std::erf(v * inv_sqrt2));
-      }
-    }
+    // Eigen's erf: a vectorised rational approximation for float (a couple
+    // of ulp), std::erf for double
+    y.array() = T(0.5) * xs.array() * (T(1) + (xs.array() * kInvSqrt2).erf());
   }
 
   // dx may alias dy.
   void Backward(const ConstMatrixRef<T>& dy, MatrixRef<T> dx) {
     MatrixMap<T> xs = x_.View(dy.rows(), dy.cols());
-    const T inv_sqrt2 = static_cast<T>(M_SQRT1_2);
-    const T inv_sqrt2pi = static_cast<T>(0.5 * M_2_SQRTPI * M_SQRT1_2);
-    for (Eigen::Index i = 0; i < dy.rows(); ++i) {
-      for (Eigen::Index j = 0; j < dy.cols(); ++j) {
-        const T v = xs(i, j);
-        const T cdf = T(0.5) * (T(1) + std::erf(v * inv_sqrt2));
-        const T pdf = inv_sqrt2pi * std::exp(T(-0.5) * v * v);
-        dx(i, j) = dy(i, j) * (cdf + v * pdf);
-      }
-    }
+    const auto x = xs.array();
+    dx.array() = dy.array() * (T(0.5) * (T(1) + (x * kInvSqrt2).erf()) +
+                               x * kInvSqrt2Pi * (T(-0.5) * x * x).exp());
   }
 
  private:
+  static constexpr T kInvSqrt2 = static_cast<T>(0.70710678118654752440);
+  static constexpr T kInvSqrt2Pi = static_cast<T>(0.39894228040143267794);
   Workspace<T> x_;
 };
 

@@ -35,17 +35,18 @@ class Dropout {
     dx.array() *= mask_.View(dx.rows(), dx.cols()).array();
   }
 
-  // Fills `n` mask values: 0 with probability p, else 1/(1-p). Each 64-bit
-  // draw gives four 16-bit uniforms, so p is resolved to 1/65536.
+  // Fills `n` mask values: 0 with probability p, else 1/(1-p). One draw
+  // from `rng` keys a counter-based stream: element i uses 16 bits of
+  // Mix64(key + (i / 4) * golden), so the loop vectorises; p is resolved to
+  // 1/65536.
   void FillMask(T* mask, Eigen::Index n, Rng& rng) const {
-    const uint32_t threshold = static_cast<uint32_t>(p_ * 65536.0 + 0.5);
+    const uint64_t threshold = static_cast<uint64_t>(p_ * 65536.0 + 0.5);
     const T scale = static_cast<T>(1.0 / (1.0 - p_));
-    Eigen::Index i = 0;
-    while (i < n) {
-      uint64_t bits = rng.Next();
-      for (int k = 0; k < 4 && i < n; ++k, ++i, bits >>= 16) {
-        mask[i] = (bits & 0xFFFFu) < threshold ? T(0) : scale;
-      }
+    const uint64_t key = rng.Next();
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const uint64_t bits =
+          Mix64(key + static_cast<uint64_t>(i >> 2) * 0x9E3779B97F4A7C15ull) >> (16 * (i & 3));
+      mask[i] = (bits & 0xFFFFu) < threshold ? T(0) : scale;
     }
   }
 
