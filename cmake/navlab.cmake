@@ -45,7 +45,7 @@ endfunction()
 # plugin folder, installs it, and (when tests are on) builds its unit test
 # as <NAME>_test, linked against the plugin's sources.
 function(navlab_add_plugin name)
-  cmake_parse_arguments(ARG "" "KIND" "SOURCES;TEST" ${ARGN})
+  cmake_parse_arguments(ARG "NO_SANITIZER_TEST" "KIND" "SOURCES;TEST" ${ARGN})
   set(lib navlab_${ARG_KIND}_${name})
   add_library(${lib} MODULE ${ARG_SOURCES})
   navlab_target_options(${lib})
@@ -58,7 +58,10 @@ function(navlab_add_plugin name)
     INSTALL_RPATH "$ORIGIN/../..")
   install(TARGETS ${lib} LIBRARY DESTINATION "${NAVLAB_PLUGIN_SUBDIR}")
   set_property(GLOBAL APPEND PROPERTY NAVLAB_PLUGIN_TARGETS ${lib})
-  if(NAVLAB_BUILD_TESTS AND ARG_TEST)
+  # NO_SANITIZER_TEST: the unit test is too heavy to build twice (the
+  # learning agents' Eigen-heavy double-precision gradient checks); under the
+  # sanitizers their code still runs through the conformance suite.
+  if(NAVLAB_BUILD_TESTS AND ARG_TEST AND NOT (NAVLAB_SANITIZE AND ARG_NO_SANITIZER_TEST))
     # The test compiles the plugin's sources directly (minus the entry point
     # file if the plugin keeps it apart) so it can reach internal classes.
     add_executable(${name}_test ${ARG_TEST} ${ARG_SOURCES})

@@ -84,7 +84,9 @@ case "$cmd" in
     setup
     release
     ctest --test-dir build --output-on-failure -j "$(nproc)"
-    build build-asan all -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNAVLAB_SANITIZE=ON
+    # -O1 -g1: line numbers in the reports at a fraction of -O2 -g's build time
+    build build-asan all -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNAVLAB_SANITIZE=ON \
+      "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
     ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
       ctest --test-dir build-asan --output-on-failure -j "$(nproc)"
     ;;

@@ -3,6 +3,12 @@
 file(GLOB navlab_tests CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc")
 foreach(src ${navlab_tests})
   get_filename_component(name ${src} NAME_WE)
+  # The learning test checks learning, not memory safety: it runs in the
+  # optimised build only (the sanitizers see the same code through the
+  # conformance suite).
+  if(NAVLAB_SANITIZE AND name STREQUAL "learning_test")
+    continue()
+  endif()
   add_executable(${name} ${src})
   navlab_target_options(${name})
   target_link_libraries(${name} PRIVATE navlab::framework navlab::internal
@@ -83,7 +89,7 @@ add_dependencies(eval_test navlab_agent_checkpoint_probe)
 execute_process(COMMAND ${NAVLAB_PYTHON} -c "import torch, numpy"
                 RESULT_VARIABLE navlab_torch_status OUTPUT_QUIET ERROR_QUIET)
 set(navlab_torch_peer "${PROJECT_SOURCE_DIR}/../shared/bench/dtqn_torch.py")
-if(navlab_torch_status EQUAL 0 AND EXISTS "${navlab_torch_peer}")
+if(navlab_torch_status EQUAL 0 AND EXISTS "${navlab_torch_peer}" AND NOT NAVLAB_SANITIZE)
   add_test(NAME torch_crosscheck
            COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/crosscheck/torch_crosscheck.py
                    --navlab $<TARGET_FILE:navlab> --peer ${navlab_torch_peer}

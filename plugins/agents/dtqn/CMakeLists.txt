@@ -1,3 +1,3 @@
-navlab_add_plugin(dtqn KIND agent
+navlab_add_plugin(dtqn KIND agent NO_SANITIZER_TEST
   SOURCES dtqn.cc
   TEST dtqn_test.cc)

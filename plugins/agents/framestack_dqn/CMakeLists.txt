@@ -1,4 +1,4 @@
-navlab_add_plugin(framestack_dqn KIND agent
+navlab_add_plugin(framestack_dqn KIND agent NO_SANITIZER_TEST
   SOURCES framestack_dqn.cc
   TEST framestack_dqn_test.cc)
 # the test checks the README's parameter table against the declared parameters
