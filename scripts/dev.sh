@@ -92,7 +92,9 @@ case "$cmd" in
     ;;
   bench)
     # The PyTorch peer's packages: only this command needs them.
-    setup python3-torch python3-numpy libtcmalloc-minimal4
+    # libopenblas0-pthread: without it Debian's torch falls back to the
+    # reference BLAS, ~10x slower than the peer's documented setting
+    setup python3-torch python3-numpy libtcmalloc-minimal4 libopenblas0-pthread
     release navlab_runtime
     exec scripts/bench_vs_torch.sh "$@"
     ;;
