@@ -9,6 +9,7 @@
 
 #include "navlab/error.h"
 #include "navlab/params.h"
+#include "testing/agent_testing.h"
 #include "testing/allocation_counter.h"
 #include "testing/gradient_check.h"
 
@@ -102,14 +103,7 @@ TEST(DrqnNetworkTest, CarriedActingEqualsWindowActing) {
   EXPECT_NEAR(q1[0], q2[0], 1e-6f);
 }
 
-EnvSpec Spec() {
-  EnvSpec env;
-  env.name = "fake";
-  env.num_actions = 4;
-  env.max_episode_steps = 50;
-  for (int i = 0; i < 6; ++i) env.observation.elements.push_back({"o" + std::to_string(i)});
-  return env;
-}
+EnvSpec Spec() { return test_support::FakeEnvSpec(); }
 
 std::unique_ptr<Agent> MakeAgent(const EnvSpec& env, std::map<std::string, UserValue> user,
                                  uint64_t seed = 3) {
@@ -122,52 +116,16 @@ std::unique_ptr<Agent> MakeAgent(const EnvSpec& env, std::map<std::string, UserV
   user.insert({"train_every", {int64_t{2}, {}}});
   user.insert({"lr", {1e-3, {}}});
   user.insert({"clear_context_on_reset", {true, {}}});
-  const ParamSet params = ResolveParams(d.name, d.params, d.presets, user);
-  AgentContext context;
-  context.env = &env;
-  context.observation = env.observation;
-  context.seed = seed;
-  context.exploration_seed = seed + 100;
-  return d.make_agent(params, context);
+  return test_support::MakeAgentFrom(d, env, user, seed);
 }
 
 void Play(Agent& agent, int steps) {
-  Rng world(5);
-  std::vector<float> obs(6), next(6);
-  for (float& x : obs) x = world.UniformFloat();
-  int episode = 0, t = 0;
-  agent.BeginEpisode(episode);
-  for (int i = 0; i < steps; ++i) {
-    const int a = agent.Act(obs, StepInfo{});
-    for (float& x : next) x = world.UniformFloat();
-    Transition tr;
-    tr.observation = obs;
-    tr.action = a;
-    tr.reward = a == 1 ? 1.0 : 0.0;
-    tr.next_observation = next;
-    tr.truncated = ++t == 10;
-    agent.Observe(tr);
-    obs = next;
-    if (tr.truncated) {
-      agent.EndEpisode();
-      agent.BeginEpisode(++episode);
-      t = 0;
-    }
-  }
+  test_support::PlayFakeWorld(
+      agent, steps, {.rewarded_action = 1, .other_reward = 0.0, .episode_length = 10, .truncate = true});
 }
 
 std::vector<float> GreedyQ(Agent& agent) {
-  agent.SetMode(Agent::Mode::kEval);
-  agent.BeginEpisode(0);
-  Rng rng(8);
-  std::vector<float> out, obs(6);
-  for (int i = 0; i < 10; ++i) {
-    for (float& x : obs) x = rng.UniformFloat();
-    agent.Act(obs, StepInfo{});
-    const auto q = agent.ActionValues();
-    out.insert(out.end(), q.begin(), q.end());
-  }
-  return out;
+  return test_support::GreedyQ(agent, test_support::RandomInputs(10, 8));
 }
 
 class DrqnAgentTest : public ::testing::TestWithParam<std::string> {};

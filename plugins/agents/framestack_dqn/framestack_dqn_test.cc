@@ -15,6 +15,7 @@
 
 #include "navlab/error.h"
 #include "navlab/params.h"
+#include "testing/agent_testing.h"
 #include "testing/allocation_counter.h"
 #include "testing/gradient_check.h"
 
@@ -287,15 +288,7 @@ TEST(NetworkTest, NoAllocationOnceWarmedUp) {
 
 // --- the agent ------------------------------------------------------------
 
-EnvSpec Spec() {
-  EnvSpec env;
-  env.name = "fake";
-  env.num_actions = 4;
-  env.max_episode_steps = 50;
-  for (int i = 0; i < 6; ++i)
-    env.observation.elements.push_back({"o" + std::to_string(i)});
-  return env;
-}
+EnvSpec Spec() { return test_support::FakeEnvSpec(); }
 
 std::map<std::string, UserValue> SmallAgent() {
   return {{"hidden", {std::vector<int64_t>{32, 32}, {}}},
@@ -310,65 +303,16 @@ std::map<std::string, UserValue> SmallAgent() {
 std::unique_ptr<Agent> MakeAgent(
     const EnvSpec& env, std::map<std::string, UserValue> user = SmallAgent(),
     uint64_t seed = 3) {
-  const PluginDescriptor d = Describe();
-  const ParamSet params = ResolveParams(d.name, d.params, d.presets, user);
-  AgentContext context;
-  context.env = &env;
-  context.observation = env.observation;
-  context.seed = seed;
-  context.exploration_seed = seed + 100;
-  return d.make_agent(params, context);
+  return test_support::MakeAgentFrom(Describe(), env, user, seed);
 }
 
-// Plays `steps` steps of a fake environment whose observations and rewards
-// come from a fixed stream, so two agents see the same world.
 void Play(Agent& agent, int steps, uint64_t world_seed = 5) {
-  Rng world(world_seed);
-  std::vector<float> obs(6), next(6);
-  for (float& x : obs) x = world.UniformFloat();
-  int episode = 0, t = 0;
-  agent.BeginEpisode(episode);
-  for (int i = 0; i < steps; ++i) {
-    const int a = agent.Act(obs, StepInfo{});
-    for (float& x : next) x = world.UniformFloat();
-    Transition tr;
-    tr.observation = obs;
-    tr.action = a;
-    tr.reward = a == 2 ? 1.0 : -0.1;
-    tr.next_observation = next;
-    tr.terminated = ++t == 12;
-    agent.Observe(tr);
-    obs = next;
-    if (tr.terminated) {
-      agent.EndEpisode();
-      agent.BeginEpisode(++episode);
-      t = 0;
-    }
-  }
+  test_support::PlayFakeWorld(agent, steps, {.seed = world_seed});
 }
 
-std::vector<float> GreedyQ(Agent& agent,
-                           const std::vector<std::vector<float>>& inputs) {
-  agent.SetMode(Agent::Mode::kEval);
-  agent.BeginEpisode(0);
-  std::vector<float> out;
-  for (const auto& obs : inputs) {
-    agent.Act(obs, StepInfo{});
-    const auto q = agent.ActionValues();
-    out.insert(out.end(), q.begin(), q.end());
-  }
-  return out;
-}
+using test_support::GreedyQ;
 
-std::vector<std::vector<float>> RandomInputs(int n, uint64_t seed) {
-  std::vector<std::vector<float>> inputs;
-  Rng rng(seed);
-  for (int i = 0; i < n; ++i) {
-    inputs.emplace_back(6);
-    for (float& x : inputs.back()) x = rng.UniformFloat();
-  }
-  return inputs;
-}
+using test_support::RandomInputs;
 
 TEST(FramestackAgentTest, TrainsAndIsDeterministic) {
   const EnvSpec env = Spec();
