@@ -7,6 +7,8 @@ option(NAVLAB_WERROR "Treat compiler warnings as errors" OFF)
 option(NAVLAB_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(NAVLAB_NATIVE "Optimise for this machine's CPU (-march=native)" ON)
 option(NAVLAB_BUILD_TESTS "Build the test suite" ON)
+set(NAVLAB_ONEDNN "AUTO" CACHE STRING
+  "oneDNN GEMM backend for the neural networks: AUTO (when libdnnl-dev is found), ON, OFF")
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -31,6 +33,22 @@ find_package(Boost 1.74 REQUIRED)  # Boost.DLL is header-only
 find_package(tomlplusplus 3 REQUIRED)
 find_package(fmt 9 REQUIRED)
 find_package(Threads REQUIRED)
+# oneDNN (Debian: libdnnl-dev) ships no CMake package; find it by hand.
+if(NOT NAVLAB_ONEDNN STREQUAL "OFF")
+  find_path(NAVLAB_DNNL_INCLUDE_DIR oneapi/dnnl/dnnl.h)
+  find_library(NAVLAB_DNNL_LIBRARY dnnl)
+  find_library(NAVLAB_GOMP_LIBRARY NAMES gomp libgomp.so.1)
+  if(NAVLAB_DNNL_INCLUDE_DIR AND NAVLAB_DNNL_LIBRARY AND NAVLAB_GOMP_LIBRARY)
+    set(NAVLAB_HAVE_ONEDNN ON)
+  elseif(NAVLAB_ONEDNN STREQUAL "ON")
+    message(FATAL_ERROR "NAVLAB_ONEDNN=ON but oneDNN was not found (apt-get install libdnnl-dev)")
+  endif()
+endif()
+if(NAVLAB_HAVE_ONEDNN)
+  message(STATUS "navlab GEMM backends: eigen, onednn (default; ${NAVLAB_DNNL_LIBRARY})")
+else()
+  message(STATUS "navlab GEMM backends: eigen (oneDNN not found)")
+endif()
 
 include(cmake/navlab.cmake)
 

@@ -16,6 +16,7 @@ add_library(navlab_framework SHARED
   src/bench.cc
   src/rl/replay.cc
   src/rl/dqn.cc
+  src/nn/gemm.cc
 )
 add_library(navlab::framework ALIAS navlab_framework)
 navlab_target_options(navlab_framework)
@@ -27,6 +28,13 @@ target_link_libraries(navlab_framework
   PRIVATE Boost::headers tomlplusplus::tomlplusplus fmt::fmt Threads::Threads ${CMAKE_DL_LIBS})
 # Boost.DLL on std::filesystem: no Boost.Filesystem library needed.
 target_compile_definitions(navlab_framework PRIVATE BOOST_DLL_USE_STD_FS)
+if(NAVLAB_HAVE_ONEDNN)
+  target_include_directories(navlab_framework PRIVATE ${NAVLAB_DNNL_INCLUDE_DIR})
+  target_link_libraries(navlab_framework PRIVATE ${NAVLAB_DNNL_LIBRARY} ${NAVLAB_GOMP_LIBRARY})
+  target_compile_definitions(navlab_framework PRIVATE NAVLAB_HAVE_ONEDNN=1)
+else()
+  target_compile_definitions(navlab_framework PRIVATE NAVLAB_HAVE_ONEDNN=0)
+endif()
 # Eigen's matrix products take their packing buffers from the heap above this
 # many bytes (default 128 KiB); the weight gradients of a training step (B*L
 # deep products) need ~1.5 MiB at L = 45. On the stack (threads have 8 MiB),

@@ -25,11 +25,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# Debian packages the project needs, and nothing else. python3-numpy: for
-# scripts/safetensors_torch.py and the test that checks it against navlab.
+# Debian packages the project needs, and nothing else. libdnnl-dev: oneDNN,
+# the fast GEMM backend of the neural networks (navlab/nn/gemm.h).
+# python3-numpy: for scripts/safetensors_torch.py and the test that checks
+# it against navlab.
 packages=(g++ cmake ninja-build pkg-config libeigen3-dev libboost-dev
           libtomlplusplus-dev libfmt-dev libgtest-dev libgmock-dev
-          python3-numpy)
+          libdnnl-dev python3-numpy)
 
 # setup [EXTRA_PACKAGE...]: installs what is missing of `packages` and the
 # extras.

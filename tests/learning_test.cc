@@ -86,6 +86,14 @@ class LearningTest : public ::testing::Test {
                     "--out", (dir_ / "a").string(), "--jobs", "2", "--quiet"},
                    out, err);
     error_ = err.str();
+    if (code_ == 0) {
+      std::ostringstream out2, err2;
+      code_ = RunCli({"run",
+                      std::string(NAVLAB_TEST_DATA_DIR) + "/learning/framestack_seeds.toml",
+                      "--out", (dir_ / "f").string(), "--jobs", "2", "--quiet"},
+                     out2, err2);
+      error_ = err2.str();
+    }
   }
   static void TearDownTestSuite() { fs::remove_all(dir_); }
 
@@ -108,12 +116,18 @@ TEST_F(LearningTest, EveryLearnerBeatsTheRandomAgentByAWideMargin) {
     EXPECT_LT(s.last_mean_steps, 0.4 * random.mean_steps);
     EXPECT_GE(s.last_success, 0.9);
   }
-  // The memory-less control learns (~28 steps by episodes 50-150) and then
-  // falls into loops as epsilon reaches its floor, as a reactive policy in a
-  // partially observable maze does; its best stretch must beat random.
-  const Summary f = Summarise(dir_ / "a" / "framestack_dqn" / "seed_0" / "episodes.csv");
-  ASSERT_EQ(f.episodes, 300);
-  EXPECT_LT(f.best_block_steps, 0.7 * random.mean_steps);
+  // The memory-less control learns (~20-30 steps at its best) and then falls
+  // into loops as epsilon reaches its floor, as a reactive policy in a
+  // partially observable maze does; averaged over three seeds, its best
+  // 50-episode stretch must beat random by a wide margin.
+  double best = 0.0;
+  for (int seed = 0; seed < 3; ++seed) {
+    const Summary f = Summarise(dir_ / "f" / "framestack_dqn" /
+                                ("seed_" + std::to_string(seed)) / "episodes.csv");
+    ASSERT_EQ(f.episodes, 300);
+    best += f.best_block_steps / 3.0;
+  }
+  EXPECT_LT(best, 0.7 * random.mean_steps);
 }
 
 TEST_F(LearningTest, TrainingIsReproducibleBitForBit) {

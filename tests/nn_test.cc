@@ -8,6 +8,7 @@
 #include "navlab/nn/adam.h"
 #include "navlab/nn/attention.h"
 #include "navlab/nn/dropout.h"
+#include "navlab/nn/gemm.h"
 #include "navlab/nn/gru.h"
 #include "navlab/nn/layer_norm.h"
 #include "navlab/nn/linear.h"
@@ -190,12 +191,21 @@ TEST(PositionalEmbeddingTest, GradientsMatchFiniteDifferences) {
   EXPECT_EQ(params[0]->grad.row(5).norm(), 0.0);
 }
 
-class AttentionTest : public ::testing::TestWithParam<double> {};
+struct AttentionCase {
+  double dropout;
+  int batch, length, d, heads;
+};
 
+class AttentionTest : public ::testing::TestWithParam<AttentionCase> {};
+
+// Head width 4 runs the kernels' any-width path; 16 (two double packets on
+// AVX-512) their packet path, at lengths that are not a whole number of
+// packets.
 TEST_P(AttentionTest, GradientsMatchFiniteDifferences) {
-  const double p = GetParam();
+  const AttentionCase c = GetParam();
+  const double p = c.dropout;
   Rng rng(10);
-  const int batch = 2, length = 5, d = 8, heads = 2;
+  const int batch = c.batch, length = c.length, d = c.d, heads = c.heads;
   CausalSelfAttention<double> attn("attn", d, heads, /*qkv_bias=*/true, p);
   attn.Init(0.5, rng);
   MatrixD x = RandomMatrix(batch * length, d, rng), r = RandomMatrix(batch * length, d, rng);
@@ -215,7 +225,87 @@ TEST_P(AttentionTest, GradientsMatchFiniteDifferences) {
   EXPECT_LT(ParameterGradientError(params, loss, &worst), kTolerance) << worst;
 }
 
-INSTANTIATE_TEST_SUITE_P(Dropout, AttentionTest, ::testing::Values(0.0, 0.4));
+INSTANTIATE_TEST_SUITE_P(Shapes, AttentionTest,
+                         ::testing::Values(AttentionCase{0.0, 2, 5, 8, 2},
+                                           AttentionCase{0.4, 2, 5, 8, 2},
+                                           AttentionCase{0.0, 2, 11, 32, 2},
+                                           AttentionCase{0.4, 1, 19, 32, 2}));
+
+// The float layer (packet kernels, the active GEMM backend) against a dense
+// double reference written from the definition, at the paper's sizes.
+TEST(AttentionTest, FloatMatchesADenseDoubleReference) {
+  Rng rng(21);
+  const int batch = 3, length = 45, d = 128, heads = 8, dh = d / heads;
+  CausalSelfAttention<float> attn("attn", d, heads, false, 0.0);
+  attn.Init(0.1, rng);
+  const MatrixD xd = RandomMatrix(batch * length, d, rng);
+  const Matrix<float> x = xd.cast<float>();
+  Matrix<float> y(batch * length, d);
+  attn.Forward(x, batch, length, false, rng, y);
+
+  const MatrixD wqkv = attn.qkv().weight().value.cast<double>();
+  const MatrixD wproj = attn.proj().weight().value.cast<double>();
+  const MatrixD bproj = attn.proj().bias().value.cast<double>();
+  const MatrixD qkv = xd * wqkv.transpose();
+  MatrixD ctx(batch * length, d);
+  for (int b = 0; b < batch; ++b) {
+    for (int h = 0; h < heads; ++h) {
+      const MatrixD q = qkv.block(b * length, h * dh, length, dh);
+      const MatrixD k = qkv.block(b * length, d + h * dh, length, dh);
+      const MatrixD v = qkv.block(b * length, 2 * d + h * dh, length, dh);
+      MatrixD s = q * k.transpose() / std::sqrt(static_cast<double>(dh));
+      for (int i = 0; i < length; ++i) {
+        for (int j = i + 1; j < length; ++j) s(i, j) = -INFINITY;
+        const double m = s.row(i).maxCoeff();
+        s.row(i) = (s.row(i).array() - m).exp().matrix();
+        s.row(i) /= s.row(i).sum();
+      }
+      ctx.block(b * length, h * dh, length, dh) = s * v;
+    }
+  }
+  MatrixD ref = ctx * wproj.transpose();
+  ref.rowwise() += bproj.row(0);
+  const double scale = ref.cwiseAbs().maxCoeff();
+  EXPECT_LT((y.cast<double>() - ref).cwiseAbs().maxCoeff(), 1e-5 * scale);
+}
+
+// Every GEMM backend built in gives Eigen's products to float rounding, on
+// strided views, in all four transpose cases, with and without accumulation.
+TEST(GemmTest, BackendsAgree) {
+  if (!GemmBackendAvailable(GemmBackend::kOneDnn)) GTEST_SKIP() << "oneDNN not built in";
+  Rng rng(22);
+  const GemmBackend saved = ActiveGemmBackend();
+  for (const bool ta : {false, true}) {
+    for (const bool tb : {false, true}) {
+      for (const bool acc : {false, true}) {
+        const int m = 37, n = 50, k = 129;
+        // operands as views into wider buffers (row strides > row lengths)
+        Matrix<float> abuf = RandomMatrix(ta ? k : m, (ta ? m : k) + 3, rng).cast<float>();
+        Matrix<float> bbuf = RandomMatrix(tb ? n : k, (tb ? k : n) + 5, rng).cast<float>();
+        StridedMap<float> a(abuf.data(), ta ? k : m, ta ? m : k, Eigen::OuterStride<>(abuf.cols()));
+        StridedMap<float> b(bbuf.data(), tb ? n : k, tb ? k : n, Eigen::OuterStride<>(bbuf.cols()));
+        const Matrix<float> c0 = RandomMatrix(m, n + 2, rng).cast<float>();
+        Matrix<float> c_eigen = c0, c_dnnl = c0;
+        StridedMap<float> ce(c_eigen.data(), m, n, Eigen::OuterStride<>(n + 2));
+        StridedMap<float> cd(c_dnnl.data(), m, n, Eigen::OuterStride<>(n + 2));
+        SetGemmBackend(GemmBackend::kEigen);
+        MatMul(a, ta, b, tb, ce, acc);
+        SetGemmBackend(GemmBackend::kOneDnn);
+        MatMul(a, ta, b, tb, cd, acc);
+        SCOPED_TRACE(testing::Message() << "ta " << ta << " tb " << tb << " acc " << acc);
+        EXPECT_LT((c_eigen - c_dnnl).cwiseAbs().maxCoeff(), 1e-5 * std::sqrt(k));
+        // the padding columns are untouched
+        EXPECT_EQ(c_dnnl.rightCols(2), c0.rightCols(2));
+        // the product itself is right
+        const MatrixD ad = a.cast<double>(), bd = b.cast<double>();
+        MatrixD ref = (ta ? MatrixD(ad.transpose()) : ad) * (tb ? MatrixD(bd.transpose()) : bd);
+        if (acc) ref += c0.leftCols(n).cast<double>();
+        EXPECT_LT((cd.cast<double>() - ref).cwiseAbs().maxCoeff(), 1e-4);
+      }
+    }
+  }
+  SetGemmBackend(saved);
+}
 
 TEST(AttentionTest, IsCausalAndKeepsItsWeights) {
   Rng rng(12);

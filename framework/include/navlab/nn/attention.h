@@ -13,10 +13,12 @@
 #ifndef NAVLAB_NN_ATTENTION_H_
 #define NAVLAB_NN_ATTENTION_H_
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <string>
 
+#include "navlab/nn/causal_kernels.h"
 #include "navlab/nn/dropout.h"
 #include "navlab/nn/linear.h"
 #include "navlab/nn/tensor.h"
@@ -56,31 +58,38 @@ class CausalSelfAttention {
     MatrixMap<T> qkv = qkv_out_.Get(n, 3 * d_);
     qkv_.Forward(xs, qkv);
 
-    MatrixMap<T> probs = probs_.Get(n * heads_, L);
+    // Score blocks have rows padded to lp (see causal_kernels.h).
+    const Eigen::Index lp = Kernels::Padded(L);
+    MatrixMap<T> probs = probs_.Get(n * heads_, lp);
+    T* kt = kt_.Get(dh_, lp).data();
     const T scale = T(1) / std::sqrt(static_cast<T>(dh_));
     for (int b = 0; b < batch; ++b) {
       for (int h = 0; h < heads_; ++h) {
-        auto q = QkvBlock(qkv, b, 0, h);
-        auto k = QkvBlock(qkv, b, 1, h);
-        auto p = probs.middleRows((static_cast<Eigen::Index>(b) * heads_ + h) * L, L);
-        p.noalias() = scale * (q * k.transpose());
-        CausalSoftmax(p);
+        T* p = probs.data() + (static_cast<Eigen::Index>(b) * heads_ + h) * L * lp;
+        Kernels::Scores(L, dh_, QkvData(qkv, b, 0, h), 3 * d_, QkvData(qkv, b, 1, h), 3 * d_,
+                        scale, kt, p);
+        Kernels::Softmax(L, p);
       }
     }
 
-    // dropout acts on a copy, so the analysis sees the clean weights.
-    MatrixMap<T> dropped = dropped_.Get(n * heads_, L);
-    dropped = probs;
-    attn_drop_.Forward(dropped, dropout, rng);
+    // Dropout acts on a copy, so the analysis sees the clean weights.
+    dropout_active_ = dropout && attn_drop_.p() > 0.0;
+    const T* weights = probs.data();
+    if (dropout_active_) {
+      MatrixMap<T> dropped = dropped_.Get(n * heads_, lp);
+      dropped = probs;
+      attn_drop_.Forward(dropped, true, rng);
+      weights = dropped.data();
+    }
 
     MatrixMap<T> ctx = ctx_.Get(n, d_);
     for (int b = 0; b < batch; ++b) {
       for (int h = 0; h < heads_; ++h) {
-        auto v = QkvBlock(qkv, b, 2, h);
-        auto pd = dropped.middleRows((static_cast<Eigen::Index>(b) * heads_ + h) * L, L);
-        StridedMap<T> out(ctx.data() + b * L * d_ + h * dh_, L, dh_,
-                          Eigen::OuterStride<>(d_));
-        out.noalias() = pd * v;
+        const T* pd = weights + (static_cast<Eigen::Index>(b) * heads_ + h) * L * lp;
+        // Y_i = sum_{j <= i} Pd_ij V_j
+        T* out = ctx.data() + b * L * d_ + h * dh_;
+        Kernels::Combine(L, dh_, pd, QkvData(qkv, b, 2, h), 3 * d_, out, d_,
+                         /*transposed=*/false);
       }
     }
     proj_.Forward(ctx, y);
@@ -92,45 +101,41 @@ class CausalSelfAttention {
     const Eigen::Index n = static_cast<Eigen::Index>(batch_) * length_;
     MatrixMap<T> xs = x_.View(n, d_);
     MatrixMap<T> qkv = qkv_out_.View(n, 3 * d_);
-    MatrixMap<T> probs = probs_.View(n * heads_, L);
-    MatrixMap<T> dropped = dropped_.View(n * heads_, L);
+    const Eigen::Index lp = Kernels::Padded(L);
+    const T* probs = probs_.View(n * heads_, lp).data();
+    const T* weights = dropout_active_ ? dropped_.View(n * heads_, lp).data() : probs;
     MatrixMap<T> ctx = ctx_.View(n, d_);
 
     MatrixMap<T> dctx = dctx_.Get(n, d_);
     proj_.Backward(ctx, dy, dctx);
 
     MatrixMap<T> dqkv = dqkv_.Get(n, 3 * d_);
-    MatrixMap<T> dp = dp_.Get(L, L);
+    T* dp = dp_.Get(L, lp).data();
+    T* vt = kt_.Get(dh_, lp).data();
+    const T* mask = dropout_active_ ? attn_drop_.mask(n * heads_, lp).data() : nullptr;
     const T scale = T(1) / std::sqrt(static_cast<T>(dh_));
+    const Eigen::Index rs = 3 * d_;
     for (int b = 0; b < batch_; ++b) {
       for (int h = 0; h < heads_; ++h) {
-        const Eigen::Index block = (static_cast<Eigen::Index>(b) * heads_ + h) * L;
-        auto q = QkvBlock(qkv, b, 0, h);
-        auto k = QkvBlock(qkv, b, 1, h);
-        auto v = QkvBlock(qkv, b, 2, h);
-        auto dq = QkvBlock(dqkv, b, 0, h);
-        auto dk = QkvBlock(dqkv, b, 1, h);
-        auto dv = QkvBlock(dqkv, b, 2, h);
-        auto p = probs.middleRows(block, L);
-        auto pd = dropped.middleRows(block, L);
-        ConstStridedMap<T> dout(dctx.data() + b * L * d_ + h * dh_, L, dh_,
-                                Eigen::OuterStride<>(d_));
-        // through Y = Pd V
-        dp.noalias() = dout * v.transpose();
-        dv.noalias() = pd.transpose() * dout;
-        // through dropout, then softmax: dS = P * (dP - rowsum(dP * P))
-        if (attn_drop_.active()) {
-          dp.array() *= attn_drop_.mask(n * heads_, L).middleRows(block, L).array();
-        }
-        for (Eigen::Index i = 0; i < L; ++i) {
-          const T dot = (dp.row(i).head(i + 1).array() * p.row(i).head(i + 1).array()).sum();
-          dp.row(i).head(i + 1).array() =
-              p.row(i).head(i + 1).array() * (dp.row(i).head(i + 1).array() - dot) * scale;
-          dp.row(i).tail(L - i - 1).setZero();
-        }
-        // through S = scale Q K^T (scale folded into dS above)
-        dq.noalias() = dp * k;
-        dk.noalias() = dp.transpose() * q;
+        const Eigen::Index block = (static_cast<Eigen::Index>(b) * heads_ + h) * L * lp;
+        const T* q = QkvData(qkv, b, 0, h);
+        const T* k = QkvData(qkv, b, 1, h);
+        const T* v = QkvData(qkv, b, 2, h);
+        T* dq = QkvData(dqkv, b, 0, h);
+        T* dk = QkvData(dqkv, b, 1, h);
+        T* dv = QkvData(dqkv, b, 2, h);
+        const T* dout = dctx.data() + b * L * d_ + h * dh_;
+        // through Y = Pd V: dPd_ij = dY_i . V_j (j <= i), dV_j = sum_i Pd_ij dY_i
+        Kernels::Scores(L, dh_, dout, d_, v, rs, T(1), vt, dp);
+        Kernels::Combine(L, dh_, weights + block, dout, d_, dv, rs, /*transposed=*/true);
+        // through dropout, then softmax: dS = P * (dP - rowsum(dP * P)),
+        // with the scale of S folded in
+        Kernels::SoftmaxBackward(L, probs + block, mask != nullptr ? mask + block : nullptr,
+                                 scale, dp);
+        // through S = scale Q K^T:
+        // dQ_i = sum_{j <= i} dS_ij K_j, dK_j = sum_{i >= j} dS_ij Q_i
+        Kernels::Combine(L, dh_, dp, k, rs, dq, rs, /*transposed=*/false);
+        Kernels::Combine(L, dh_, dp, q, rs, dk, rs, /*transposed=*/true);
       }
     }
     qkv_.Backward(xs, dqkv, dx);
@@ -139,8 +144,11 @@ class CausalSelfAttention {
   // The attention weights of the last Forward (before dropout):
   // [batch*heads*length, length]; row (b*heads + h)*length + i holds query
   // position i of sequence b, head h, over key positions 0..length-1.
-  MatrixMap<T> attention_weights() {
-    return probs_.View(static_cast<Eigen::Index>(batch_) * heads_ * length_, length_);
+  StridedMap<T> attention_weights() {
+    const Eigen::Index lp = Kernels::Padded(length_);
+    return StridedMap<T>(probs_.View(static_cast<Eigen::Index>(batch_) * heads_ * length_, lp).data(),
+                         static_cast<Eigen::Index>(batch_) * heads_ * length_, length_,
+                         Eigen::OuterStride<>(lp));
   }
 
   void CollectParameters(ParameterList<T>& out) {
@@ -152,35 +160,29 @@ class CausalSelfAttention {
   Linear<T>& proj() { return proj_; }
 
  private:
-  // Sequence b's block of Q (part 0), K (1) or V (2) for head h: [L, dh].
-  StridedMap<T> QkvBlock(MatrixMap<T>& m, int b, int part, int h) const {
-    return StridedMap<T>(m.data() + static_cast<Eigen::Index>(b) * length_ * 3 * d_ +
-                             part * d_ + h * dh_,
-                         length_, dh_, Eigen::OuterStride<>(3 * d_));
+  // Sequence b's block of Q (part 0), K (1) or V (2) for head h: [L, dh]
+  // with row stride 3d.
+  T* QkvData(MatrixMap<T>& m, int b, int part, int h) const {
+    return m.data() + static_cast<Eigen::Index>(b) * length_ * 3 * d_ + part * d_ + h * dh_;
   }
 
-  // Row-wise softmax over the causal part j <= i; the rest becomes 0.
-  template <typename Block>
-  static void CausalSoftmax(Block& s) {
-    const Eigen::Index L = s.rows();
-    for (Eigen::Index i = 0; i < L; ++i) {
-      auto row = s.row(i).head(i + 1);
-      const T max = row.maxCoeff();
-      row.array() = (row.array() - max).exp();
-      row /= row.sum();
-      s.row(i).tail(L - i - 1).setZero();
-    }
-  }
+  // The attention products work on one (sequence, head) block of L x L
+  // scores and [L, dh] rows at a time, on the causal part only (j <= i):
+  // half the arithmetic of a dense product, and no packing, which dominates
+  // GEMM calls this small. Inner loops run over contiguous memory.
+
+  using Kernels = internal::CausalKernels<T>;
 
   int d_ = 0;
   int heads_ = 1;
   int dh_ = 0;
   int batch_ = 0;
   int length_ = 0;
+  bool dropout_active_ = false;
   Linear<T> qkv_;
   Linear<T> proj_;
   Dropout<T> attn_drop_;
-  Workspace<T> x_, qkv_out_, probs_, dropped_, ctx_, dctx_, dqkv_, dp_;
+  Workspace<T> x_, qkv_out_, probs_, dropped_, ctx_, dctx_, dqkv_, dp_, kt_;
 };
 
 }  // namespace navlab::nn

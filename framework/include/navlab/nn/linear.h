@@ -6,6 +6,7 @@
 
 #include <string>
 
+#include "navlab/nn/gemm.h"
 #include "navlab/nn/tensor.h"
 
 namespace navlab::nn {
@@ -34,19 +35,19 @@ class Linear {
 
   // y = x W^T + b. Stateless: Backward takes x again.
   void Forward(const ConstMatrixRef<T>& x, MatrixRef<T> y) const {
-    y.noalias() = x * weight_.value.transpose();
+    MatMul(x, false, weight_.value, true, y);
     if (has_bias_) y.rowwise() += bias_.value.row(0);
   }
 
   // Accumulates dW += dy^T x, db += sum_rows dy.
   void BackwardParams(const ConstMatrixRef<T>& x, const ConstMatrixRef<T>& dy) {
-    weight_.grad.noalias() += dy.transpose() * x;
+    MatMul(dy, true, x, false, weight_.grad, /*accumulate=*/true);
     if (has_bias_) bias_.grad.row(0) += dy.colwise().sum();
   }
 
   // dx = dy W (overwrites dx).
   void BackwardInput(const ConstMatrixRef<T>& dy, MatrixRef<T> dx) const {
-    dx.noalias() = dy * weight_.value;
+    MatMul(dy, false, weight_.value, false, dx);
   }
 
   void Backward(const ConstMatrixRef<T>& x, const ConstMatrixRef<T>& dy,

@@ -1,0 +1,100 @@
+// The matrix products of the neural-network core, behind one small interface
+// so that a faster GEMM library can stand in for Eigen's own.
+//
+//   MatMul(a, trans_a, b, trans_b, c, accumulate):
+//       c  = op(a) op(b)      (accumulate = false)
+//       c += op(a) op(b)      (accumulate = true),   op(x) = x or x^T
+//
+// a, b, c are row-major Eigen objects with unit inner stride (Matrix, Map,
+// Ref, a strided Map); their outer strides are passed on, so views into
+// larger buffers need no copy.
+//
+// Backends (float only; double, used by the gradient checks, is always Eigen):
+//   eigen   Eigen's own GEMM (about 50-65% of this CPU's FMA peak on the
+//           DTQN's layer shapes).
+//   onednn  oneDNN's dnnl_sgemm (AVX-512 kernels, about 90% of the peak);
+//           built in when libdnnl-dev is found (CMake option NAVLAB_ONEDNN).
+// The default is onednn when built in, else eigen; the environment variable
+// NAVLAB_GEMM=eigen|onednn, read once at the first product, or
+// SetGemmBackend() overrides it. The two give the same results up to float
+// rounding (they sum in a different order); tests/nn_test.cc checks layers
+// and whole networks against each other. Each is deterministic on its own:
+// one thread, the same inputs give the same bits.
+//
+// oneDNN runs single-threaded in every thread that calls it (trials run one
+// per core; see docs/PERFORMANCE.md). Like Eigen's, once warmed up it
+// allocates nothing per product (the dtqn and drqn allocation tests count).
+#ifndef NAVLAB_NN_GEMM_H_
+#define NAVLAB_NN_GEMM_H_
+
+#include <optional>
+#include <string_view>
+#include <type_traits>
+
+#include <Eigen/Core>
+
+#include "navlab/export.h"
+
+namespace navlab::nn {
+
+enum class GemmBackend { kEigen, kOneDnn };
+
+// The backend products use now.
+NAVLAB_API GemmBackend ActiveGemmBackend();
+// Switches the backend for every thread. Throws navlab::Error if it is not
+// built in.
+NAVLAB_API void SetGemmBackend(GemmBackend backend);
+NAVLAB_API bool GemmBackendAvailable(GemmBackend backend);
+NAVLAB_API std::string_view GemmBackendName(GemmBackend backend);
+NAVLAB_API std::optional<GemmBackend> ParseGemmBackend(std::string_view name);
+
+// The oneDNN call (row-major, C = alpha op(A) op(B) + beta C). Only valid when
+// GemmBackendAvailable(kOneDnn).
+NAVLAB_API void OneDnnSgemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
+                 Eigen::Index k, float alpha, const float* a, Eigen::Index lda,
+                 const float* b, Eigen::Index ldb, float beta, float* c,
+                 Eigen::Index ldc);
+
+namespace internal {
+
+template <typename A, typename B, typename C>
+void EigenMatMul(const A& a, bool trans_a, const B& b, bool trans_b, C& c,
+                 bool accumulate) {
+  if (!trans_a && !trans_b) {
+    if (accumulate) c.noalias() += a * b; else c.noalias() = a * b;
+  } else if (!trans_a && trans_b) {
+    if (accumulate) c.noalias() += a * b.transpose(); else c.noalias() = a * b.transpose();
+  } else if (trans_a && !trans_b) {
+    if (accumulate) c.noalias() += a.transpose() * b; else c.noalias() = a.transpose() * b;
+  } else {
+    if (accumulate) {
+      c.noalias() += a.transpose() * b.transpose();
+    } else {
+      c.noalias() = a.transpose() * b.transpose();
+    }
+  }
+}
+
+}  // namespace internal
+
+template <typename A, typename B, typename C>
+void MatMul(const A& a, bool trans_a, const B& b, bool trans_b, C&& c,
+            bool accumulate = false) {
+  using Scalar = typename std::decay_t<C>::Scalar;
+  static_assert(std::is_same_v<Scalar, typename A::Scalar> &&
+                std::is_same_v<Scalar, typename B::Scalar>);
+  if constexpr (std::is_same_v<Scalar, float>) {
+    if (ActiveGemmBackend() == GemmBackend::kOneDnn) {
+      const Eigen::Index k = trans_a ? a.rows() : a.cols();
+      OneDnnSgemm(trans_a, trans_b, c.rows(), c.cols(), k, 1.0f, a.data(), a.outerStride(),
+                  b.data(), b.outerStride(), accumulate ? 1.0f : 0.0f, c.data(),
+                  c.outerStride());
+      return;
+    }
+  }
+  internal::EigenMatMul(a, trans_a, b, trans_b, c, accumulate);
+}
+
+}  // namespace navlab::nn
+
+#endif  // NAVLAB_NN_GEMM_H_
