@@ -11,13 +11,15 @@
 //   "<name>.bias_ih_l0" [3H], "<name>.bias_hh_l0" [3H]
 //
 // The input projection of all steps is one matrix product; the recurrence
-// is one [B, H] x [H, 3H] product per step.
+// is one [B, H] x [H, 3H] product per step. The gates are computed on whole
+// [B, H] blocks with Eigen's vectorised logistic and tanh.
 #ifndef NAVLAB_NN_GRU_H_
 #define NAVLAB_NN_GRU_H_
 
 #include <cmath>
 #include <string>
 
+#include "navlab/nn/gemm.h"
 #include "navlab/nn/tensor.h"
 
 namespace navlab::nn {
@@ -61,7 +63,7 @@ class Gru {
     MatrixMap<T> xs = x_.Get(n, in_);
     xs = x;
     MatrixMap<T> gx = gx_.Get(n, 3 * H);
-    gx.noalias() = xs * w_ih_.value.transpose();
+    MatMul(xs, false, w_ih_.value, true, gx);
     gx.rowwise() += b_ih_.value.row(0);
 
     // hs holds h_0 .. h_L time-major: block t (rows t*B ..) is h_t.
@@ -76,28 +78,23 @@ class Gru {
     MatrixMap<T> gh = gh_.Get(B, 3 * H);
     for (Eigen::Index t = 0; t < L; ++t) {
       auto hprev = hs.middleRows(t * B, B);
-      gh.noalias() = hprev * w_hh_.value.transpose();
+      MatMul(hprev, false, w_hh_.value, true, gh);
       gh.rowwise() += b_hh_.value.row(0);
-      for (Eigen::Index b = 0; b < B; ++b) {
-        const T* gxr = gx.data() + (b * L + t) * 3 * H;
-        const T* ghr = gh.data() + b * 3 * H;
-        T* g = gates.data() + (t * B + b) * 3 * H;
-        T* hn = ghn.data() + (t * B + b) * H;
-        const T* hp = hs.data() + (t * B + b) * H;
-        T* ho = hs.data() + ((t + 1) * B + b) * H;
-        T* yo = y.data() + (b * L + t) * y.outerStride();
-        for (Eigen::Index j = 0; j < H; ++j) {
-          const T r = Sigmoid(gxr[j] + ghr[j]);
-          const T z = Sigmoid(gxr[H + j] + ghr[H + j]);
-          const T nn = std::tanh(gxr[2 * H + j] + r * ghr[2 * H + j]);
-          g[j] = r;
-          g[H + j] = z;
-          g[2 * H + j] = nn;
-          hn[j] = ghr[2 * H + j];
-          ho[j] = (T(1) - z) * nn + z * hp[j];
-          yo[j] = ho[j];
-        }
-      }
+      // step t of every sequence: rows b*L + t of gx and y
+      const ConstStridedMap<T> gxt(gx.data() + t * 3 * H, B, 3 * H,
+                                   Eigen::OuterStride<>(L * 3 * H));
+      auto g = gates.middleRows(t * B, B);
+      auto r = g.leftCols(H).array();
+      auto z = g.middleCols(H, H).array();
+      auto nn = g.rightCols(H).array();
+      r = (gxt.leftCols(H).array() + gh.leftCols(H).array()).logistic();
+      z = (gxt.middleCols(H, H).array() + gh.middleCols(H, H).array()).logistic();
+      nn = (gxt.rightCols(H).array() + r * gh.rightCols(H).array()).tanh();
+      ghn.middleRows(t * B, B) = gh.rightCols(H);
+      auto hnext = hs.middleRows((t + 1) * B, B);
+      hnext.array() = (T(1) - z) * nn + z * hprev.array();
+      StridedMap<T>(y.data() + t * y.outerStride(), B, H,
+                    Eigen::OuterStride<>(L * y.outerStride())) = hnext;
     }
   }
 
@@ -110,6 +107,10 @@ class Gru {
 
   // dy: [B*L, H]; writes dx: [B*L, in]. The initial state gets no gradient
   // (training windows start from a constant state).
+  //
+  // Per step only the [B, 3H] x [3H, H] product into dh is sequential; the
+  // gate gradients of all steps are kept (time-major), so the weight
+  // gradients are two deep products after the loop.
   void Backward(const ConstMatrixRef<T>& dy, MatrixRef<T> dx) {
     const Eigen::Index B = batch_, L = length_, H = h_;
     const Eigen::Index n = B * L;
@@ -117,42 +118,40 @@ class Gru {
     MatrixMap<T> hs = hs_.View((L + 1) * B, H);
     MatrixMap<T> gates = gates_.View(L * B, 3 * H);
     MatrixMap<T> ghn = ghn_.View(L * B, H);
-    MatrixMap<T> dgx = dgx_.Get(n, 3 * H);
-    MatrixMap<T> dgh = dgh_.Get(B, 3 * H);
+    MatrixMap<T> dgx = dgx_.Get(n, 3 * H);      // batch-major, as gx
+    MatrixMap<T> dgh = dgh_.Get(L * B, 3 * H);  // time-major, as gates
     MatrixMap<T> dh = dh_.Get(B, H);
+    MatrixMap<T> d = d_.Get(B, H);
     dh.setZero();
     for (Eigen::Index t = L - 1; t >= 0; --t) {
-      for (Eigen::Index b = 0; b < B; ++b) {
-        const T* g = gates.data() + (t * B + b) * 3 * H;
-        const T* hn = ghn.data() + (t * B + b) * H;
-        const T* hp = hs.data() + (t * B + b) * H;
-        const T* dyr = dy.data() + (b * L + t) * dy.outerStride();
-        T* dhr = dh.data() + b * H;
-        T* dgxr = dgx.data() + (b * L + t) * 3 * H;
-        T* dghr = dgh.data() + b * 3 * H;
-        for (Eigen::Index j = 0; j < H; ++j) {
-          const T r = g[j], z = g[H + j], nn = g[2 * H + j];
-          const T d = dhr[j] + dyr[j];
-          const T dn = d * (T(1) - z) * (T(1) - nn * nn);
-          const T dz = d * (hp[j] - nn) * z * (T(1) - z);
-          const T dr = dn * hn[j] * r * (T(1) - r);
-          dgxr[j] = dr;
-          dgxr[H + j] = dz;
-          dgxr[2 * H + j] = dn;
-          dghr[j] = dr;
-          dghr[H + j] = dz;
-          dghr[2 * H + j] = dn * r;
-          dhr[j] = d * z;  // the direct path; the matrix path is added below
-        }
-      }
-      auto hprev = hs.middleRows(t * B, B);
-      w_hh_.grad.noalias() += dgh.transpose() * hprev;
-      b_hh_.grad.row(0) += dgh.colwise().sum();
-      dh.noalias() += dgh * w_hh_.value;
+      const auto g = gates.middleRows(t * B, B);
+      const auto r = g.leftCols(H).array();
+      const auto z = g.middleCols(H, H).array();
+      const auto nn = g.rightCols(H).array();
+      const auto hn = ghn.middleRows(t * B, B).array();
+      const auto hp = hs.middleRows(t * B, B).array();
+      const ConstStridedMap<T> dyt(dy.data() + t * dy.outerStride(), B, H,
+                                   Eigen::OuterStride<>(L * dy.outerStride()));
+      StridedMap<T> dgxt(dgx.data() + t * 3 * H, B, 3 * H, Eigen::OuterStride<>(L * 3 * H));
+      auto dght = dgh.middleRows(t * B, B);
+      d.array() = dh.array() + dyt.array();
+      auto dn = dgxt.rightCols(H).array();
+      auto dz = dgxt.middleCols(H, H).array();
+      auto dr = dgxt.leftCols(H).array();
+      dn = d.array() * (T(1) - z) * (T(1) - nn * nn);
+      dz = d.array() * (hp - nn) * z * (T(1) - z);
+      dr = dn * hn * r * (T(1) - r);
+      dght.leftCols(2 * H) = dgxt.leftCols(2 * H);
+      dght.rightCols(H).array() = dn * r;
+      // the direct path, then the matrix path
+      dh.array() = d.array() * z;
+      MatMul(dght, false, w_hh_.value, false, dh, /*accumulate=*/true);
     }
-    w_ih_.grad.noalias() += dgx.transpose() * xs;
+    MatMul(dgh, true, hs.topRows(L * B), false, w_hh_.grad, /*accumulate=*/true);
+    b_hh_.grad.row(0) += dgh.colwise().sum();
+    MatMul(dgx, true, xs, false, w_ih_.grad, /*accumulate=*/true);
     b_ih_.grad.row(0) += dgx.colwise().sum();
-    dx.noalias() = dgx * w_ih_.value;
+    MatMul(dgx, false, w_ih_.value, false, dx);
   }
 
   void CollectParameters(ParameterList<T>& out) {
@@ -168,7 +167,7 @@ class Gru {
   int batch_ = 0;
   int length_ = 0;
   Parameter<T> w_ih_, w_hh_, b_ih_, b_hh_;
-  Workspace<T> x_, gx_, hs_, gates_, ghn_, gh_, dgx_, dgh_, dh_;
+  Workspace<T> x_, gx_, hs_, gates_, ghn_, gh_, dgx_, dgh_, dh_, d_;
 };
 
 }  // namespace navlab::nn
