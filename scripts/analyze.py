@@ -1,13 +1,15 @@
 #!/usr/bin/python3
 """Summaries and figures of a navlab output folder, for docs/RESULTS.md.
 
-    /usr/bin/python3 scripts/analyze.py RUN_DIR [--out DIR] [--smoothing 0.99]
-                                        [--milestones 100,500,1000,...]
+    /usr/bin/python3 scripts/analyze.py RUN_DIR [RUN_DIR...] [--out DIR]
+                         [--smoothing 0.99] [--milestones 100,500,1000,...]
+                         [--eval NAME] [--final 100]
 
 Reads RUN_DIR/trials.csv and every trial's episodes.csv (and, where
 `navlab eval` wrote one, the trial's eval/episodes.csv and eval/trace.csv).
-Trials that differ only by seed form a group. Writes into --out (default
-RUN_DIR/analysis):
+Trials that differ only by seed form a group; several RUN_DIRs are analysed
+together (e.g. runs/paper_L5 runs/paper_L45), their groups side by side.
+Writes into --out (default RUN_DIR/analysis of the first RUN_DIR):
 
   curves.csv         group, episode, return/steps: mean and std over seeds of
                      the exponential moving average of each seed's curve
@@ -17,6 +19,12 @@ RUN_DIR/analysis):
   eval.csv, eval.md  (eval_<name>.* with --eval NAME) the evaluation per trial and per group (mean +- std
                      over seeds): success rate, mean steps of successful
                      episodes, mean steps, share of stuck episodes
+  final.md           per group, the mean steps and return of the last --final
+                     training episodes of each seed (mean +- std over seeds), and
+                     for every pair of groups the difference of the means with an
+                     exact two-sided permutation test over the seeds (all
+                     relabellings when there are at most 20,000, else 20,000
+                     random ones, seeded) and Welch's t statistic
 
 Smoothing: ema_t = s * ema_{t-1} + (1 - s) * x_t, debiased by 1 - s^t as
 TensorBoard's smoothing slider does (the paper's curves are TensorBoard's).
@@ -64,28 +72,78 @@ def mean_std(xs):
     return statistics.fmean(xs), statistics.stdev(xs)
 
 
-def group_trials(run_dir):
-    trials = read_csv(os.path.join(run_dir, "trials.csv"))
+def group_trials(run_dirs):
+    """group name -> trials (dicts of trials.csv with "_run_dir" added)."""
     groups = OrderedDict()
-    for t in trials:
-        key = t["trial"].rsplit("/seed_", 1)[0] if "/seed_" in t["trial"] else ""
-        if t["trial"].startswith("seed_"):
-            key = "(all)"
-        groups.setdefault(key or "(all)", []).append(t)
+    for run_dir in run_dirs:
+        name = os.path.basename(os.path.normpath(run_dir))
+        for t in read_csv(os.path.join(run_dir, "trials.csv")):
+            t["_run_dir"] = run_dir
+            key = t["trial"].rsplit("/seed_", 1)[0] if "/seed_" in t["trial"] else "(all)"
+            if key == "(all)" and len(run_dirs) > 1:
+                key = name
+            groups.setdefault(key, []).append(t)
     return groups
 
 
-def trial_dir(run_dir, t):
-    p = t.get("path") or t["trial"]
-    return p if os.path.isabs(p) else os.path.join(run_dir, t["trial"])
+def trial_dir(t):
+    return os.path.join(t["_run_dir"], t["trial"])
 
 
-def learning_curves(run_dir, groups, s):
+def permutation_test(a, b, max_exact=20000, samples=20000, seed=1):
+    """Two-sided p-value of mean(a) - mean(b) under relabelling of the seeds."""
+    import itertools
+    import random
+    pooled, na = a + b, len(a)
+    observed = abs(statistics.fmean(a) - statistics.fmean(b))
+    total = sum(pooled)
+
+    def diff(idx):
+        sa = sum(pooled[i] for i in idx)
+        return abs(sa / na - (total - sa) / (len(pooled) - na))
+
+    if math.comb(len(pooled), na) <= max_exact:
+        combos = list(itertools.combinations(range(len(pooled)), na))
+        hits = sum(1 for c in combos if diff(c) >= observed - 1e-12)
+        return hits / len(combos)
+    rng = random.Random(seed)
+    hits = sum(1 for _ in range(samples)
+               if diff(rng.sample(range(len(pooled)), na)) >= observed - 1e-12)
+    return (hits + 1) / (samples + 1)
+
+
+def welch_t(a, b):
+    if len(a) < 2 or len(b) < 2:
+        return float("nan")
+    va, vb = statistics.variance(a) / len(a), statistics.variance(b) / len(b)
+    if va + vb == 0:
+        return float("nan")
+    return (statistics.fmean(a) - statistics.fmean(b)) / math.sqrt(va + vb)
+
+
+def final_performance(groups, last):
+    """group -> (per-seed mean steps, per-seed mean return) over the last episodes."""
+    out = OrderedDict()
+    for g, trials in groups.items():
+        steps, rets = [], []
+        for t in trials:
+            path = os.path.join(trial_dir(t), "episodes.csv")
+            if not os.path.exists(path):
+                continue
+            rows = read_csv(path)[-last:]
+            steps.append(statistics.fmean(float(r["steps"]) for r in rows))
+            rets.append(statistics.fmean(float(r["return"]) for r in rows))
+        if steps:
+            out[g] = (steps, rets)
+    return out
+
+
+def learning_curves(groups, s):
     curves = OrderedDict()
     for g, trials in groups.items():
         per_seed_ret, per_seed_steps = [], []
         for t in trials:
-            path = os.path.join(trial_dir(run_dir, t), "episodes.csv")
+            path = os.path.join(trial_dir(t), "episodes.csv")
             if not os.path.exists(path):
                 continue
             rows = read_csv(path)
@@ -122,12 +180,12 @@ def stuck_flags(trace_rows):
     return out
 
 
-def evaluation(run_dir, groups, eval_name="eval"):
+def evaluation(groups, eval_name="eval"):
     per_trial, per_group = [], OrderedDict()
     for g, trials in groups.items():
         metrics = defaultdict(list)
         for t in trials:
-            d = os.path.join(trial_dir(run_dir, t), eval_name)
+            d = os.path.join(trial_dir(t), eval_name)
             if not os.path.exists(os.path.join(d, "episodes.csv")):
                 continue
             eps = read_csv(os.path.join(d, "episodes.csv"))
@@ -174,21 +232,25 @@ def write_text(path, text):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("run_dir")
+    ap.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
     ap.add_argument("--out", default="")
     ap.add_argument("--smoothing", type=float, default=0.99)
     ap.add_argument("--milestones", default="")
     ap.add_argument("--eval", default="eval",
                     help="the evaluation folder inside each trial (navlab eval --output)")
+    ap.add_argument("--final", type=int, default=100,
+                    help="training episodes at the end of each trial that final.md averages")
     args = ap.parse_args()
-    run_dir = args.run_dir
-    if not os.path.exists(os.path.join(run_dir, "trials.csv")):
-        sys.exit(f"analyze.py: {run_dir}/trials.csv not found: is this a navlab output folder?")
+    for run_dir in args.run_dirs:
+        if not os.path.exists(os.path.join(run_dir, "trials.csv")):
+            sys.exit(f"analyze.py: {run_dir}/trials.csv not found: is this a navlab output folder?")
+    run_dir = args.run_dirs[0]
+    title = " + ".join(os.path.basename(os.path.normpath(d)) for d in args.run_dirs)
     out = args.out or os.path.join(run_dir, "analysis")
     os.makedirs(out, exist_ok=True)
-    groups = group_trials(run_dir)
+    groups = group_trials(args.run_dirs)
 
-    curves = learning_curves(run_dir, groups, args.smoothing)
+    curves = learning_curves(groups, args.smoothing)
     write_csv(os.path.join(out, "curves.csv"),
               ["group", "seeds", "episode", "return_mean", "return_std", "steps_mean", "steps_std"],
               [[g, n, k, f"{rm:.6g}", f"{rs:.6g}", f"{sm:.6g}", f"{ss:.6g}"]
@@ -208,7 +270,26 @@ def main():
                 lines.append(f"| {g} | {n} | {m} | {rm:.3f} ± {rs:.3f} | {sm:.1f} ± {ss:.1f} |")
     write_text(os.path.join(out, "curves.md"), "\n".join(lines) + "\n")
 
-    per_trial, per_group = evaluation(run_dir, groups, args.eval)
+    final = final_performance(groups, args.final)
+    if final:
+        lines = [f"Mean over the last {args.final} training episodes of each seed; mean ± std over seeds.",
+                 "", "| group | seeds | steps | return |", "| --- | --- | --- | --- |"]
+        for g, (st, rt) in final.items():
+            (sm, ss), (rm, rs) = mean_std(st), mean_std(rt)
+            lines.append(f"| {g} | {len(st)} | {sm:.1f} ± {ss:.1f} | {rm:.3f} ± {rs:.3f} |")
+        names = list(final)
+        if len(names) > 1:
+            lines += ["", "Pairwise, on the per-seed mean steps: difference of the means (a - b), "
+                      "two-sided permutation p-value over the seeds, Welch's t.", "",
+                      "| a | b | steps a - b | p (permutation) | Welch t |", "| --- | --- | --- | --- | --- |"]
+            for i, a in enumerate(names):
+                for b in names[i + 1:]:
+                    sa, sb = final[a][0], final[b][0]
+                    lines.append(f"| {a} | {b} | {statistics.fmean(sa) - statistics.fmean(sb):+.1f} | "
+                                 f"{permutation_test(sa, sb):.3f} | {welch_t(sa, sb):+.2f} |")
+        write_text(os.path.join(out, "final.md"), "\n".join(lines) + "\n")
+
+    per_trial, per_group = evaluation(groups, args.eval)
     if per_trial:
         keys = ["group", "trial", "episodes", "success_rate", "mean_steps_success", "mean_steps",
                 "stuck_share", "oscillating_share"]
@@ -243,7 +324,7 @@ def main():
                 ax.set_xlabel("episode")
                 ax.set_ylabel(label)
         axes[0].legend(fontsize=8)
-        fig.suptitle(f"{os.path.basename(os.path.normpath(run_dir))}: EMA {args.smoothing}, mean ± std over seeds")
+        fig.suptitle(f"{title}: EMA {args.smoothing}, mean ± std over seeds")
         fig.tight_layout()
         tmp = os.path.join(out, "learning_curves.tmp.png")
         fig.savefig(tmp, dpi=110)

@@ -97,3 +97,7 @@ if(navlab_torch_status EQUAL 0 AND EXISTS "${navlab_torch_peer}" AND NOT NAVLAB_
 else()
   message(STATUS "torch or the PyTorch peer not found: the torch cross-check is not registered")
 endif()
+
+# scripts/analyze.py (standard library only; matplotlib is optional).
+add_test(NAME analyze_script
+         COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/scripts/analyze_test.py)
