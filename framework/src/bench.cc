@@ -12,6 +12,7 @@
 #include <thread>
 #include <utility>
 
+#include "navlab/nn/gemm.h"
 #include "navlab/random.h"
 
 namespace navlab {
@@ -568,6 +569,7 @@ BenchMachine DescribeMachine() {
       fmt::format("{}.{}.{} ({}; max align {} bytes)", EIGEN_WORLD_VERSION,
                   EIGEN_MAJOR_VERSION, EIGEN_MINOR_VERSION,
                   Eigen::SimdInstructionSetsInUse(), EIGEN_MAX_ALIGN_BYTES);
+  m.gemm = nn::GemmBackendDescription();
   return m;
 }
 
@@ -576,9 +578,10 @@ std::string BenchTable(const std::vector<BenchResult>& results,
   std::string out = fmt::format(
       "machine  {}, {} CPUs ({} usable); benchmarks run on one thread\n"
       "build    {}; {}; {}\n"
-      "eigen    {}\n",
+      "eigen    {}\n"
+      "gemm     {}\n",
       machine.cpu, machine.cpus, machine.cpus_allowed, machine.build_type,
-      machine.compiler, machine.flags, machine.eigen);
+      machine.compiler, machine.flags, machine.eigen, machine.gemm);
   size_t width = 9;
   for (const auto& r : results) width = std::max(width, r.name.size());
 
@@ -623,13 +626,14 @@ std::string BenchJson(const std::vector<BenchResult>& results,
       "{{\n"
       "  \"machine\": {{\"cpu\": {}, \"cpus\": {}, \"cpus_allowed\": {}}},\n"
       "  \"build\": {{\"compiler\": {}, \"build_type\": {}, \"flags\": {}, "
-      "\"eigen\": {}}},\n"
+      "\"eigen\": {}, \"gemm\": {}}},\n"
       "  \"threads\": 1,\n"
       "  \"hardware_concurrency\": {},\n"
       "  \"results\": [\n",
       JsonString(machine.cpu), machine.cpus, machine.cpus_allowed,
       JsonString(machine.compiler), JsonString(machine.build_type),
-      JsonString(machine.flags), JsonString(machine.eigen), machine.cpus);
+      JsonString(machine.flags), JsonString(machine.eigen), JsonString(machine.gemm),
+      machine.cpus);
   for (size_t i = 0; i < results.size(); ++i) {
     const auto& r = results[i];
     if (r.phase == "env") {

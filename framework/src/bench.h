@@ -91,6 +91,7 @@ struct BenchMachine {
   std::string build_type;  // CMAKE_BUILD_TYPE if known, else inferred
   std::string flags;       // what the compiler macros reveal
   std::string eigen;       // version and SIMD instruction sets in use
+  std::string gemm;        // the GEMM backend of the networks (navlab/nn/gemm.h)
 };
 NAVLAB_API BenchMachine DescribeMachine();
 

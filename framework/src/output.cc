@@ -2,6 +2,7 @@
 // CSV quoting they share.
 #include <fmt/format.h>
 
+#include "navlab/nn/gemm.h"
 #include "runner.h"
 
 namespace navlab {
@@ -25,8 +26,10 @@ std::string ResolvedToml(const ResolvedTrial& trial) {
   std::string out = fmt::format(
       "# Resolved configuration of trial \"{}\", written by navlab {}.\n"
       "# Every parameter is listed, defaults included; `navlab run` on this\n"
-      "# file reruns exactly this trial.\n",
-      t.id, NAVLAB_VERSION);
+      "# file reruns exactly this trial.\n"
+      "# GEMM backend: {} (results are identical bit for bit on the same\n"
+      "# build and backend; NAVLAB_GEMM selects it).\n",
+      t.id, NAVLAB_VERSION, nn::GemmBackendName(nn::ActiveGemmBackend()));
   if (!t.variant.empty()) out += fmt::format("# variant: {}\n", t.variant);
   for (const auto& [key, value] : t.sweep_point) {
     out += fmt::format("# sweep: {} = {}\n", key, FormatValue(value));

@@ -69,6 +69,20 @@ std::optional<GemmBackend> ParseGemmBackend(std::string_view name) {
   return std::nullopt;
 }
 
+std::string GemmBackendDescription() {
+  if (ActiveGemmBackend() == GemmBackend::kEigen) {
+    return fmt::format("eigen {}.{}.{}", EIGEN_WORLD_VERSION, EIGEN_MAJOR_VERSION,
+                       EIGEN_MINOR_VERSION);
+  }
+#if NAVLAB_HAVE_ONEDNN
+  const dnnl_version_t* v = dnnl_version();
+  return fmt::format("onednn {}.{}.{} (dnnl_sgemm, one thread per trial)", v->major, v->minor,
+                     v->patch);
+#else
+  return "onednn";
+#endif
+}
+
 void OneDnnSgemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen::Index k,
                  float alpha, const float* a, Eigen::Index lda, const float* b,
                  Eigen::Index ldb, float beta, float* c, Eigen::Index ldc) {

@@ -28,6 +28,7 @@
 #define NAVLAB_NN_GEMM_H_
 
 #include <optional>
+#include <string>
 #include <string_view>
 #include <type_traits>
 
@@ -47,6 +48,8 @@ NAVLAB_API void SetGemmBackend(GemmBackend backend);
 NAVLAB_API bool GemmBackendAvailable(GemmBackend backend);
 NAVLAB_API std::string_view GemmBackendName(GemmBackend backend);
 NAVLAB_API std::optional<GemmBackend> ParseGemmBackend(std::string_view name);
+// The active backend with its library version, e.g. "onednn 2.6.3".
+NAVLAB_API std::string GemmBackendDescription();
 
 // The oneDNN call (row-major, C = alpha op(A) op(B) + beta C). Only valid when
 // GemmBackendAvailable(kOneDnn).
