@@ -292,7 +292,7 @@ TEST_F(BenchTest, EveryPhaseRunsAndTheJsonHasThePeersKeys) {
   }
   EXPECT_EQ(doc["threads"].number, 1);
 
-  int env = 0, agent = 0;
+  int env = 0, agent = 0, peak = 0;
   for (const Json& rec : doc["results"].array) {
     ASSERT_TRUE(rec.Has("name") && rec.Has("phase"));
     if (rec["phase"].string == "env") {
@@ -300,6 +300,13 @@ TEST_F(BenchTest, EveryPhaseRunsAndTheJsonHasThePeersKeys) {
       for (const char* key : {"unit", "rate", "ns_per_op", "ops"}) {
         EXPECT_TRUE(rec.Has(key)) << key;
       }
+      continue;
+    }
+    if (rec["phase"].string == "peak") {
+      // the FMA throughput the GFLOP/s of the others are a fraction of
+      EXPECT_GT(rec["gflops"].number, 1.0);
+      EXPECT_GT(rec["flops"].number, 0.0);
+      ++peak;
       continue;
     }
     ++agent;
@@ -313,6 +320,7 @@ TEST_F(BenchTest, EveryPhaseRunsAndTheJsonHasThePeersKeys) {
   }
   EXPECT_GT(env, 0);
   EXPECT_GT(agent, 0);
+  EXPECT_EQ(peak, 1);
 
   // the peer's train_flops(dtqn_fwd_macs(64, 5)) and 2 * dtqn_fwd_macs(1, 5)
   const Json* train = Record(doc, "train", "dtqn", 5);

@@ -399,6 +399,53 @@ std::string JsonString(const std::string& s) {
   return out + "\"";
 }
 
+// The core's fp32 FMA throughput: kChains independent chains of packet FMAs
+// (more than latency x units, so the FMA units never wait), in Eigen's
+// widest packet for this build. What the GFLOP/s of the other benchmarks are
+// a fraction of.
+BenchResult BenchPeak(const BenchOptions& options) {
+  using Packet = Eigen::internal::packet_traits<float>::type;
+  constexpr int kLanes = Eigen::internal::packet_traits<float>::size;
+  constexpr int kChains = 16;
+  constexpr int64_t kIterations = int64_t{1} << 20;
+  const Packet a = Eigen::internal::pset1<Packet>(0.5f);
+  const Packet b = Eigen::internal::pset1<Packet>(0.5f);
+  auto run = [&] {
+    Packet acc[kChains];
+    for (int k = 0; k < kChains; ++k) {
+      acc[k] = Eigen::internal::pset1<Packet>(static_cast<float>(k));
+    }
+    for (int64_t i = 0; i < kIterations; ++i) {
+      for (int k = 0; k < kChains; ++k) acc[k] = Eigen::internal::pmadd(acc[k], a, b);
+    }
+    Packet sum = acc[0];
+    for (int k = 1; k < kChains; ++k) sum = Eigen::internal::padd(sum, acc[k]);
+    return Eigen::internal::predux(sum);  // ~16: each chain tends to 1
+  };
+  volatile float sink = 0.0f;
+  for (int i = 0; i < std::max(1, options.warmup); ++i) sink = sink + run();
+  std::vector<double> ms;
+  const int reps = std::max(3, options.reps);
+  for (int i = 0; i < reps; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    sink = sink + run();
+    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                     .count());
+  }
+  BenchResult r;
+  r.name = fmt::format("peak fp32 fma ({} lanes)", kLanes);
+  r.phase = "peak";
+  r.reps = reps;
+  std::sort(ms.begin(), ms.end());
+  r.median_ms = ms[ms.size() / 2];
+  r.min_ms = ms.front();
+  double total = 0.0;
+  for (double m : ms) total += m;
+  r.mean_ms = total / static_cast<double>(ms.size());
+  r.flops = 2 * kIterations * kChains * kLanes;
+  return r;
+}
+
 double GflopsPerSecond(const BenchResult& r) {
   return r.flops > 0 && r.median_ms > 0
              ? static_cast<double>(r.flops) / (r.median_ms * 1e-3) / 1e9
@@ -409,7 +456,7 @@ double GflopsPerSecond(const BenchResult& r) {
 
 const std::vector<std::string>& BenchPhases() {
   static const auto* phases =
-      new std::vector<std::string>{"env", "train", "act"};
+      new std::vector<std::string>{"peak", "env", "train", "act"};
   return *phases;
 }
 
@@ -437,6 +484,8 @@ std::vector<BenchResult> RunBenchmarks(const Registry& registry,
     if (options.progress) options.progress(r);
     out.push_back(std::move(r));
   };
+
+  if (phase("peak") && selected("peak")) add(BenchPeak(options));
 
   if (phase("env")) {
     for (const auto* env_plugin : registry.List(PluginKind::kEnv)) {

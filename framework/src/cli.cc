@@ -132,7 +132,9 @@ them from FILE.
 
 constexpr const char* kBenchHelp = R"(usage: navlab bench [--only PHASES] [--filter TEXT] [--seconds S] [--lengths LIST] [--batch B] [--reps N] [--warmup N] [--json FILE]
 
-Speed benchmarks on one thread, in three phases:
+Speed benchmarks on one thread, in four phases:
+  peak   the core's fp32 FMA throughput (independent chains of SIMD FMAs):
+         what the GFLOP/s below are a fraction of
   env    every environment plugin, alone and with every encoder plugin,
          uniformly random actions, default parameters: steps per second
   train  one training step of each learning agent (dtqn, drqn; agents not
@@ -146,7 +148,8 @@ Agents see a synthetic stream of 24 observation values (12 sight lines) and
 GFLOP/s, from the FLOP count of the PyTorch peer (../shared/bench), which
 scripts/bench_vs_torch.sh compares them with. The table starts with the
 machine and the build. Results and the command go into docs/PERFORMANCE.md.
-  --only PHASES   comma-separated phases among env, train, act (default: all)
+  --only PHASES   comma-separated phases among peak, env, train, act
+                  (default: all)
   --filter TEXT   only benchmarks whose name contains TEXT ("dtqn", "L=45",
                   "square_mwm")
   --seconds S     time per env benchmark (default 1)
