@@ -121,16 +121,21 @@ def welch_t(a, b):
     return (statistics.fmean(a) - statistics.fmean(b)) / math.sqrt(va + vb)
 
 
+def seed_episodes(trials):
+    """The episodes.csv rows of each trial that has one (one list per seed)."""
+    for t in trials:
+        path = os.path.join(trial_dir(t), "episodes.csv")
+        if os.path.exists(path):
+            yield read_csv(path)
+
+
 def final_performance(groups, last):
     """group -> (per-seed mean steps, per-seed mean return) over the last episodes."""
     out = OrderedDict()
     for g, trials in groups.items():
         steps, rets = [], []
-        for t in trials:
-            path = os.path.join(trial_dir(t), "episodes.csv")
-            if not os.path.exists(path):
-                continue
-            rows = read_csv(path)[-last:]
+        for rows in seed_episodes(trials):
+            rows = rows[-last:]
             steps.append(statistics.fmean(float(r["steps"]) for r in rows))
             rets.append(statistics.fmean(float(r["return"]) for r in rows))
         if steps:
@@ -142,11 +147,7 @@ def learning_curves(groups, s):
     curves = OrderedDict()
     for g, trials in groups.items():
         per_seed_ret, per_seed_steps = [], []
-        for t in trials:
-            path = os.path.join(trial_dir(t), "episodes.csv")
-            if not os.path.exists(path):
-                continue
-            rows = read_csv(path)
+        for rows in seed_episodes(trials):
             per_seed_ret.append(ema([float(r["return"]) for r in rows], s))
             per_seed_steps.append(ema([float(r["steps"]) for r in rows], s))
         if not per_seed_ret:

@@ -13,9 +13,7 @@
 #ifndef NAVLAB_NN_ATTENTION_H_
 #define NAVLAB_NN_ATTENTION_H_
 
-#include <algorithm>
 #include <cmath>
-#include <limits>
 #include <string>
 
 #include "navlab/nn/causal_kernels.h"
