@@ -23,17 +23,17 @@ SightlinesNormalizedEncoder::SightlinesNormalizedEncoder(
     const ParamSet& params, const EncoderContext& context)
     : clip_(params.GetBool("clip")), input_size_(context.input.size()) {
   using Kind = ObservationElement::Kind;
-  for (const ObservationElement& e : context.input.elements) {
-    Slot slot;
-    slot.out = spec_.size();
+  for (size_t i = 0; i < context.input.elements.size(); ++i) {
+    const ObservationElement& e = context.input.elements[i];
+    const int in = static_cast<int>(i);
+    const int out = spec_.size();
     if (e.kind == Kind::kCategorical) {
       if (e.num_categories < 1) {
         throw PluginError(Message("input element `" + e.name + "` has " +
                                   std::to_string(e.num_categories) +
                                   " categories; it needs at least 1"));
       }
-      slot.categorical = true;
-      slot.num_categories = e.num_categories;
+      categorical_.push_back({in, out, e.num_categories});
       for (int k = 0; k < e.num_categories; ++k) {
         std::string name = e.name;
         name += '=';
@@ -48,11 +48,9 @@ SightlinesNormalizedEncoder::SightlinesNormalizedEncoder(
             "], which cannot be mapped to [0, 1]; it needs low < high, both "
             "finite"));
       }
-      slot.low = e.low;
-      slot.inv_range = 1.0 / (e.high - e.low);
+      continuous_.push_back({in, out, e.low, 1.0 / (e.high - e.low)});
       spec_.elements.push_back({e.name, Kind::kContinuous, 0.0, 1.0, 0});
     }
-    slots_.push_back(slot);
   }
 }
 
@@ -67,29 +65,26 @@ void SightlinesNormalizedEncoder::Encode(std::span<const float> input,
         std::to_string(output.size()) + " outputs, expected " +
         std::to_string(input_size_) + " and " + std::to_string(spec_.size())));
   }
-  for (size_t i = 0; i < slots_.size(); ++i) {
-    const Slot& s = slots_[i];
-    const float x = input[i];
-    float* out = output.data() + s.out;
-    if (s.categorical) {
-      // Ids arrive as floats; accept only exact integers in range, since
-      // anything else is a bug in the stage before.
-      const bool in_range =
-          x >= 0.0f && x < static_cast<float>(s.num_categories);
-      const int id = in_range ? static_cast<int>(x) : -1;
-      if (!in_range || x != static_cast<float>(id)) {
-        throw PluginError(Message("element " + std::to_string(i) +
-                                  " should be a category id in [0, " +
-                                  std::to_string(s.num_categories) + "), got " +
-                                  std::to_string(x)));
-      }
-      std::fill(out, out + s.num_categories, 0.0f);
-      out[id] = 1.0f;
-    } else {
-      double v = (static_cast<double>(x) - s.low) * s.inv_range;
-      if (clip_) v = std::clamp(v, 0.0, 1.0);
-      *out = static_cast<float>(v);
+  float* out = output.data();
+  std::fill(output.begin(), output.end(), 0.0f);
+  for (const Continuous& c : continuous_) {
+    double v = (static_cast<double>(input[static_cast<size_t>(c.in)]) - c.low) * c.inv_range;
+    if (clip_) v = std::clamp(v, 0.0, 1.0);
+    out[c.out] = static_cast<float>(v);
+  }
+  for (const Categorical& c : categorical_) {
+    // Ids arrive as floats; accept only exact integers in range, since
+    // anything else is a bug in the stage before.
+    const float x = input[static_cast<size_t>(c.in)];
+    const bool in_range = x >= 0.0f && x < static_cast<float>(c.num_categories);
+    const int id = in_range ? static_cast<int>(x) : -1;
+    if (!in_range || x != static_cast<float>(id)) [[unlikely]] {
+      throw PluginError(Message("element " + std::to_string(c.in) +
+                                " should be a category id in [0, " +
+                                std::to_string(c.num_categories) + "), got " +
+                                std::to_string(x)));
     }
+    out[c.out + id] = 1.0f;
   }
 }
 

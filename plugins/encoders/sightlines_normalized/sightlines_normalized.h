@@ -34,17 +34,24 @@ class SightlinesNormalizedEncoder : public ObservationEncoder {
               std::span<float> output) override;
 
  private:
-  // How one input element is written; precomputed so Encode only loops.
-  struct Slot {
-    bool categorical = false;
+  // How the input elements are written, precomputed so that Encode runs two
+  // branch-free loops: one over the continuous elements, one over the
+  // categorical ones (after zeroing the whole output once).
+  struct Continuous {
+    int in = 0;              // input index
+    int out = 0;             // output index
+    double low = 0.0;
+    double inv_range = 1.0;  // 1 / (high - low)
+  };
+  struct Categorical {
+    int in = 0;              // input index
     int out = 0;             // first output index
-    int num_categories = 0;  // categorical
-    double low = 0.0;        // continuous
-    double inv_range = 1.0;  // continuous: 1 / (high - low)
+    int num_categories = 0;
   };
 
   bool clip_;
-  std::vector<Slot> slots_;
+  std::vector<Continuous> continuous_;
+  std::vector<Categorical> categorical_;
   int input_size_ = 0;
   ObservationSpec spec_;
 };
