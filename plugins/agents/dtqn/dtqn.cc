@@ -6,6 +6,13 @@
 
 namespace navlab::dtqn {
 
+void DtqnNetwork::Act(const nn::ConstMatrixRef<float>& window, bool dropout, Rng& rng,
+                      std::span<float> q) {
+  nn::MatrixMap<float> out = act_q_.Get(1, num_actions());
+  model_.ForwardLast(window, dropout, rng, out);
+  for (int a = 0; a < num_actions(); ++a) q[static_cast<size_t>(a)] = out(0, a);
+}
+
 std::vector<ParamSpec> Params() {
   std::vector<ParamSpec> s;
   s.push_back(StringParam("preset", "none")

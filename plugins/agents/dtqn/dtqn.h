@@ -4,6 +4,7 @@
 #ifndef NAVLAB_PLUGINS_AGENTS_DTQN_H_
 #define NAVLAB_PLUGINS_AGENTS_DTQN_H_
 
+#include <span>
 #include <vector>
 
 #include "dtqn_model.h"
@@ -24,12 +25,16 @@ class DtqnNetwork : public rl::QNetwork {
     model_.Forward(obs, batch, length, dropout, rng, q);
   }
   void Backward(const nn::ConstMatrixRef<float>& dq) override { model_.Backward(dq); }
+  // The last position only (Model::ForwardLast), not a Forward over the window.
+  void Act(const nn::ConstMatrixRef<float>& window, bool dropout, Rng& rng,
+           std::span<float> q) override;
   nn::ParameterList<float> Parameters() override { return model_.Parameters(); }
 
   Model<float>& model() { return model_; }
 
  private:
   Model<float> model_;
+  nn::Workspace<float> act_q_;
 };
 
 // The network part of the resolved parameters, for an environment with

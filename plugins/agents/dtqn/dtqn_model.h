@@ -78,26 +78,52 @@ class Block {
     if (pre_ln_) {
       ln1_.Forward(x, h);
       attn_.Forward(h, batch, length, dropout, rng, a);
-      drop_attn_.Forward(a, dropout, rng);
-      x += a;
+      drop_attn_.ForwardAdd(a, x, x, dropout, rng);
       ln2_.Forward(x, h);
-      fc1_.Forward(h, f);
-      Activation(f, g);
-      fc2_.Forward(g, a);
-      drop_ffn_.Forward(a, dropout, rng);
-      x += a;
+      FeedForward(h, f, g, a);
+      drop_ffn_.ForwardAdd(a, x, x, dropout, rng);
     } else {
       attn_.Forward(x, batch, length, dropout, rng, a);
-      drop_attn_.Forward(a, dropout, rng);
-      a += x;
+      drop_attn_.ForwardAdd(a, x, a, dropout, rng);
       ln1_.Forward(a, x);
       h = x;  // fc1's input
-      fc1_.Forward(h, f);
-      Activation(f, g);
-      fc2_.Forward(g, a);
-      drop_ffn_.Forward(a, dropout, rng);
-      a += x;
+      FeedForward(h, f, g, a);
+      drop_ffn_.ForwardAdd(a, x, a, dropout, rng);
       ln2_.Forward(a, x);
+    }
+  }
+
+  // Acting: row n-1 of what Forward(x, 1, n, ...) leaves in x, into
+  // out: [1, d]; x: [n, d] is not changed. The same draws from `rng` and the
+  // same dropout mask values as Forward (see CausalSelfAttention::
+  // ForwardLast). Keeps nothing for Backward.
+  void ForwardLast(const nn::ConstMatrixRef<T>& x, bool dropout, Rng& rng,
+                   MatrixRefT out) {
+    const Eigen::Index n = x.rows(), d = x.cols();
+    const Eigen::Index last = (n - 1) * d;  // offset of row n-1 in [n, d]
+    auto a = a_.Get(1, d);
+    auto f = f_.Get(1, fc1_.out());
+    auto g = g_.Get(1, fc1_.out());
+    if (pre_ln_) {
+      auto h = h_.Get(n, d);
+      ln1_.Forward(x, h);
+      attn_.ForwardLast(h, dropout, rng, a);
+      drop_attn_.ForwardAt(a, last, dropout, rng);
+      out = x.bottomRows(1) + a;
+      auto h1 = h.topRows(1);
+      ln2_.Forward(out, h1);
+      FeedForward(h1, f, g, a);
+      drop_ffn_.ForwardAt(a, last, dropout, rng);
+      out += a;
+    } else {
+      attn_.ForwardLast(x, dropout, rng, a);
+      drop_attn_.ForwardAt(a, last, dropout, rng);
+      a += x.bottomRows(1);
+      ln1_.Forward(a, out);
+      FeedForward(out, f, g, a);
+      drop_ffn_.ForwardAt(a, last, dropout, rng);
+      a += out;
+      ln2_.Forward(a, out);
     }
   }
 
@@ -105,24 +131,23 @@ class Block {
   void Backward(MatrixRefT dx) {
     const Eigen::Index n = dx.rows(), d = dx.cols();
     auto h = h_.View(n, d);
+    auto f = f_.View(n, fc1_.out());
     auto g = g_.View(n, fc1_.out());
     auto dh = dh_.Get(n, d);
     auto df = df_.Get(n, fc1_.out());
     auto da = da_.Get(n, d);
     if (pre_ln_) {
       // x2 = x1 + drop(fc2(act(fc1(ln2(x1)))))
-      da = dx;
-      drop_ffn_.Backward(da);
+      drop_ffn_.Backward(dx, da);
       fc2_.BackwardParams(g, da);
       fc2_.BackwardInput(da, df);
-      ActivationBackward(df);
+      ActivationBackward(f, df);
       // h holds ln2's output, fc1's input
       fc1_.Backward(h, df, dh);
       ln2_.Backward(dh, da);
       dx += da;
       // x1 = x + drop(attn(ln1(x)))
-      da = dx;
-      drop_attn_.Backward(da);
+      drop_attn_.Backward(dx, da);
       attn_.Backward(da, dh);
       ln1_.Backward(dh, da);
       dx += da;
@@ -133,7 +158,7 @@ class Block {
       drop_ffn_.Backward(da);
       fc2_.BackwardParams(g, da);
       fc2_.BackwardInput(da, df);
-      ActivationBackward(df);
+      ActivationBackward(f, df);
       fc1_.Backward(h, df, dh);
       dx += dh;
       // x1 = ln1(x + drop(attn(x)))
@@ -156,18 +181,23 @@ class Block {
   nn::CausalSelfAttention<T>& attention() { return attn_; }
 
  private:
-  void Activation(nn::MatrixMap<T>& f, nn::MatrixMap<T>& g) {
+  // a = fc2(act(fc1(h))), keeping fc1's output f (with its bias) and the
+  // activation g for Backward; the bias and the activation in one pass.
+  void FeedForward(const nn::ConstMatrixRef<T>& h, MatrixRefT f, MatrixRefT g, MatrixRefT a) {
+    fc1_.ForwardProduct(h, f);
     if (gelu_) {
-      gelu_layer_.Forward(f, g);
+      nn::Gelu<T>::ForwardBiased(f, fc1_.bias().value, g);
     } else {
-      relu_layer_.Forward(f, g);
+      nn::Relu<T>::ForwardBiased(f, fc1_.bias().value, g);
     }
+    fc2_.Forward(g, a);
   }
-  void ActivationBackward(nn::MatrixMap<T>& df) {
+  // df *= act'(f) in place.
+  void ActivationBackward(const nn::ConstMatrixRef<T>& f, MatrixRefT df) {
     if (gelu_) {
-      gelu_layer_.Backward(df, df);
+      nn::Gelu<T>::BackwardGiven(f, df, df);
     } else {
-      relu_layer_.Backward(df, df);
+      nn::Relu<T>::BackwardGiven(f, df, df);
     }
   }
 
@@ -178,8 +208,6 @@ class Block {
   nn::LayerNorm<T> ln2_;
   nn::Linear<T> fc1_;
   nn::Linear<T> fc2_;
-  nn::Gelu<T> gelu_layer_;
-  nn::Relu<T> relu_layer_;
   nn::Dropout<T> drop_attn_;
   nn::Dropout<T> drop_ffn_;
   nn::Workspace<T> h_, a_, f_, g_, dh_, df_, da_;
@@ -234,6 +262,41 @@ class Model {
     if (config_.mlp_head) {
       auto hid = hid_.Get(n, config_.d_model);
       auto hid_act = hid_act_.Get(n, config_.d_model);
+      head_.Forward(z, hid);
+      head_relu_.Forward(hid, hid_act);
+      head2_.Forward(hid_act, q);
+    } else {
+      head_.Forward(z, q);
+    }
+  }
+
+  // Acting: the Q-values of the last position of one sequence, obs:
+  // [n, obs_dim] -> q: [1, num_actions]; the same as row n-1 of
+  // Forward(obs, 1, n, ...) up to float rounding (checked in dtqn_test),
+  // with the same draws from `rng`, at about 60% of its arithmetic: the
+  // last block computes keys and values for every position but its query,
+  // attention, feed-forward and everything after for the last position
+  // only. Keeps nothing for Backward.
+  void ForwardLast(const nn::ConstMatrixRef<T>& obs, bool dropout, Rng& rng,
+                   nn::MatrixRef<T> q) {
+    const Eigen::Index n = obs.rows();
+    const int length = static_cast<int>(n);
+    auto x = x_.Get(n, config_.d_model);
+    embed_.Forward(obs, x);
+    pos_.Forward(x, 1, length);
+    drop_.Forward(x, dropout, rng);
+    for (size_t i = 0; i + 1 < blocks_.size(); ++i) blocks_[i]->Forward(x, 1, length, dropout, rng);
+    auto xl = z_.Get(1, config_.d_model);
+    blocks_.back()->ForwardLast(x, dropout, rng, xl);
+    auto z = dz_.Get(1, config_.d_model);
+    if (config_.pre_ln) {
+      ln_f_.Forward(xl, z);
+    } else {
+      z = xl;
+    }
+    if (config_.mlp_head) {
+      auto hid = hid_.Get(1, config_.d_model);
+      auto hid_act = hid_act_.Get(1, config_.d_model);
       head_.Forward(z, hid);
       head_relu_.Forward(hid, hid_act);
       head2_.Forward(hid_act, q);

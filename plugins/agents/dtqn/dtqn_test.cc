@@ -80,6 +80,53 @@ INSTANTIATE_TEST_SUITE_P(
                       Variant{"dtqn_dropout", false, false, true, true, 0.3}),
     [](const auto& test) { return std::string(test.param.name); });
 
+// Acting's fast path (the last position only) against the full forward pass
+// it replaces: the same Q-values up to float rounding, with dropout on or
+// off, for every window length, and the same draws from the Rng.
+template <typename T>
+void ExpectForwardLastMatchesForward(const ModelConfig& c, double tolerance) {
+  Model<T> model(c);
+  Rng init(5);
+  model.Init(init);
+  const nn::Matrix<T> obs = RandomMatrix(c.max_len, c.obs_dim, init).cast<T>();
+  for (const int n : {1, 2, c.max_len / 2 + 1, c.max_len}) {
+    for (const bool dropout : {false, true}) {
+      SCOPED_TRACE("n = " + std::to_string(n) + (dropout ? ", dropout" : ""));
+      nn::Matrix<T> full(n, c.num_actions), last(1, c.num_actions);
+      Rng r_full(11), r_last(11);
+      model.Forward(obs.topRows(n), 1, n, dropout, r_full, full);
+      model.ForwardLast(obs.topRows(n), dropout, r_last, last);
+      const double scale = 1.0 + full.row(n - 1).cwiseAbs().maxCoeff();
+      EXPECT_LE((full.row(n - 1) - last).cwiseAbs().maxCoeff(), tolerance * scale)
+          << "full " << full.row(n - 1) << "\nlast " << last;
+      EXPECT_EQ(r_full.Next(), r_last.Next()) << "different draws from the Rng";
+      if (dropout && c.dropout > 0 && n == c.max_len) {
+        // the masks did act (else the dropout half of this test is vacuous)
+        nn::Matrix<T> clean(1, c.num_actions);
+        model.ForwardLast(obs.topRows(n), false, r_last, clean);
+        EXPECT_GT((clean - last).cwiseAbs().maxCoeff(), 100 * tolerance * scale);
+      }
+    }
+  }
+}
+
+TEST_P(ModelGradientTest, ForwardLastMatchesTheLastRowOfForward) {
+  const Variant v = GetParam();
+  ModelConfig c = Small();
+  c.pre_ln = v.pre_ln;
+  c.gelu = v.gelu;
+  c.mlp_head = v.mlp_head;
+  c.qkv_bias = v.qkv_bias;
+  c.dropout = v.dropout;
+  ExpectForwardLastMatchesForward<double>(c, 1e-12);
+}
+
+TEST(ModelTest, ForwardLastMatchesForwardAtThePaperSize) {
+  ModelConfig c;  // d 128, 8 heads (the SIMD attention kernels), L 45, dropout 0.4
+  ExpectForwardLastMatchesForward<float>(c, 2e-5);
+  ExpectForwardLastMatchesForward<double>(c, 1e-12);
+}
+
 TEST(ModelTest, ParameterNamesAndShapesFollowThePyTorchPeer) {
   ModelConfig c;  // the paper's network
   Model<float> model(c);

@@ -27,7 +27,22 @@ class Gelu {
 
   // dx may alias dy.
   void Backward(const ConstMatrixRef<T>& dy, MatrixRef<T> dx) {
-    MatrixMap<T> xs = x_.View(dy.rows(), dy.cols());
+    BackwardGiven(x_.View(dy.rows(), dy.cols()), dy, dx);
+  }
+
+  // The fused form of a Linear layer's bias and this activation, for a
+  // caller that keeps the pre-activation itself: x += bias ([1, cols]),
+  // then y = gelu(x), a row at a time. Keeps no copy of x.
+  static void ForwardBiased(MatrixRef<T> x, const ConstMatrixRef<T>& bias, MatrixRef<T> y) {
+    for (Eigen::Index r = 0; r < x.rows(); ++r) {
+      x.row(r) += bias.row(0);
+      y.row(r).array() = T(0.5) * x.row(r).array() * (T(1) + (x.row(r).array() * kInvSqrt2).erf());
+    }
+  }
+  // Backward given the input of the Forward: dx = dy * gelu'(x); dx may
+  // alias dy.
+  static void BackwardGiven(const ConstMatrixRef<T>& xs, const ConstMatrixRef<T>& dy,
+                            MatrixRef<T> dx) {
     const auto x = xs.array();
     dx.array() = dy.array() * (T(0.5) * (T(1) + (x * kInvSqrt2).erf()) +
                                x * kInvSqrt2Pi * (T(-0.5) * x * x).exp());
@@ -50,7 +65,18 @@ class Relu {
 
   // dx may alias dy.
   void Backward(const ConstMatrixRef<T>& dy, MatrixRef<T> dx) {
-    MatrixMap<T> xs = x_.View(dy.rows(), dy.cols());
+    BackwardGiven(x_.View(dy.rows(), dy.cols()), dy, dx);
+  }
+
+  // As Gelu's: x += bias, y = relu(x); and the backward given x.
+  static void ForwardBiased(MatrixRef<T> x, const ConstMatrixRef<T>& bias, MatrixRef<T> y) {
+    for (Eigen::Index r = 0; r < x.rows(); ++r) {
+      x.row(r) += bias.row(0);
+      y.row(r) = x.row(r).cwiseMax(T(0));
+    }
+  }
+  static void BackwardGiven(const ConstMatrixRef<T>& xs, const ConstMatrixRef<T>& dy,
+                            MatrixRef<T> dx) {
     dx.array() = (xs.array() > T(0)).select(dy.array(), T(0));
   }
 

@@ -14,6 +14,7 @@
 #define NAVLAB_NN_ATTENTION_H_
 
 #include <cmath>
+#include <cstdint>
 #include <string>
 
 #include "navlab/nn/causal_kernels.h"
@@ -56,41 +57,83 @@ class CausalSelfAttention {
     MatrixMap<T> qkv = qkv_out_.Get(n, 3 * d_);
     qkv_.Forward(xs, qkv);
 
-    // Score blocks have rows padded to lp (see causal_kernels.h).
+    // Score blocks have rows padded to lp (see causal_kernels.h). One
+    // (sequence, head) block at a time, scores to output, so that its
+    // probabilities are still in L1 when they are combined with V.
     const Eigen::Index lp = Kernels::Padded(L);
     MatrixMap<T> probs = probs_.Get(n * heads_, lp);
     T* kt = kt_.Get(dh_, lp).data();
     const T scale = T(1) / std::sqrt(static_cast<T>(dh_));
+    // Dropout acts on a copy, so the analysis sees the clean weights; its
+    // mask is the one a Forward over all [n * heads, lp] weights draws.
+    dropout_active_ = dropout && attn_drop_.p() > 0.0;
+    uint64_t key = 0;
+    T* mask = dropout_active_ ? attn_drop_.PrepareMask(n * heads_, lp, rng, &key).data() : nullptr;
+    T* dropped = dropout_active_ ? dropped_.Get(n * heads_, lp).data() : nullptr;
+    MatrixMap<T> ctx = ctx_.Get(n, d_);
+    const Eigen::Index block_size = L * lp;
     for (int b = 0; b < batch; ++b) {
       for (int h = 0; h < heads_; ++h) {
-        T* p = probs.data() + (static_cast<Eigen::Index>(b) * heads_ + h) * L * lp;
+        const Eigen::Index block = (static_cast<Eigen::Index>(b) * heads_ + h) * block_size;
+        T* p = probs.data() + block;
         Kernels::Scores(L, dh_, QkvData(qkv, b, 0, h), 3 * d_, QkvData(qkv, b, 1, h), 3 * d_,
                         scale, kt, p);
         Kernels::Softmax(L, p);
-      }
-    }
-
-    // Dropout acts on a copy, so the analysis sees the clean weights.
-    dropout_active_ = dropout && attn_drop_.p() > 0.0;
-    const T* weights = probs.data();
-    if (dropout_active_) {
-      MatrixMap<T> dropped = dropped_.Get(n * heads_, lp);
-      dropped = probs;
-      attn_drop_.Forward(dropped, true, rng);
-      weights = dropped.data();
-    }
-
-    MatrixMap<T> ctx = ctx_.Get(n, d_);
-    for (int b = 0; b < batch; ++b) {
-      for (int h = 0; h < heads_; ++h) {
-        const T* pd = weights + (static_cast<Eigen::Index>(b) * heads_ + h) * L * lp;
+        const T* w = p;
+        if (dropout_active_) {
+          attn_drop_.FillMask(mask + block, block, block_size, key);
+          for (Eigen::Index e = 0; e < block_size; ++e) dropped[block + e] = p[e] * mask[block + e];
+          w = dropped + block;
+        }
         // Y_i = sum_{j <= i} Pd_ij V_j
         T* out = ctx.data() + b * L * d_ + h * dh_;
-        Kernels::Combine(L, dh_, pd, QkvData(qkv, b, 2, h), 3 * d_, out, d_,
+        Kernels::Combine(L, dh_, w, QkvData(qkv, b, 2, h), 3 * d_, out, d_,
                          /*transposed=*/false);
       }
     }
     proj_.Forward(ctx, y);
+  }
+
+  // Acting: output row n-1 of Forward(x, 1, n, dropout, rng, .) for one
+  // sequence x: [n, d], into y: [1, d]. Keys and values of every position,
+  // the query of the last one only. Draws from `rng` exactly what Forward
+  // draws and applies the same dropout mask values to that row, so it
+  // equals Forward's last row up to float rounding. Keeps nothing for
+  // Backward or attention_weights().
+  void ForwardLast(const ConstMatrixRef<T>& x, bool dropout, Rng& rng, MatrixRef<T> y) {
+    const Eigen::Index n = x.rows();
+    const Parameter<T>& w = qkv_.weight();
+    MatrixMap<T> kv = qkv_out_.Get(n, 2 * d_);
+    MatMul(x, false, w.value.middleRows(d_, 2 * d_), true, kv);
+    MatrixMap<T> q = ctx_.Get(1, d_);
+    MatMul(x.bottomRows(1), false, w.value.topRows(d_), true, q);
+    if (qkv_.has_bias()) {
+      const auto bias = qkv_.bias().value.row(0);
+      kv.rowwise() += bias.segment(d_, 2 * d_);
+      q.row(0) += bias.head(d_);
+    }
+    const bool drop = dropout && attn_drop_.p() > 0.0;
+    const uint64_t key = drop ? rng.Next() : 0;
+    const Eigen::Index lp = Kernels::Padded(n);
+    MatrixMap<T> p = probs_.Get(1, n);
+    MatrixMap<T> mask = dropped_.Get(1, n);
+    MatrixMap<T> out = dctx_.Get(1, d_);
+    const T scale = T(1) / std::sqrt(static_cast<T>(dh_));
+    for (int h = 0; h < heads_; ++h) {
+      const ConstStridedMap<T> k(kv.data() + h * dh_, n, dh_, Eigen::OuterStride<>(2 * d_));
+      const ConstStridedMap<T> v(kv.data() + d_ + h * dh_, n, dh_, Eigen::OuterStride<>(2 * d_));
+      p.noalias() = q.middleCols(h * dh_, dh_) * k.transpose();
+      p *= scale;
+      p.array() = (p.array() - p.maxCoeff()).exp();
+      p /= p.sum();
+      if (drop) {
+        // Forward's mask over [heads * n, lp] score rows: row h * n + n - 1
+        attn_drop_.FillMask(mask.data(), (h * n + n - 1) * lp, n, key);
+        p.array() *= mask.array();
+      }
+      out.middleCols(h * dh_, dh_).noalias() = p * v;
+    }
+    proj_.Forward(out, y);
   }
 
   // dy: [batch*length, d] -> dx (overwritten); accumulates parameter grads.

@@ -54,11 +54,7 @@ struct CausalKernels {
                      Index c_stride, T scale, T* ct, T* s) {
     using namespace Eigen::internal;
     const Index lp = Padded(L);
-    for (Index x = 0; x < dh; ++x) {
-      T* ctx = ct + x * lp;
-      for (Index j = 0; j < L; ++j) ctx[j] = c[j * c_stride + x];
-      for (Index j = L; j < lp; ++j) ctx[j] = T(0);
-    }
+    Transpose(L, dh, c, c_stride, ct);
     const Packet vscale = pset1<Packet>(scale);
     const Packet zero = pset1<Packet>(T(0));
     for (Index i0 = 0; i0 < L; i0 += kRows) {
@@ -86,13 +82,83 @@ struct CausalKernels {
     }
   }
 
+  // ct[x * Padded(L) + j] = c[j * c_stride + x]: the [L, dh] rows of c as
+  // dh rows of Padded(L). Columns j >= L hold finite values (copies of row
+  // L - 1 or zeros) that the causal masks discard. Whole kLane x kLane
+  // blocks are transposed in registers when dh is a multiple of kLane.
+  static void Transpose(Index L, Index dh, const T* c, Index c_stride, T* ct) {
+    using namespace Eigen::internal;
+    const Index lp = Padded(L);
+    if (dh % kLane != 0) {
+      for (Index x = 0; x < dh; ++x) {
+        T* ctx = ct + x * lp;
+        for (Index j = 0; j < L; ++j) ctx[j] = c[j * c_stride + x];
+        for (Index j = L; j < lp; ++j) ctx[j] = T(0);
+      }
+      return;
+    }
+// PacketBlock<Packet, n> drops the packet type's vector attributes as a
+// template argument, which is what Eigen intends; GCC warns about it.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wignored-attributes"
+#endif
+    for (Index j0 = 0; j0 < lp; j0 += kLane) {
+      for (Index x0 = 0; x0 < dh; x0 += kLane) {
+        PacketBlock<Packet, kLane> block;
+        for (Index r = 0; r < kLane; ++r) {
+          block.packet[r] = ploadu<Packet>(c + std::min(j0 + r, L - 1) * c_stride + x0);
+        }
+        ptranspose(block);
+        for (Index r = 0; r < kLane; ++r) pstoreu(ct + (x0 + r) * lp + j0, block.packet[r]);
+      }
+    }
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic pop
+#endif
+  }
+
   // Softmax of each row's causal part, in place; s: [L, Padded(L)] as Scores
-  // leaves it. Zeros stay zero.
+  // leaves it. Zeros stay zero. Rows go kGroup at a time with independent
+  // reductions, so that one row's max, exp, sum and division overlap the
+  // next rows' instead of waiting for each other; the rest one by one.
   static void Softmax(Index L, T* s) {
     using namespace Eigen::internal;
     const Index lp = Padded(L);
     const Packet lowest = pset1<Packet>(Eigen::NumTraits<T>::lowest());
-    for (Index i = 0; i < L; ++i) {
+    constexpr Index kGroup = 4;
+    Index i0 = 0;
+    for (; i0 + kGroup <= L; i0 += kGroup) {
+      const Index end = i0 + kGroup;  // lanes 0..i0+kGroup-1 cover every row's causal part
+      Packet vmax[kGroup], vsum[kGroup], m[kGroup];
+      for (Index g = 0; g < kGroup; ++g) vmax[g] = lowest;
+      for (Index j0 = 0; j0 < end; j0 += kLane) {
+        for (Index g = 0; g < kGroup; ++g) {
+          vmax[g] = pmax(vmax[g], pselect(CausalMask(i0 + g, j0),
+                                          ploadu<Packet>(s + (i0 + g) * lp + j0), lowest));
+        }
+      }
+      for (Index g = 0; g < kGroup; ++g) {
+        m[g] = pset1<Packet>(predux_max(vmax[g]));
+        vsum[g] = pset1<Packet>(T(0));
+      }
+      for (Index j0 = 0; j0 < end; j0 += kLane) {
+        for (Index g = 0; g < kGroup; ++g) {
+          T* row = s + (i0 + g) * lp;
+          const Packet e = pand(pexp(psub(ploadu<Packet>(row + j0), m[g])), CausalMask(i0 + g, j0));
+          pstoreu(row + j0, e);
+          vsum[g] = padd(vsum[g], e);
+        }
+      }
+      for (Index g = 0; g < kGroup; ++g) m[g] = pset1<Packet>(T(1) / predux(vsum[g]));
+      for (Index j0 = 0; j0 < end; j0 += kLane) {
+        for (Index g = 0; g < kGroup; ++g) {
+          T* row = s + (i0 + g) * lp;
+          pstoreu(row + j0, pmul(ploadu<Packet>(row + j0), m[g]));
+        }
+      }
+    }
+    for (Index i = i0; i < L; ++i) {
       T* row = s + i * lp;
       const Index end = i + 1;  // lanes 0..i
       Packet vmax = lowest;

@@ -39,6 +39,12 @@ class Linear {
     if (has_bias_) y.rowwise() += bias_.value.row(0);
   }
 
+  // y = x W^T without the bias, for a caller that fuses the bias into what
+  // follows (see Gelu::ForwardBiased).
+  void ForwardProduct(const ConstMatrixRef<T>& x, MatrixRef<T> y) const {
+    MatMul(x, false, weight_.value, true, y);
+  }
+
   // Accumulates dW += dy^T x, db += sum_rows dy.
   void BackwardParams(const ConstMatrixRef<T>& x, const ConstMatrixRef<T>& dy) {
     MatMul(dy, true, x, false, weight_.grad, /*accumulate=*/true);
