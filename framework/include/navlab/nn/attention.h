@@ -57,9 +57,10 @@ class CausalSelfAttention {
     MatrixMap<T> qkv = qkv_out_.Get(n, 3 * d_);
     qkv_.Forward(xs, qkv);
 
-    // Score blocks have rows padded to lp (see causal_kernels.h). One
-    // (sequence, head) block at a time, scores to output, so that its
-    // probabilities are still in L1 when they are combined with V.
+    // Score blocks have rows padded to lp (see causal_kernels.h), one
+    // (sequence, head) block at a time: scores, softmax and, while the block
+    // is in L1, its dropout; then every block's combination with V (two
+    // passes measured no slower than one fused pass).
     const Eigen::Index lp = Kernels::Padded(L);
     MatrixMap<T> probs = probs_.Get(n * heads_, lp);
     T* kt = kt_.Get(dh_, lp).data();
@@ -79,15 +80,19 @@ class CausalSelfAttention {
         Kernels::Scores(L, dh_, QkvData(qkv, b, 0, h), 3 * d_, QkvData(qkv, b, 1, h), 3 * d_,
                         scale, kt, p);
         Kernels::Softmax(L, p);
-        const T* w = p;
         if (dropout_active_) {
           attn_drop_.FillMask(mask + block, block, block_size, key);
           for (Eigen::Index e = 0; e < block_size; ++e) dropped[block + e] = p[e] * mask[block + e];
-          w = dropped + block;
         }
+      }
+    }
+    const T* weights = dropout_active_ ? dropped : probs.data();
+    for (int b = 0; b < batch; ++b) {
+      for (int h = 0; h < heads_; ++h) {
+        const Eigen::Index block = (static_cast<Eigen::Index>(b) * heads_ + h) * block_size;
         // Y_i = sum_{j <= i} Pd_ij V_j
         T* out = ctx.data() + b * L * d_ + h * dh_;
-        Kernels::Combine(L, dh_, w, QkvData(qkv, b, 2, h), 3 * d_, out, d_,
+        Kernels::Combine(L, dh_, weights + block, QkvData(qkv, b, 2, h), 3 * d_, out, d_,
                          /*transposed=*/false);
       }
     }
