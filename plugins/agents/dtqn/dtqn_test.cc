@@ -41,17 +41,22 @@ struct Variant {
   double dropout;
 };
 
-class ModelGradientTest : public ::testing::TestWithParam<Variant> {};
-
-// The whole network, end to end, against finite differences in double.
-TEST_P(ModelGradientTest, MatchesFiniteDifferences) {
-  const Variant v = GetParam();
+ModelConfig SmallVariant(const Variant& v) {
   ModelConfig c = Small();
   c.pre_ln = v.pre_ln;
   c.gelu = v.gelu;
   c.mlp_head = v.mlp_head;
   c.qkv_bias = v.qkv_bias;
   c.dropout = v.dropout;
+  return c;
+}
+
+class ModelGradientTest : public ::testing::TestWithParam<Variant> {};
+
+// The whole network, end to end, against finite differences in double.
+TEST_P(ModelGradientTest, MatchesFiniteDifferences) {
+  const Variant v = GetParam();
+  const ModelConfig c = SmallVariant(v);
   Model<double> model(c);
   Rng rng(1);
   model.Init(rng);
@@ -110,15 +115,9 @@ void ExpectForwardLastMatchesForward(const ModelConfig& c, double tolerance) {
   }
 }
 
+// (in the gradient test's suite, to run over the same variants)
 TEST_P(ModelGradientTest, ForwardLastMatchesTheLastRowOfForward) {
-  const Variant v = GetParam();
-  ModelConfig c = Small();
-  c.pre_ln = v.pre_ln;
-  c.gelu = v.gelu;
-  c.mlp_head = v.mlp_head;
-  c.qkv_bias = v.qkv_bias;
-  c.dropout = v.dropout;
-  ExpectForwardLastMatchesForward<double>(c, 1e-12);
+  ExpectForwardLastMatchesForward<double>(SmallVariant(GetParam()), 1e-12);
 }
 
 TEST(ModelTest, ForwardLastMatchesForwardAtThePaperSize) {
