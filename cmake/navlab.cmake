@@ -47,7 +47,12 @@ endfunction()
 function(navlab_add_plugin name)
   cmake_parse_arguments(ARG "NO_SANITIZER_TEST" "KIND" "SOURCES;TEST" ${ARGN})
   set(lib navlab_${ARG_KIND}_${name})
-  add_library(${lib} MODULE ${ARG_SOURCES})
+  # The sources are compiled once, for the plugin and its unit test (the
+  # learning agents' translation units are the slowest of the build).
+  add_library(${lib}_objects OBJECT ${ARG_SOURCES})
+  navlab_target_options(${lib}_objects)
+  target_link_libraries(${lib}_objects PRIVATE navlab::framework)
+  add_library(${lib} MODULE $<TARGET_OBJECTS:${lib}_objects>)
   navlab_target_options(${lib})
   target_link_libraries(${lib} PRIVATE navlab::framework)
   set_target_properties(${lib} PROPERTIES
@@ -62,9 +67,9 @@ function(navlab_add_plugin name)
   # learning agents' Eigen-heavy double-precision gradient checks); under the
   # sanitizers their code still runs through the conformance suite.
   if(NAVLAB_BUILD_TESTS AND ARG_TEST AND NOT (NAVLAB_SANITIZE AND ARG_NO_SANITIZER_TEST))
-    # The test compiles the plugin's sources directly (minus the entry point
-    # file if the plugin keeps it apart) so it can reach internal classes.
-    add_executable(${name}_test ${ARG_TEST} ${ARG_SOURCES})
+    # The test links the plugin's objects directly, so it can reach internal
+    # classes.
+    add_executable(${name}_test ${ARG_TEST} $<TARGET_OBJECTS:${lib}_objects>)
     navlab_target_options(${name}_test)
     target_include_directories(${name}_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
     target_link_libraries(${name}_test PRIVATE navlab::framework navlab::internal
