@@ -247,62 +247,27 @@ class Model {
     batch_ = batch;
     length_ = length;
     const Eigen::Index n = static_cast<Eigen::Index>(batch) * length;
-    auto x = x_.Get(n, config_.d_model);
     obs_ws_.Get(n, config_.obs_dim) = obs;
-    embed_.Forward(obs, x);
-    pos_.Forward(x, batch, length);
-    drop_.Forward(x, dropout, rng);
+    auto x = Embed(obs, batch, length, dropout, rng);
     for (auto& b : blocks_) b->Forward(x, batch, length, dropout, rng);
-    auto z = z_.Get(n, config_.d_model);
-    if (config_.pre_ln) {
-      ln_f_.Forward(x, z);
-    } else {
-      z = x;
-    }
-    if (config_.mlp_head) {
-      auto hid = hid_.Get(n, config_.d_model);
-      auto hid_act = hid_act_.Get(n, config_.d_model);
-      head_.Forward(z, hid);
-      head_relu_.Forward(hid, hid_act);
-      head2_.Forward(hid_act, q);
-    } else {
-      head_.Forward(z, q);
-    }
+    Head(x, q);
   }
 
   // Acting: the Q-values of the last position of one sequence, obs:
   // [n, obs_dim] -> q: [1, num_actions]; the same as row n-1 of
   // Forward(obs, 1, n, ...) up to float rounding (checked in dtqn_test),
-  // with the same draws from `rng`, at about 60% of its arithmetic: the
+  // with the same draws from `rng`, at about 58% of its arithmetic (L = 45): the
   // last block computes keys and values for every position but its query,
   // attention, feed-forward and everything after for the last position
   // only. Keeps nothing for Backward.
   void ForwardLast(const nn::ConstMatrixRef<T>& obs, bool dropout, Rng& rng,
                    nn::MatrixRef<T> q) {
-    const Eigen::Index n = obs.rows();
-    const int length = static_cast<int>(n);
-    auto x = x_.Get(n, config_.d_model);
-    embed_.Forward(obs, x);
-    pos_.Forward(x, 1, length);
-    drop_.Forward(x, dropout, rng);
+    const int length = static_cast<int>(obs.rows());
+    auto x = Embed(obs, 1, length, dropout, rng);
     for (size_t i = 0; i + 1 < blocks_.size(); ++i) blocks_[i]->Forward(x, 1, length, dropout, rng);
-    auto xl = z_.Get(1, config_.d_model);
-    blocks_.back()->ForwardLast(x, dropout, rng, xl);
-    auto z = dz_.Get(1, config_.d_model);
-    if (config_.pre_ln) {
-      ln_f_.Forward(xl, z);
-    } else {
-      z = xl;
-    }
-    if (config_.mlp_head) {
-      auto hid = hid_.Get(1, config_.d_model);
-      auto hid_act = hid_act_.Get(1, config_.d_model);
-      head_.Forward(z, hid);
-      head_relu_.Forward(hid, hid_act);
-      head2_.Forward(hid_act, q);
-    } else {
-      head_.Forward(z, q);
-    }
+    auto last = last_.Get(1, config_.d_model);
+    blocks_.back()->ForwardLast(x, dropout, rng, last);
+    Head(last, q);
   }
 
   void Backward(const nn::ConstMatrixRef<T>& dq) {
@@ -345,6 +310,37 @@ class Model {
   Block<T>& block(int i) { return *blocks_[static_cast<size_t>(i)]; }
 
  private:
+  // x = dropout(embed(obs) + pos), in x_.
+  nn::MatrixMap<T> Embed(const nn::ConstMatrixRef<T>& obs, int batch, int length, bool dropout,
+                         Rng& rng) {
+    auto x = x_.Get(obs.rows(), config_.d_model);
+    embed_.Forward(obs, x);
+    pos_.Forward(x, batch, length);
+    drop_.Forward(x, dropout, rng);
+    return x;
+  }
+
+  // q = head(ln_f(x)) (pre-LN) or head(x), keeping z (the head's input) and
+  // the MLP head's hidden layer for Backward.
+  void Head(const nn::ConstMatrixRef<T>& x, nn::MatrixRef<T> q) {
+    const Eigen::Index n = x.rows();
+    auto z = z_.Get(n, config_.d_model);
+    if (config_.pre_ln) {
+      ln_f_.Forward(x, z);
+    } else {
+      z = x;
+    }
+    if (config_.mlp_head) {
+      auto hid = hid_.Get(n, config_.d_model);
+      auto hid_act = hid_act_.Get(n, config_.d_model);
+      head_.Forward(z, hid);
+      head_relu_.Forward(hid, hid_act);
+      head2_.Forward(hid_act, q);
+    } else {
+      head_.Forward(z, q);
+    }
+  }
+
   ModelConfig config_;
   int batch_ = 0;
   int length_ = 0;
@@ -356,7 +352,7 @@ class Model {
   nn::Linear<T> head_;
   nn::Relu<T> head_relu_;
   nn::Linear<T> head2_;
-  nn::Workspace<T> x_, z_, dz_, dx_, hid_, hid_act_, dhid_, obs_ws_;
+  nn::Workspace<T> x_, z_, dz_, dx_, hid_, hid_act_, dhid_, obs_ws_, last_;
 };
 
 }  // namespace navlab::dtqn

@@ -35,10 +35,8 @@ class Dropout {
     x.array() *= mask.array();
   }
 
-  // Fused forms for the places a dropout output is consumed at once, one
-  // pass a row at a time (the mask row stays in L1) with the same mask as
-  // Forward:
-  //   ForwardAdd:  out = base + dropout(x); out may alias base or x.
+  // out = base + dropout(x), one pass a row at a time (the mask row stays
+  // in L1) with the same mask as Forward; out may alias base or x.
   //   ForwardCopy: out = dropout(x), x unchanged.
   void ForwardAdd(const ConstMatrixRef<T>& x, const ConstMatrixRef<T>& base, MatrixRef<T> out,
                   bool active, Rng& rng) {
@@ -52,19 +50,6 @@ class Dropout {
     for (Eigen::Index r = 0; r < x.rows(); ++r) {
       FillMask(mask.row(r).data(), r * x.cols(), x.cols(), key);
       out.row(r) = base.row(r) + (x.row(r).array() * mask.row(r).array()).matrix();
-    }
-  }
-  void ForwardCopy(const ConstMatrixRef<T>& x, MatrixRef<T> out, bool active, Rng& rng) {
-    active_ = active && p_ > 0.0;
-    if (!active_) {
-      out = x;
-      return;
-    }
-    const uint64_t key = rng.Next();
-    MatrixMap<T> mask = mask_.Get(x.rows(), x.cols());
-    for (Eigen::Index r = 0; r < x.rows(); ++r) {
-      FillMask(mask.row(r).data(), r * x.cols(), x.cols(), key);
-      out.row(r) = (x.row(r).array() * mask.row(r).array()).matrix();
     }
   }
 
