@@ -283,7 +283,8 @@ int MinReplay(int length) { return std::max(300, 2 * length); }
 
 std::shared_ptr<Agent> MakeBenchAgent(const Registry& registry,
                                       const AgentBench& bench, int length,
-                                      int batch, const EnvSpec& spec) {
+                                      int batch, const std::string& precision,
+                                      const EnvSpec& spec) {
   const SourceLocation where{"navlab bench", 0, 0};
   std::map<std::string, UserValue> user = {
       {"preset", {std::string("paper-code"), where}},
@@ -295,6 +296,7 @@ std::shared_ptr<Agent> MakeBenchAgent(const Registry& registry,
       {"target_update_every", {int64_t{1'000'000'000}, where}},
       // the PyTorch peer's target network runs in eval mode (no dropout)
       {"dropout_target", {false, where}},
+      {"precision", {precision, where}},
   };
   for (const auto& [k, v] : bench.params) user[k] = {v, where};
   const ParamSet params = ResolvePluginParams(registry, bench.plugin,
@@ -312,7 +314,7 @@ BenchResult BenchTrain(const Registry& registry, const AgentBench& bench,
                        const EnvSpec& spec, int length,
                        const BenchOptions& options, const std::string& name) {
   const int batch = options.batch_size;
-  auto agent = MakeBenchAgent(registry, bench, length, batch, spec);
+  auto agent = MakeBenchAgent(registry, bench, length, batch, options.precision, spec);
   AgentDriver driver(*agent, spec, 0.02);
   // the pre-fill (random actions, no learning), a few steps past it, then
   // the warm-up: every Observe from here on is one training step
@@ -349,7 +351,7 @@ BenchResult BenchAct(const Registry& registry, const AgentBench& bench,
                      const EnvSpec& spec, int length,
                      const BenchOptions& options, const std::string& name) {
   auto agent =
-      MakeBenchAgent(registry, bench, length, options.batch_size, spec);
+      MakeBenchAgent(registry, bench, length, options.batch_size, options.precision, spec);
   agent->SetMode(Agent::Mode::kEval);
   AgentDriver driver(*agent, spec, 0.0);
   const int warmup = length + 10 * options.warmup;  // fills the window first

@@ -62,6 +62,8 @@ struct BenchOptions {
   // benchmarks take 10 times as many of each (they are much shorter).
   int reps = 30;
   int warmup = 5;
+  // The agents' `precision` parameter: "fp32" or "bf16" (navlab/nn/gemm.h).
+  std::string precision = "fp32";
   // Called after each benchmark, e.g. to print progress; may be empty.
   std::function<void(const BenchResult&)> progress;
 };

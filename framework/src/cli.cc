@@ -13,6 +13,7 @@
 #include "config.h"
 #include "eval.h"
 #include "navlab/io.h"
+#include "navlab/nn/gemm.h"
 #include "navlab/random.h"
 #include "registry.h"
 #include "runner.h"
@@ -130,7 +131,7 @@ them from FILE.
   --seed N         the seed (default 0)
 )";
 
-constexpr const char* kBenchHelp = R"(usage: navlab bench [--only PHASES] [--filter TEXT] [--seconds S] [--lengths LIST] [--batch B] [--reps N] [--warmup N] [--json FILE]
+constexpr const char* kBenchHelp = R"(usage: navlab bench [--only PHASES] [--filter TEXT] [--seconds S] [--lengths LIST] [--batch B] [--reps N] [--warmup N] [--precision P] [--json FILE]
 
 Speed benchmarks on one thread, in four phases:
   peak   the core's fp32 FMA throughput (independent chains of SIMD FMAs):
@@ -158,6 +159,8 @@ machine and the build. Results and the command go into docs/PERFORMANCE.md.
   --reps N        timed steps per train benchmark (default 30); act: 10 N
   --warmup N      untimed steps before them (default 5); act: 10 N, after
                   the window has filled
+  --precision P   the agents' `precision` parameter: fp32 (default) or
+                  bf16 (experimental; navlab/nn/gemm.h)
   --json FILE     also write the results as JSON (machine, build, and per
                   benchmark: name, phase, model, B, L, median_ms, min_ms,
                   flops, ...)
@@ -610,6 +613,12 @@ int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out,
       options.reps = one_int(*r, "--reps", 1, 1'000'000);
     } else if (auto w = args.Option("--warmup")) {
       options.warmup = one_int(*w, "--warmup", 0, 1'000'000);
+    } else if (auto p = args.Option("--precision")) {
+      if (!nn::ParseGemmPrecision(*p)) {
+        throw UsageError(fmt::format(
+            "--precision: unknown precision \"{}\"\n  hint: fp32 (the default) or bf16", *p));
+      }
+      options.precision = *p;
     } else if (auto j = args.Option("--json")) {
       json = *j;
     } else {
@@ -623,7 +632,10 @@ int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out,
                              : fmt::format("bench: {}: median {:.4f} ms\n",
                                            r.name, r.median_ms));
   };
-  const BenchMachine machine = DescribeMachine();
+  BenchMachine machine = DescribeMachine();
+  if (options.precision != "fp32") {
+    machine.gemm += fmt::format("; agents' products in {}", options.precision);
+  }
   const auto results = RunBenchmarks(registry, options);
   if (results.empty()) {
     std::string agents;

@@ -1,8 +1,13 @@
 #include "navlab/nn/gemm.h"
 
+#include <algorithm>
 #include <atomic>
 #include <cstdlib>
+#include <cstring>
+#include <map>
 #include <string>
+#include <tuple>
+#include <vector>
 
 #include <fmt/format.h>
 
@@ -11,6 +16,7 @@
 #if NAVLAB_HAVE_ONEDNN
 #include <omp.h>
 #include <oneapi/dnnl/dnnl.h>
+#include <oneapi/dnnl/dnnl.hpp>
 #endif
 
 namespace navlab::nn {
@@ -34,6 +40,21 @@ GemmBackend DefaultBackend() {
 
 // -1: not read yet.
 std::atomic<int> g_backend{-1};
+
+thread_local GemmPrecision t_precision = GemmPrecision::kFp32;
+
+#if NAVLAB_HAVE_ONEDNN
+// oneDNN on one thread in the calling thread: trials run one per core, and a
+// product split over threads would sum in a thread-count-dependent order. A
+// thread's OpenMP setting is its own, so set it on its first product.
+void UseOneThread() {
+  thread_local bool single_threaded = false;
+  if (!single_threaded) {
+    omp_set_num_threads(1);
+    single_threaded = true;
+  }
+}
+#endif
 
 }  // namespace
 
@@ -88,14 +109,7 @@ void OneDnnSgemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eig
                  Eigen::Index ldb, float beta, float* c, Eigen::Index ldc) {
 #if NAVLAB_HAVE_ONEDNN
   if (m == 0 || n == 0) return;
-  // One thread per calling thread: trials run one per core, and a product
-  // split over threads would sum in a thread-count-dependent order. A
-  // thread's OpenMP setting is its own, so set it on its first product.
-  thread_local bool single_threaded = false;
-  if (!single_threaded) {
-    omp_set_num_threads(1);
-    single_threaded = true;
-  }
+  UseOneThread();
   // oneDNN rejects leading dimensions below the row length, which an empty
   // or one-row view may report; they are never read then.
   const Eigen::Index a_cols = trans_a ? m : k;
@@ -115,6 +129,173 @@ void OneDnnSgemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eig
   (void)b, (void)ldb, (void)beta, (void)c, (void)ldc;
   throw Error("oneDNN is not built in");
 #endif
+}
+
+GemmPrecision ActiveGemmPrecision() { return t_precision; }
+
+std::string_view GemmPrecisionName(GemmPrecision precision) {
+  return precision == GemmPrecision::kFp32 ? "fp32" : "bf16";
+}
+
+std::optional<GemmPrecision> ParseGemmPrecision(std::string_view name) {
+  if (name == "fp32") return GemmPrecision::kFp32;
+  if (name == "bf16") return GemmPrecision::kBf16;
+  return std::nullopt;
+}
+
+ScopedGemmPrecision::ScopedGemmPrecision(GemmPrecision precision) : saved_(t_precision) {
+  t_precision = precision;
+}
+
+ScopedGemmPrecision::~ScopedGemmPrecision() { t_precision = saved_; }
+
+namespace {
+
+// RoundToBf16, inlined into the packing loops (the exported function may be
+// interposed, so the compiler does not inline it).
+inline uint16_t Bf16Bits(float x) {
+  uint32_t u;
+  std::memcpy(&u, &x, sizeof u);
+  // a NaN keeps its sign and becomes a quiet NaN (rounding could carry it
+  // into infinity)
+  const uint32_t nan = (u >> 16) | 0x40u;
+  const uint32_t rounded = (u + 0x7fffu + ((u >> 16) & 1u)) >> 16;
+  return static_cast<uint16_t>((u & 0x7fffffffu) > 0x7f800000u ? nan : rounded);
+}
+
+}  // namespace
+
+uint16_t RoundToBf16(float x) { return Bf16Bits(x); }
+
+namespace {
+
+// The rows x cols matrix at `x` (row stride ld) rounded to bf16, densely
+// packed (row stride cols) into `out`.
+void PackBf16(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld,
+              std::vector<uint16_t>& out) {
+  const size_t size = static_cast<size_t>(rows * cols);
+  if (out.size() < size) out.resize(size);
+  uint16_t* dst = out.data();
+  for (Eigen::Index r = 0; r < rows; ++r) {
+    const float* src = x + r * ld;
+    for (Eigen::Index j = 0; j < cols; ++j) dst[j] = Bf16Bits(src[j]);
+    dst += cols;
+  }
+}
+
+// The same rounding, widened back to float: Eigen's reference path.
+void PackRoundedFloat(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld,
+                      std::vector<float>& out) {
+  const size_t size = static_cast<size_t>(rows * cols);
+  if (out.size() < size) out.resize(size);
+  float* dst = out.data();
+  for (Eigen::Index r = 0; r < rows; ++r) {
+    const float* src = x + r * ld;
+    for (Eigen::Index j = 0; j < cols; ++j) {
+      const uint32_t u = static_cast<uint32_t>(Bf16Bits(src[j])) << 16;
+      std::memcpy(dst + j, &u, sizeof u);
+    }
+    dst += cols;
+  }
+}
+
+#if NAVLAB_HAVE_ONEDNN
+// oneDNN's bf16 matmul for one shape, layout and beta, with its memory
+// objects; the operands' addresses are set per product.
+struct Bf16Matmul {
+  dnnl::matmul primitive;
+  dnnl::memory a, b, c;
+  // its own scratchpad, so that no product allocates (oneDNN's default
+  // allocates one per execution)
+  std::vector<uint8_t> scratchpad_buffer;
+  dnnl::memory scratchpad;
+};
+
+void OneDnnBf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
+                    Eigen::Index k, const uint16_t* a, const uint16_t* b, bool accumulate,
+                    float* c, Eigen::Index ldc) {
+  using dnnl::memory;
+  UseOneThread();
+  thread_local dnnl::engine engine(dnnl::engine::kind::cpu, 0);
+  thread_local dnnl::stream stream(engine);
+  // Every network has a handful of shapes; the map stays small.
+  using Key = std::tuple<bool, bool, Eigen::Index, Eigen::Index, Eigen::Index, Eigen::Index,
+                         bool>;
+  thread_local std::map<Key, Bf16Matmul> cache;
+  const Key key{trans_a, trans_b, m, n, k, ldc, accumulate};
+  auto it = cache.find(key);
+  if (it == cache.end()) {
+    // A and B are packed densely as stored: op(A) = A^T is A's memory read
+    // with swapped strides.
+    const memory::desc a_desc({m, k}, memory::data_type::bf16,
+                              trans_a ? memory::dims{1, m} : memory::dims{k, 1});
+    const memory::desc b_desc({k, n}, memory::data_type::bf16,
+                              trans_b ? memory::dims{1, k} : memory::dims{n, 1});
+    const memory::desc c_desc({m, n}, memory::data_type::f32, memory::dims{ldc, 1});
+    dnnl::primitive_attr attr;
+    attr.set_scratchpad_mode(dnnl::scratchpad_mode::user);
+    if (accumulate) {
+      dnnl::post_ops ops;
+      ops.append_sum(1.0f);
+      attr.set_post_ops(ops);
+    }
+    try {
+      const dnnl::matmul::primitive_desc pd(dnnl::matmul::desc(a_desc, b_desc, c_desc), attr,
+                                            engine);
+      Bf16Matmul mm{dnnl::matmul(pd), memory(a_desc, engine, nullptr),
+                    memory(b_desc, engine, nullptr), memory(c_desc, engine, nullptr),
+                    std::vector<uint8_t>(std::max<size_t>(pd.scratchpad_desc().get_size(), 1)),
+                    memory()};
+      mm.scratchpad = memory(pd.scratchpad_desc(), engine, mm.scratchpad_buffer.data());
+      it = cache.emplace(key, std::move(mm)).first;
+    } catch (const dnnl::error& e) {
+      throw Error(fmt::format("oneDNN has no bf16 matmul for m={} n={} k={}: {}", m, n, k,
+                              e.what()));
+    }
+  }
+  Bf16Matmul& mm = it->second;
+  mm.a.set_data_handle(const_cast<uint16_t*>(a));
+  mm.b.set_data_handle(const_cast<uint16_t*>(b));
+  mm.c.set_data_handle(c);
+  mm.primitive.execute(stream, {{DNNL_ARG_SRC, mm.a},
+                                {DNNL_ARG_WEIGHTS, mm.b},
+                                {DNNL_ARG_DST, mm.c},
+                                {DNNL_ARG_SCRATCHPAD, mm.scratchpad}});
+}
+#endif
+
+}  // namespace
+
+void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen::Index k,
+              const float* a, Eigen::Index lda, const float* b, Eigen::Index ldb,
+              bool accumulate, float* c, Eigen::Index ldc) {
+  if (m == 0 || n == 0) return;
+  using RowMajor = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  using CMap = Eigen::Map<RowMajor, 0, Eigen::OuterStride<>>;
+  CMap c_map(c, m, n, Eigen::OuterStride<>(ldc));
+  if (k == 0) {
+    if (!accumulate) c_map.setZero();
+    return;
+  }
+  // as stored: op(A) is m x k, A is (trans_a ? k x m : m x k)
+  const Eigen::Index a_rows = trans_a ? k : m, a_cols = trans_a ? m : k;
+  const Eigen::Index b_rows = trans_b ? n : k, b_cols = trans_b ? k : n;
+#if NAVLAB_HAVE_ONEDNN
+  if (ActiveGemmBackend() == GemmBackend::kOneDnn) {
+    thread_local std::vector<uint16_t> a16, b16;
+    PackBf16(a, a_rows, a_cols, lda, a16);
+    PackBf16(b, b_rows, b_cols, ldb, b16);
+    OneDnnBf16Gemm(trans_a, trans_b, m, n, k, a16.data(), b16.data(), accumulate, c,
+                   std::max<Eigen::Index>(ldc, n));
+    return;
+  }
+#endif
+  thread_local std::vector<float> a32, b32;
+  PackRoundedFloat(a, a_rows, a_cols, lda, a32);
+  PackRoundedFloat(b, b_rows, b_cols, ldb, b32);
+  const Eigen::Map<const RowMajor> a_map(a32.data(), a_rows, a_cols);
+  const Eigen::Map<const RowMajor> b_map(b32.data(), b_rows, b_cols);
+  internal::EigenMatMul(a_map, trans_a, b_map, trans_b, c_map, accumulate);
 }
 
 }  // namespace navlab::nn

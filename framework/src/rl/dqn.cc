@@ -64,6 +64,7 @@ DqnConfig DqnConfig::FromParams(const ParamSet& p) {
   c.bootstrap_truncated = p.GetBool("bootstrap_truncated");
   c.eval_epsilon = p.GetFloat("eval_epsilon");
   c.eval_dropout = p.GetBool("eval_dropout");
+  c.precision = *nn::ParseGemmPrecision(p.GetString("precision"));
   if (c.replay_capacity < c.context_length + c.burn_in) {
     throw p.Invalid("replay_capacity", "is smaller than one training window",
                     fmt::format("make it at least context_length + burn_in = {}",
@@ -156,6 +157,13 @@ std::vector<ParamSpec> DqnParams() {
   s.push_back(BoolParam("eval_dropout", false).Doc(
       "Dropout on in evaluation mode, as a network never put in eval mode "
       "(the paper code) acts."));
+  s.push_back(StringParam("precision", "fp32")
+                  .Choices({"fp32", "bf16"})
+                  .Doc("Matrix products of the network, in acting and training: fp32, or "
+                       "bf16 (experimental: operands rounded to bfloat16, float sums; "
+                       "about twice as fast on CPUs with AVX512_BF16; "
+                       "docs/PERFORMANCE.md has its accuracy check). Weights, "
+                       "gradients and Adam stay float."));
   return s;
 }
 
@@ -182,6 +190,7 @@ std::map<std::string, ParamValue> PaperCodeTraining() {
       {"dropout_target", true},
       {"clear_context_on_reset", false},
       {"bootstrap_truncated", false},
+      {"precision", std::string("fp32")},
   };
 }
 
@@ -275,6 +284,7 @@ int DqnAgent::Greedy() const {
 
 int DqnAgent::Act(std::span<const float> observation, const StepInfo& info) {
   (void)info;
+  const nn::ScopedGemmPrecision precision(config_.precision);
   // slide the window: drop the oldest row when full
   const int L = config_.context_length;
   if (window_size_ == L) {
@@ -329,6 +339,7 @@ void DqnAgent::Observe(const Transition& transition) {
 void DqnAgent::EndEpisode() { replay_.EndEpisode(); }
 
 double DqnAgent::TrainStep() {
+  const nn::ScopedGemmPrecision precision(config_.precision);
   const int B = config_.batch_size;
   const int L = config_.context_length + config_.burn_in;
   const int A = num_actions_;

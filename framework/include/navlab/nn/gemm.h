@@ -24,9 +24,22 @@
 // oneDNN runs single-threaded in every thread that calls it (trials run one
 // per core; see docs/PERFORMANCE.md). Like Eigen's, once warmed up it
 // allocates nothing per product (the dtqn and drqn allocation tests count).
+//
+// Precision (experimental bf16 path): in a thread whose GemmPrecision is
+// kBf16 (set with ScopedGemmPrecision; the DQN agents' `precision = "bf16"`),
+// float products of at least kBf16MinProduct multiply-adds (m n k) round both
+// operands to bfloat16 (round to nearest even, 8 significant bits) and
+// accumulate in float: each product of two bf16 values is exact in float, so
+// only the inputs' rounding and the float sums differ from kFp32. Smaller
+// products (one-row acting steps, whose weight operand would cost more to
+// round than to multiply) stay fp32. With oneDNN this runs its bf16 matmul (AVX512_BF16
+// instructions where the CPU has them, about twice the fp32 throughput);
+// with Eigen, an fp32 product of the rounded operands, which is also the
+// reference the tests hold oneDNN's bf16 path to. Double is never rounded.
 #ifndef NAVLAB_NN_GEMM_H_
 #define NAVLAB_NN_GEMM_H_
 
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -39,6 +52,7 @@
 namespace navlab::nn {
 
 enum class GemmBackend { kEigen, kOneDnn };
+enum class GemmPrecision { kFp32, kBf16 };
 
 // The backend products use now.
 NAVLAB_API GemmBackend ActiveGemmBackend();
@@ -57,6 +71,37 @@ NAVLAB_API void OneDnnSgemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::I
                  Eigen::Index k, float alpha, const float* a, Eigen::Index lda,
                  const float* b, Eigen::Index ldb, float beta, float* c,
                  Eigen::Index ldc);
+
+inline constexpr Eigen::Index kBf16MinProduct = Eigen::Index{1} << 18;
+
+// The calling thread's precision of float products (kFp32 unless a
+// ScopedGemmPrecision is alive in it).
+NAVLAB_API GemmPrecision ActiveGemmPrecision();
+NAVLAB_API std::string_view GemmPrecisionName(GemmPrecision precision);
+NAVLAB_API std::optional<GemmPrecision> ParseGemmPrecision(std::string_view name);
+
+// Sets the calling thread's precision for its lifetime, then restores the
+// previous one.
+class NAVLAB_API ScopedGemmPrecision {
+ public:
+  explicit ScopedGemmPrecision(GemmPrecision precision);
+  ~ScopedGemmPrecision();
+  ScopedGemmPrecision(const ScopedGemmPrecision&) = delete;
+  ScopedGemmPrecision& operator=(const ScopedGemmPrecision&) = delete;
+
+ private:
+  GemmPrecision saved_;
+};
+
+// x rounded to the nearest bfloat16 (ties to even; NaN stays NaN), as the
+// upper 16 bits of a float.
+NAVLAB_API uint16_t RoundToBf16(float x);
+
+// The bf16 product (row-major, C = op(A) op(B) + beta C, beta 0 or 1) with
+// the active backend; what MatMul calls in a kBf16 thread.
+NAVLAB_API void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
+                         Eigen::Index k, const float* a, Eigen::Index lda, const float* b,
+                         Eigen::Index ldb, bool accumulate, float* c, Eigen::Index ldc);
 
 namespace internal {
 
@@ -87,8 +132,14 @@ void MatMul(const A& a, bool trans_a, const B& b, bool trans_b, C&& c,
   static_assert(std::is_same_v<Scalar, typename A::Scalar> &&
                 std::is_same_v<Scalar, typename B::Scalar>);
   if constexpr (std::is_same_v<Scalar, float>) {
+    const Eigen::Index k = trans_a ? a.rows() : a.cols();
+    if (ActiveGemmPrecision() == GemmPrecision::kBf16 &&
+        c.rows() * c.cols() * k >= kBf16MinProduct) {
+      Bf16Gemm(trans_a, trans_b, c.rows(), c.cols(), k, a.data(), a.outerStride(), b.data(),
+               b.outerStride(), accumulate, c.data(), c.outerStride());
+      return;
+    }
     if (ActiveGemmBackend() == GemmBackend::kOneDnn) {
-      const Eigen::Index k = trans_a ? a.rows() : a.cols();
       OneDnnSgemm(trans_a, trans_b, c.rows(), c.cols(), k, 1.0f, a.data(), a.outerStride(),
                   b.data(), b.outerStride(), accumulate ? 1.0f : 0.0f, c.data(),
                   c.outerStride());

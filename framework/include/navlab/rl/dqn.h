@@ -25,6 +25,7 @@
 
 #include "navlab/agent.h"
 #include "navlab/export.h"
+#include "navlab/nn/gemm.h"
 #include "navlab/nn/loss.h"
 #include "navlab/nn/tensor.h"
 #include "navlab/params.h"
@@ -106,6 +107,8 @@ struct NAVLAB_API DqnConfig {
   // evaluation mode (navlab eval): exploration rate and dropout
   double eval_epsilon = 0.0;
   bool eval_dropout = false;
+  // precision of the networks' matrix products (acting and training)
+  nn::GemmPrecision precision = nn::GemmPrecision::kFp32;
 
   static DqnConfig FromParams(const ParamSet& params);
   // Epsilon after `steps` counted environment steps.
