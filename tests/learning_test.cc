@@ -94,6 +94,13 @@ class LearningTest : public ::testing::Test {
                      out2, err2);
       error_ = err2.str();
     }
+    if (code_ == 0) {
+      std::ostringstream out3, err3;
+      code_ = RunCli({"run", std::string(NAVLAB_TEST_DATA_DIR) + "/learning/bf16_seeds.toml",
+                      "--out", (dir_ / "h").string(), "--jobs", "2", "--quiet"},
+                     out3, err3);
+      error_ = err3.str();
+    }
   }
   static void TearDownTestSuite() { fs::remove_all(dir_); }
 
@@ -130,6 +137,28 @@ TEST_F(LearningTest, EveryLearnerBeatsTheRandomAgentByAWideMargin) {
   EXPECT_LT(best, 0.7 * random.mean_steps);
 }
 
+// The experimental bf16 products (agent.precision): both learners still
+// learn, on average over three seeds, and take another course than fp32.
+TEST_F(LearningTest, LearnersWithBf16ProductsLearn) {
+  ASSERT_EQ(code_, 0) << error_;
+  const Summary random = Summarise(dir_ / "a" / "random" / "seed_0" / "episodes.csv");
+  for (const char* agent : {"dtqn", "drqn"}) {
+    const std::string name = std::string(agent) + "_bf16";
+    SCOPED_TRACE(name);
+    double best = 0.0;
+    for (int seed = 0; seed < 3; ++seed) {
+      const fs::path seed_dir = dir_ / "h" / name / ("seed_" + std::to_string(seed));
+      const Summary s = Summarise(seed_dir / "episodes.csv");
+      ASSERT_EQ(s.episodes, 300);
+      best += s.best_block_steps / 3.0;
+    }
+    // fp32 and bf16 alike reach ~7-15 steps; random needs ~50
+    EXPECT_LT(best, 0.5 * random.mean_steps);
+    EXPECT_NE(Read(dir_ / "a" / agent / "seed_0" / "episodes.csv"),
+              Read(dir_ / "h" / name / "seed_0" / "episodes.csv"));
+  }
+}
+
 TEST_F(LearningTest, TrainingIsReproducibleBitForBit) {
   ASSERT_EQ(code_, 0) << error_;
   std::ostringstream out, err;
@@ -160,6 +189,21 @@ TEST_F(LearningTest, TrainingIsReproducibleBitForBit) {
               Read(dir_ / "c" / agent / "seed_0" / "model.safetensors"));
     EXPECT_EQ(Read(dir_ / "b" / agent / "seed_0" / "episodes.csv"),
               Read(dir_ / "c" / agent / "seed_0" / "episodes.csv"));
+  }
+  // bf16 too: a shorter run with 1 job is a prefix of the 2-job run
+  std::ostringstream out3, err3;
+  ASSERT_EQ(RunCli({"run", std::string(NAVLAB_TEST_DATA_DIR) + "/learning/bf16_seeds.toml",
+                    "--out", (dir_ / "i").string(), "--jobs", "1", "--quiet",
+                    "--set", "experiment.episodes=60", "--set", "experiment.seeds=[1]"},
+                   out3, err3),
+            0)
+      << err3.str();
+  for (const char* agent : {"dtqn_bf16", "drqn_bf16"}) {
+    SCOPED_TRACE(agent);
+    const std::string full = Read(dir_ / "h" / agent / "seed_1" / "episodes.csv");
+    const std::string part = Read(dir_ / "i" / agent / "seed_1" / "episodes.csv");
+    ASSERT_GT(part.size(), 100u);
+    EXPECT_EQ(full.substr(0, part.size()), part);
   }
 }
 

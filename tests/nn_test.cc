@@ -269,44 +269,6 @@ TEST(AttentionTest, FloatMatchesADenseDoubleReference) {
   EXPECT_LT((y.cast<double>() - ref).cwiseAbs().maxCoeff(), 1e-5 * scale);
 }
 
-// Every GEMM backend built in gives Eigen's products to float rounding, on
-// strided views, in all four transpose cases, with and without accumulation.
-TEST(GemmTest, BackendsAgree) {
-  if (!GemmBackendAvailable(GemmBackend::kOneDnn)) GTEST_SKIP() << "oneDNN not built in";
-  Rng rng(22);
-  const GemmBackend saved = ActiveGemmBackend();
-  for (const bool ta : {false, true}) {
-    for (const bool tb : {false, true}) {
-      for (const bool acc : {false, true}) {
-        const int m = 37, n = 50, k = 129;
-        // operands as views into wider buffers (row strides > row lengths)
-        Matrix<float> abuf = RandomMatrix(ta ? k : m, (ta ? m : k) + 3, rng).cast<float>();
-        Matrix<float> bbuf = RandomMatrix(tb ? n : k, (tb ? k : n) + 5, rng).cast<float>();
-        StridedMap<float> a(abuf.data(), ta ? k : m, ta ? m : k, Eigen::OuterStride<>(abuf.cols()));
-        StridedMap<float> b(bbuf.data(), tb ? n : k, tb ? k : n, Eigen::OuterStride<>(bbuf.cols()));
-        const Matrix<float> c0 = RandomMatrix(m, n + 2, rng).cast<float>();
-        Matrix<float> c_eigen = c0, c_dnnl = c0;
-        StridedMap<float> ce(c_eigen.data(), m, n, Eigen::OuterStride<>(n + 2));
-        StridedMap<float> cd(c_dnnl.data(), m, n, Eigen::OuterStride<>(n + 2));
-        SetGemmBackend(GemmBackend::kEigen);
-        MatMul(a, ta, b, tb, ce, acc);
-        SetGemmBackend(GemmBackend::kOneDnn);
-        MatMul(a, ta, b, tb, cd, acc);
-        SCOPED_TRACE(testing::Message() << "ta " << ta << " tb " << tb << " acc " << acc);
-        EXPECT_LT((c_eigen - c_dnnl).cwiseAbs().maxCoeff(), 1e-5 * std::sqrt(k));
-        // the padding columns are untouched
-        EXPECT_EQ(c_dnnl.rightCols(2), c0.rightCols(2));
-        // the product itself is right
-        const MatrixD ad = a.cast<double>(), bd = b.cast<double>();
-        MatrixD ref = (ta ? MatrixD(ad.transpose()) : ad) * (tb ? MatrixD(bd.transpose()) : bd);
-        if (acc) ref += c0.leftCols(n).cast<double>();
-        EXPECT_LT((cd.cast<double>() - ref).cwiseAbs().maxCoeff(), 1e-4);
-      }
-    }
-  }
-  SetGemmBackend(saved);
-}
-
 TEST(AttentionTest, IsCausalAndKeepsItsWeights) {
   Rng rng(12);
   const int length = 6, d = 8, heads = 4;

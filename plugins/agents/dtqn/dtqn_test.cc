@@ -4,11 +4,13 @@
 
 #include <cmath>
 #include <filesystem>
+#include <iostream>
 #include <map>
 #include <string>
 #include <vector>
 
 #include "navlab/error.h"
+#include "navlab/nn/gemm.h"
 #include "navlab/params.h"
 #include "testing/agent_testing.h"
 #include "testing/allocation_counter.h"
@@ -124,6 +126,58 @@ TEST(ModelTest, ForwardLastMatchesForwardAtThePaperSize) {
   ModelConfig c;  // d 128, 8 heads (the SIMD attention kernels), L 45, dropout 0.4
   ExpectForwardLastMatchesForward<float>(c, 2e-5);
   ExpectForwardLastMatchesForward<double>(c, 1e-12);
+}
+
+// The experimental bf16 products (precision = "bf16") against fp32 at the
+// paper's size (8 windows of 45, dropout on with the same masks): the
+// Q-values agree to 1% of their scale and every parameter's gradient to 5%
+// (norm of the difference over the norm), and the acting pass agrees with
+// the full pass as closely. Measured: 0.4% and 0.6%.
+TEST(ModelTest, Bf16AgreesWithFp32AtThePaperSize) {
+  const ModelConfig c;
+  Model<float> model(c);
+  Rng init(5);
+  model.Init(init);
+  const int batch = 8, length = c.max_len;
+  const nn::Matrix<float> obs =
+      RandomMatrix(batch * length, c.obs_dim, init).cast<float>();
+  const nn::Matrix<float> dq =
+      RandomMatrix(batch * length, c.num_actions, init).cast<float>();
+  nn::ParameterList<float> params = model.Parameters();
+  auto run = [&](nn::GemmPrecision precision, nn::Matrix<float>& q,
+                 std::vector<nn::Matrix<float>>& grads, nn::Matrix<float>& last) {
+    const nn::ScopedGemmPrecision scope(precision);
+    Rng masks(11);
+    model.Forward(obs, batch, length, true, masks, q);
+    nn::ZeroGrad(params);
+    model.Backward(dq);
+    grads.clear();
+    for (const auto* p : params) grads.push_back(p->grad);
+    Rng act(12);
+    model.ForwardLast(obs.topRows(length), true, act, last);
+  };
+  nn::Matrix<float> q32(batch * length, c.num_actions), q16 = q32;
+  nn::Matrix<float> last32(1, c.num_actions), last16 = last32;
+  std::vector<nn::Matrix<float>> g32, g16;
+  run(nn::GemmPrecision::kFp32, q32, g32, last32);
+  run(nn::GemmPrecision::kBf16, q16, g16, last16);
+  const double scale = q32.cwiseAbs().maxCoeff();
+  ASSERT_GT(scale, 0.0);
+  const double q_err = (q16 - q32).cwiseAbs().maxCoeff() / scale;
+  EXPECT_LT(q_err, 0.01);
+  EXPECT_GT(q_err, 1e-5) << "bf16 made no difference: not rounded?";
+  EXPECT_LT((last16 - last32).cwiseAbs().maxCoeff() / scale, 0.01);
+  double worst = 0.0;
+  std::string worst_name;
+  for (size_t i = 0; i < params.size(); ++i) {
+    const double norm = g32[i].norm();
+    if (norm == 0.0) continue;
+    const double err = (g16[i] - g32[i]).norm() / norm;
+    if (err > worst) worst = err, worst_name = params[i]->name;
+  }
+  EXPECT_LT(worst, 0.05) << worst_name;
+  std::cout << "bf16 against fp32: Q " << q_err << ", worst gradient " << worst << " ("
+            << worst_name << ")\n";
 }
 
 TEST(ModelTest, ParameterNamesAndShapesFollowThePyTorchPeer) {
