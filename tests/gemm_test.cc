@@ -172,12 +172,18 @@ TEST(Bf16Test, ProductsOfTheRoundedOperandsOnEveryBackend) {
   }
 }
 
-// MatMul rounds in a kBf16 scope, for products of at least kBf16MinProduct
-// multiply-adds only, and the scope restores the precision it found.
+// MatMul rounds in a kBf16 scope only, and only the products RoundsToBf16
+// selects: every dimension at least kBf16MinDim, at least kBf16MinProduct
+// multiply-adds. The scope restores the precision it found.
 TEST(Bf16Test, MatMulRoundsLargeProductsInABf16ScopeOnly) {
+  EXPECT_TRUE(RoundsToBf16(64, 64, 64));     // exactly kBf16MinProduct
+  EXPECT_FALSE(RoundsToBf16(64, 63, 64));    // one multiply-add short
+  EXPECT_FALSE(RoundsToBf16(2880, 4, 128));  // the Q head (4 actions)
+  EXPECT_FALSE(RoundsToBf16(2880, 128, 24)); // the input layer (24 values)
+  EXPECT_FALSE(RoundsToBf16(1, 384, 128));   // a one-row acting step
+  EXPECT_TRUE(RoundsToBf16(2880, 384, 128));
   Rng rng(24);
-  const int m = 64, n = 64, k = 64;  // exactly kBf16MinProduct
-  ASSERT_EQ(int64_t{m} * n * k, kBf16MinProduct);
+  const int m = 64, n = 64, k = 64;
   const Matrix<float> a = RandomMatrix(m, k, rng).cast<float>();
   const Matrix<float> b = RandomMatrix(k, n, rng).cast<float>();
   Matrix<float> fp32(m, n), bf16(m, n), direct(m, n);

@@ -27,12 +27,16 @@
 //
 // Precision (experimental bf16 path): in a thread whose GemmPrecision is
 // kBf16 (set with ScopedGemmPrecision; the DQN agents' `precision = "bf16"`),
-// float products of at least kBf16MinProduct multiply-adds (m n k) round both
-// operands to bfloat16 (round to nearest even, 8 significant bits) and
-// accumulate in float: each product of two bf16 values is exact in float, so
-// only the inputs' rounding and the float sums differ from kFp32. Smaller
-// products (one-row acting steps, whose weight operand would cost more to
-// round than to multiply) stay fp32. With oneDNN this runs its bf16 matmul (AVX512_BF16
+// float products with every dimension at least kBf16MinDim and at least
+// kBf16MinProduct multiply-adds (m n k) round both operands to bfloat16
+// (round to nearest even, 8 significant bits) and accumulate in float: each
+// product of two bf16 values is exact in float, so only the inputs' rounding
+// and the float sums differ from kFp32. Thin and small products stay fp32:
+// the input layer over a few observation values, the Q head over a few
+// actions (the Q-values whose small differences pick the action, as mixed
+// precision training keeps the output layer in full precision), and one-row
+// acting steps, whose weight operand would cost more to round than to
+// multiply. They are a small part of the arithmetic. With oneDNN this runs its bf16 matmul (AVX512_BF16
 // instructions where the CPU has them, about twice the fp32 throughput);
 // with Eigen, an fp32 product of the rounded operands, which is also the
 // reference the tests hold oneDNN's bf16 path to. Double is never rounded.
@@ -72,7 +76,14 @@ NAVLAB_API void OneDnnSgemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::I
                  const float* b, Eigen::Index ldb, float beta, float* c,
                  Eigen::Index ldc);
 
+inline constexpr Eigen::Index kBf16MinDim = 32;
 inline constexpr Eigen::Index kBf16MinProduct = Eigen::Index{1} << 18;
+
+// Whether a kBf16 thread rounds the m x k by k x n product.
+constexpr bool RoundsToBf16(Eigen::Index m, Eigen::Index n, Eigen::Index k) {
+  return m >= kBf16MinDim && n >= kBf16MinDim && k >= kBf16MinDim &&
+         m * n * k >= kBf16MinProduct;
+}
 
 // The calling thread's precision of float products (kFp32 unless a
 // ScopedGemmPrecision is alive in it).
@@ -98,7 +109,8 @@ class NAVLAB_API ScopedGemmPrecision {
 NAVLAB_API uint16_t RoundToBf16(float x);
 
 // The bf16 product (row-major, C = op(A) op(B) + beta C, beta 0 or 1) with
-// the active backend; what MatMul calls in a kBf16 thread.
+// the active backend; what MatMul calls in a kBf16 thread for the products
+// RoundsToBf16 selects.
 NAVLAB_API void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
                          Eigen::Index k, const float* a, Eigen::Index lda, const float* b,
                          Eigen::Index ldb, bool accumulate, float* c, Eigen::Index ldc);
@@ -133,8 +145,7 @@ void MatMul(const A& a, bool trans_a, const B& b, bool trans_b, C&& c,
                 std::is_same_v<Scalar, typename B::Scalar>);
   if constexpr (std::is_same_v<Scalar, float>) {
     const Eigen::Index k = trans_a ? a.rows() : a.cols();
-    if (ActiveGemmPrecision() == GemmPrecision::kBf16 &&
-        c.rows() * c.cols() * k >= kBf16MinProduct) {
+    if (ActiveGemmPrecision() == GemmPrecision::kBf16 && RoundsToBf16(c.rows(), c.cols(), k)) {
       Bf16Gemm(trans_a, trans_b, c.rows(), c.cols(), k, a.data(), a.outerStride(), b.data(),
                b.outerStride(), accumulate, c.data(), c.outerStride());
       return;
