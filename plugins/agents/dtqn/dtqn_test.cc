@@ -132,7 +132,7 @@ TEST(ModelTest, ForwardLastMatchesForwardAtThePaperSize) {
 // paper's size (8 windows of 45, dropout on with the same masks): the
 // Q-values agree to 1% of their scale and every parameter's gradient to 5%
 // (norm of the difference over the norm), and the acting pass agrees with
-// the full pass as closely. Measured: 0.4% and 0.6%.
+// the full pass as closely. Measured: 0.25% and 0.45%.
 TEST(ModelTest, Bf16AgreesWithFp32AtThePaperSize) {
   const ModelConfig c;
   Model<float> model(c);
