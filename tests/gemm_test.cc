@@ -92,6 +92,11 @@ TEST(Bf16Test, RoundsToNearestEven) {
   // just above halfway rounds up, just below down
   EXPECT_EQ(RoundToBf16(1.0f + 0x1p-8f + 0x1p-20f), 0x3f81);
   EXPECT_EQ(RoundToBf16(1.0f + 0x1p-8f - 0x1p-20f), 0x3f80);
+  // subnormal floats become zero of their sign (as AVX512_BF16's
+  // conversion); the smallest normal float stays
+  EXPECT_EQ(RoundToBf16(FromBits(0x00000001u)), 0x0000);
+  EXPECT_EQ(RoundToBf16(FromBits(0x807fffffu)), 0x8000);
+  EXPECT_EQ(RoundToBf16(std::numeric_limits<float>::min()), 0x0080);
   // the largest float rounds to infinity; infinities and NaNs stay
   EXPECT_EQ(RoundToBf16(std::numeric_limits<float>::max()), 0x7f80);
   EXPECT_EQ(RoundToBf16(std::numeric_limits<float>::infinity()), 0x7f80);

@@ -9,6 +9,10 @@
 #include <tuple>
 #include <vector>
 
+#if defined(__AVX512BF16__)
+#include <immintrin.h>
+#endif
+
 #include <fmt/format.h>
 
 #include "navlab/error.h"
@@ -152,15 +156,19 @@ ScopedGemmPrecision::~ScopedGemmPrecision() { t_precision = saved_; }
 namespace {
 
 // RoundToBf16, inlined into the packing loops (the exported function may be
-// interposed, so the compiler does not inline it).
+// interposed, so the compiler does not inline it). The same as AVX512_BF16's
+// VCVTNE2PS2BF16, which PackBf16 uses where the CPU has it: round to nearest
+// even, subnormal inputs to zero of the same sign, NaN stays NaN.
 inline uint16_t Bf16Bits(float x) {
   uint32_t u;
   std::memcpy(&u, &x, sizeof u);
   // a NaN keeps its sign and becomes a quiet NaN (rounding could carry it
   // into infinity)
   const uint32_t nan = (u >> 16) | 0x40u;
+  const uint32_t zero = (u >> 16) & 0x8000u;
   const uint32_t rounded = (u + 0x7fffu + ((u >> 16) & 1u)) >> 16;
-  return static_cast<uint16_t>((u & 0x7fffffffu) > 0x7f800000u ? nan : rounded);
+  const uint32_t finite = (u & 0x7f800000u) == 0 ? zero : rounded;
+  return static_cast<uint16_t>((u & 0x7fffffffu) > 0x7f800000u ? nan : finite);
 }
 
 }  // namespace
@@ -178,7 +186,17 @@ void PackBf16(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::Index
   uint16_t* dst = out.data();
   for (Eigen::Index r = 0; r < rows; ++r) {
     const float* src = x + r * ld;
-    for (Eigen::Index j = 0; j < cols; ++j) dst[j] = Bf16Bits(src[j]);
+    Eigen::Index j = 0;
+#if defined(__AVX512BF16__)
+    // one instruction per 32 values (the integer rounding below takes about
+    // ten per 16); tests/gemm_test.cc holds both to the same bits
+    for (; j + 32 <= cols; j += 32) {
+      const __m512bh packed =
+          _mm512_cvtne2ps_pbh(_mm512_loadu_ps(src + j + 16), _mm512_loadu_ps(src + j));
+      _mm512_storeu_si512(dst + j, reinterpret_cast<const __m512i&>(packed));
+    }
+#endif
+    for (; j < cols; ++j) dst[j] = Bf16Bits(src[j]);
     dst += cols;
   }
 }

@@ -104,7 +104,8 @@ class NAVLAB_API ScopedGemmPrecision {
   GemmPrecision saved_;
 };
 
-// x rounded to the nearest bfloat16 (ties to even; NaN stays NaN), as the
+// x rounded to the nearest bfloat16 (ties to even; subnormal floats to zero
+// of their sign, as AVX512_BF16's conversion does; NaN stays NaN), as the
 // upper 16 bits of a float.
 NAVLAB_API uint16_t RoundToBf16(float x);
 
