@@ -364,6 +364,23 @@ TEST_F(BenchTest, OnlyAndFilterSelect) {
                     Not(HasSubstr("dtqn"))));
 }
 
+// --precision bf16 reaches the agents (the header says so) and runs.
+TEST_F(BenchTest, PrecisionReachesTheAgents) {
+  ASSERT_TRUE(Loaded("dtqn"));
+  Result r = Cli({"bench", "--only", "train,act", "--filter", "dtqn", "--lengths", "5",
+                  "--batch", "64", "--reps", "1", "--warmup", "0", "--precision", "bf16"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, AllOf(HasSubstr("agents' products in bf16"), HasSubstr("train dtqn B=64 L=5"),
+                           HasSubstr("act dtqn L=5")));
+  r = Cli({"bench", "--only", "act", "--filter", "dtqn", "--lengths", "5", "--reps", "1",
+           "--warmup", "0"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, Not(HasSubstr("agents' products")));
+  r = Cli({"bench", "--precision", "fp16"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("--precision"), HasSubstr("fp32"), HasSubstr("bf16")));
+}
+
 TEST_F(BenchTest, BadOptionsAreRejected) {
   Result r = Cli({"bench", "--only", "trian"});
   EXPECT_EQ(r.code, 2);

@@ -296,8 +296,9 @@ std::shared_ptr<Agent> MakeBenchAgent(const Registry& registry,
       {"target_update_every", {int64_t{1'000'000'000}, where}},
       // the PyTorch peer's target network runs in eval mode (no dropout)
       {"dropout_target", {false, where}},
-      {"precision", {precision, where}},
   };
+  // only when asked for: an agent without the parameter still runs in fp32
+  if (precision != "fp32") user["precision"] = {precision, where};
   for (const auto& [k, v] : bench.params) user[k] = {v, where};
   const ParamSet params = ResolvePluginParams(registry, bench.plugin,
                                               PluginKind::kAgent, user, where);
