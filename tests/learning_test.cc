@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <initializer_list>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -72,6 +73,19 @@ Summary Summarise(const fs::path& csv) {
   out.last_mean_steps /= std::max(1, n_last);
   out.last_success /= std::max(1, n_last);
   return out;
+}
+
+// Each agent's episodes.csv of the run in `part` is a prefix of its
+// episodes.csv in `full` (a shorter run of the same trial).
+void ExpectPrefix(const fs::path& full, const fs::path& part,
+                  std::initializer_list<const char*> agents, const std::string& seed) {
+  for (const char* agent : agents) {
+    SCOPED_TRACE(agent);
+    const std::string whole = Read(full / agent / seed / "episodes.csv");
+    const std::string prefix = Read(part / agent / seed / "episodes.csv");
+    ASSERT_GT(prefix.size(), 100u);
+    EXPECT_EQ(whole.substr(0, prefix.size()), prefix);
+  }
 }
 
 class LearningTest : public ::testing::Test {
@@ -169,13 +183,7 @@ TEST_F(LearningTest, TrainingIsReproducibleBitForBit) {
             0)
       << err.str();
   // a shorter run is a prefix of the longer one, with 1 job instead of 2
-  for (const char* agent : {"dtqn", "drqn"}) {
-    SCOPED_TRACE(agent);
-    const std::string full = Read(dir_ / "a" / agent / "seed_0" / "episodes.csv");
-    const std::string part = Read(dir_ / "b" / agent / "seed_0" / "episodes.csv");
-    ASSERT_GT(part.size(), 100u);
-    EXPECT_EQ(full.substr(0, part.size()), part);
-  }
+  ExpectPrefix(dir_ / "a", dir_ / "b", {"dtqn", "drqn"}, "seed_0");
   std::ostringstream out2, err2;
   ASSERT_EQ(RunCli({"run", std::string(NAVLAB_TEST_DATA_DIR) + "/learning/small_maze.toml",
                     "--out", (dir_ / "c").string(), "--jobs", "2", "--quiet",
@@ -198,13 +206,7 @@ TEST_F(LearningTest, TrainingIsReproducibleBitForBit) {
                    out3, err3),
             0)
       << err3.str();
-  for (const char* agent : {"dtqn_bf16", "drqn_bf16"}) {
-    SCOPED_TRACE(agent);
-    const std::string full = Read(dir_ / "h" / agent / "seed_1" / "episodes.csv");
-    const std::string part = Read(dir_ / "i" / agent / "seed_1" / "episodes.csv");
-    ASSERT_GT(part.size(), 100u);
-    EXPECT_EQ(full.substr(0, part.size()), part);
-  }
+  ExpectPrefix(dir_ / "h", dir_ / "i", {"dtqn_bf16", "drqn_bf16"}, "seed_1");
 }
 
 }  // namespace
