@@ -7,6 +7,7 @@
 #include <map>
 #include <string>
 #include <tuple>
+#include <type_traits>
 #include <vector>
 
 #if defined(__AVX512BF16__)
@@ -155,10 +156,10 @@ ScopedGemmPrecision::~ScopedGemmPrecision() { t_precision = saved_; }
 
 namespace {
 
-// RoundToBf16, inlined into the packing loops (the exported function may be
+// RoundToBf16, inlined into the packing loop (the exported function may be
 // interposed, so the compiler does not inline it). The same as AVX512_BF16's
-// VCVTNE2PS2BF16, which PackBf16 uses where the CPU has it: round to nearest
-// even, subnormal inputs to zero of the same sign, NaN stays NaN.
+// VCVTNE2PS2BF16, which PackRounded uses where the CPU has it: round to
+// nearest even, subnormal inputs to zero of the same sign, NaN stays NaN.
 inline uint16_t Bf16Bits(float x) {
   uint32_t u;
   std::memcpy(&u, &x, sizeof u);
@@ -171,47 +172,34 @@ inline uint16_t Bf16Bits(float x) {
   return static_cast<uint16_t>((u & 0x7fffffffu) > 0x7f800000u ? nan : finite);
 }
 
-}  // namespace
-
-uint16_t RoundToBf16(float x) { return Bf16Bits(x); }
-
-namespace {
-
 // The rows x cols matrix at `x` (row stride ld) rounded to bf16, densely
-// packed (row stride cols) into `out`.
-void PackBf16(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld,
-              std::vector<uint16_t>& out) {
+// packed (row stride cols) into `out`: as bf16 bits (Out = uint16_t, for
+// oneDNN) or widened back to float (Out = float, Eigen's reference path).
+template <typename Out>
+void PackRounded(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld,
+                 std::vector<Out>& out) {
   const size_t size = static_cast<size_t>(rows * cols);
   if (out.size() < size) out.resize(size);
-  uint16_t* dst = out.data();
+  Out* dst = out.data();
   for (Eigen::Index r = 0; r < rows; ++r) {
     const float* src = x + r * ld;
     Eigen::Index j = 0;
+    if constexpr (std::is_same_v<Out, uint16_t>) {
 #if defined(__AVX512BF16__)
-    // one instruction per 32 values (the integer rounding below takes about
-    // ten per 16); tests/gemm_test.cc holds both to the same bits
-    for (; j + 32 <= cols; j += 32) {
-      const __m512bh packed =
-          _mm512_cvtne2ps_pbh(_mm512_loadu_ps(src + j + 16), _mm512_loadu_ps(src + j));
-      _mm512_storeu_si512(dst + j, reinterpret_cast<const __m512i&>(packed));
-    }
+      // one instruction per 32 values (the integer rounding below takes
+      // about ten per 16); tests/gemm_test.cc holds both to the same bits
+      for (; j + 32 <= cols; j += 32) {
+        const __m512bh packed =
+            _mm512_cvtne2ps_pbh(_mm512_loadu_ps(src + j + 16), _mm512_loadu_ps(src + j));
+        _mm512_storeu_si512(dst + j, reinterpret_cast<const __m512i&>(packed));
+      }
 #endif
-    for (; j < cols; ++j) dst[j] = Bf16Bits(src[j]);
-    dst += cols;
-  }
-}
-
-// The same rounding, widened back to float: Eigen's reference path.
-void PackRoundedFloat(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld,
-                      std::vector<float>& out) {
-  const size_t size = static_cast<size_t>(rows * cols);
-  if (out.size() < size) out.resize(size);
-  float* dst = out.data();
-  for (Eigen::Index r = 0; r < rows; ++r) {
-    const float* src = x + r * ld;
-    for (Eigen::Index j = 0; j < cols; ++j) {
-      const uint32_t u = static_cast<uint32_t>(Bf16Bits(src[j])) << 16;
-      std::memcpy(dst + j, &u, sizeof u);
+      for (; j < cols; ++j) dst[j] = Bf16Bits(src[j]);
+    } else {
+      for (; j < cols; ++j) {
+        const uint32_t u = static_cast<uint32_t>(Bf16Bits(src[j])) << 16;
+        std::memcpy(dst + j, &u, sizeof u);
+      }
     }
     dst += cols;
   }
@@ -284,6 +272,8 @@ void OneDnnBf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
 
 }  // namespace
 
+uint16_t RoundToBf16(float x) { return Bf16Bits(x); }
+
 void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen::Index k,
               const float* a, Eigen::Index lda, const float* b, Eigen::Index ldb,
               bool accumulate, float* c, Eigen::Index ldc) {
@@ -301,16 +291,16 @@ void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen:
 #if NAVLAB_HAVE_ONEDNN
   if (ActiveGemmBackend() == GemmBackend::kOneDnn) {
     thread_local std::vector<uint16_t> a16, b16;
-    PackBf16(a, a_rows, a_cols, lda, a16);
-    PackBf16(b, b_rows, b_cols, ldb, b16);
+    PackRounded(a, a_rows, a_cols, lda, a16);
+    PackRounded(b, b_rows, b_cols, ldb, b16);
     OneDnnBf16Gemm(trans_a, trans_b, m, n, k, a16.data(), b16.data(), accumulate, c,
                    std::max<Eigen::Index>(ldc, n));
     return;
   }
 #endif
   thread_local std::vector<float> a32, b32;
-  PackRoundedFloat(a, a_rows, a_cols, lda, a32);
-  PackRoundedFloat(b, b_rows, b_cols, ldb, b32);
+  PackRounded(a, a_rows, a_cols, lda, a32);
+  PackRounded(b, b_rows, b_cols, ldb, b32);
   const Eigen::Map<const RowMajor> a_map(a32.data(), a_rows, a_cols);
   const Eigen::Map<const RowMajor> b_map(b32.data(), b_rows, b_cols);
   internal::EigenMatMul(a_map, trans_a, b_map, trans_b, c_map, accumulate);

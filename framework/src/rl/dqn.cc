@@ -161,7 +161,7 @@ std::vector<ParamSpec> DqnParams() {
                   .Choices({"fp32", "bf16"})
                   .Doc("Matrix products of the network, in acting and training: fp32, or "
                        "bf16 (experimental: operands rounded to bfloat16, float sums; "
-                       "about twice as fast on CPUs with AVX512_BF16; "
+                       "products about twice as fast on CPUs with AVX512_BF16, a DTQN training step ~1.4x; "
                        "docs/PERFORMANCE.md has its accuracy check). Weights, "
                        "gradients and Adam stay float."));
   return s;

@@ -36,10 +36,11 @@
 // actions (the Q-values whose small differences pick the action, as mixed
 // precision training keeps the output layer in full precision), and one-row
 // acting steps, whose weight operand would cost more to round than to
-// multiply. They are a small part of the arithmetic. With oneDNN this runs its bf16 matmul (AVX512_BF16
-// instructions where the CPU has them, about twice the fp32 throughput);
-// with Eigen, an fp32 product of the rounded operands, which is also the
-// reference the tests hold oneDNN's bf16 path to. Double is never rounded.
+// multiply. They are a small part of the arithmetic. With oneDNN this runs
+// its bf16 matmul (AVX512_BF16 instructions where the CPU has them, about
+// twice the fp32 throughput); with Eigen, an fp32 product of the rounded
+// operands, which is also the reference the tests hold oneDNN's bf16 path
+// to. Double is never rounded.
 #ifndef NAVLAB_NN_GEMM_H_
 #define NAVLAB_NN_GEMM_H_
 
