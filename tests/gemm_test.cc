@@ -226,6 +226,80 @@ TEST(Bf16Test, MatMulRoundsLargeProductsInABf16ScopeOnly) {
   EXPECT_EQ(d_fp, d_bf);
 }
 
+// A Bf16Operand stands in for rounding B in every product it holds, with
+// the same bits, on every backend and in both uses of a weight (B and B^T);
+// it is ignored where it does not hold B (another matrix, another shape,
+// another backend, rounded in a kFp32 scope), and a stale copy is used as
+// documented (Round again after an update).
+TEST(Bf16Test, PreRoundedOperandGivesTheSameBits) {
+  BackendGuard guard;
+  Rng rng(25);
+  const int m = 64, k = 128, n = 96;
+  const Matrix<float> w = RandomMatrix(n, k, rng).cast<float>();  // [out, in]
+  const Matrix<float> x = RandomMatrix(m, k, rng).cast<float>();
+  const Matrix<float> dy = RandomMatrix(m, n, rng).cast<float>();
+  for (const GemmBackend backend : {GemmBackend::kEigen, GemmBackend::kOneDnn}) {
+    if (!GemmBackendAvailable(backend)) continue;
+    SCOPED_TRACE(GemmBackendName(backend));
+    SetGemmBackend(backend);
+    const ScopedGemmPrecision scope(GemmPrecision::kBf16);
+    Bf16Operand rounded;
+    rounded.Round(w);
+    EXPECT_TRUE(rounded.Holds(w.data(), n, k));
+    EXPECT_FALSE(rounded.Holds(w.data(), k, n));
+    EXPECT_FALSE(rounded.Holds(x.data(), n, k));
+    Matrix<float> y(m, n), y_ref(m, n), dx(m, k), dx_ref(m, k);
+    MatMul(x, false, w, true, y, false, &rounded);
+    MatMul(x, false, w, true, y_ref);
+    EXPECT_EQ(y, y_ref);
+    MatMul(dy, false, w, false, dx, false, &rounded);
+    MatMul(dy, false, w, false, dx_ref);
+    EXPECT_EQ(dx, dx_ref);
+    Matrix<float> fp32(m, n);
+    {
+      const ScopedGemmPrecision inner(GemmPrecision::kFp32);
+      MatMul(x, false, w, true, fp32);
+    }
+    EXPECT_NE(y, fp32);  // the products above did round
+
+    // not the matrix it was rounded from: rounds B itself
+    const Matrix<float> w2 = RandomMatrix(n, k, rng).cast<float>();
+    Matrix<float> y2(m, n), y2_ref(m, n);
+    MatMul(x, false, w2, true, y2, false, &rounded);
+    MatMul(x, false, w2, true, y2_ref);
+    EXPECT_EQ(y2, y2_ref);
+
+    // rounded in a kFp32 scope: holds nothing
+    Bf16Operand unrounded;
+    {
+      const ScopedGemmPrecision inner(GemmPrecision::kFp32);
+      unrounded.Round(w);
+    }
+    EXPECT_FALSE(unrounded.Holds(w.data(), n, k));
+
+    // a stale copy is used: what Round()'s contract is about
+    Matrix<float> changed = w;
+    Bf16Operand of_changed;
+    of_changed.Round(changed);
+    changed *= 2.0f;
+    Matrix<float> stale(m, n), fresh(m, n);
+    MatMul(x, false, changed, true, stale, false, &of_changed);
+    EXPECT_EQ(stale, y_ref);
+    of_changed.Round(changed);
+    MatMul(x, false, changed, true, fresh, false, &of_changed);
+    EXPECT_EQ(fresh, 2.0f * y_ref);  // scaling by 2 is exact in bf16 and float
+  }
+  // rounded for one backend, used with the other: ignored
+  if (GemmBackendAvailable(GemmBackend::kOneDnn)) {
+    const ScopedGemmPrecision scope(GemmPrecision::kBf16);
+    SetGemmBackend(GemmBackend::kOneDnn);
+    Bf16Operand rounded;
+    rounded.Round(w);
+    SetGemmBackend(GemmBackend::kEigen);
+    EXPECT_FALSE(rounded.Holds(w.data(), n, k));
+  }
+}
+
 TEST(Bf16Test, NamesParse) {
   EXPECT_EQ(ParseGemmPrecision("fp32"), GemmPrecision::kFp32);
   EXPECT_EQ(ParseGemmPrecision("bf16"), GemmPrecision::kBf16);

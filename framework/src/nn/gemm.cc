@@ -211,8 +211,7 @@ void PackRounded(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::In
 struct Bf16Matmul {
   dnnl::matmul primitive;
   dnnl::memory a, b, c;
-  // its own scratchpad, so that no product allocates (oneDNN's default
-  // allocates one per execution)
+  // its own scratchpad (oneDNN's default allocates one per execution)
   std::vector<uint8_t> scratchpad_buffer;
   dnnl::memory scratchpad;
 };
@@ -263,10 +262,20 @@ void OneDnnBf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
   mm.a.set_data_handle(const_cast<uint16_t*>(a));
   mm.b.set_data_handle(const_cast<uint16_t*>(b));
   mm.c.set_data_handle(c);
-  mm.primitive.execute(stream, {{DNNL_ARG_SRC, mm.a},
-                                {DNNL_ARG_WEIGHTS, mm.b},
-                                {DNNL_ARG_DST, mm.c},
-                                {DNNL_ARG_SCRATCHPAD, mm.scratchpad}});
+  // The C call with the arguments on the stack: the C++ execute() builds an
+  // std::unordered_map of them for every product. (oneDNN 2.6 still builds
+  // one inside: a few small allocations per product that navlab cannot
+  // avoid; its own buffers stay put.)
+  const dnnl_exec_arg_t args[] = {{DNNL_ARG_SRC, mm.a.get()},
+                                  {DNNL_ARG_WEIGHTS, mm.b.get()},
+                                  {DNNL_ARG_DST, mm.c.get()},
+                                  {DNNL_ARG_SCRATCHPAD, mm.scratchpad.get()}};
+  const dnnl_status_t status =
+      dnnl_primitive_execute(mm.primitive.get(), stream.get(), 4, args);
+  if (status != dnnl_success) {
+    throw Error(fmt::format("oneDNN's bf16 matmul failed (status {}) for m={} n={} k={}",
+                            static_cast<int>(status), m, n, k));
+  }
 }
 #endif
 
@@ -274,9 +283,30 @@ void OneDnnBf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
 
 uint16_t RoundToBf16(float x) { return Bf16Bits(x); }
 
+void Bf16Operand::Round(const float* x, Eigen::Index rows, Eigen::Index cols,
+                        Eigen::Index ld) {
+  source_ = x;
+  rows_ = rows;
+  cols_ = cols;
+  backend_ = -1;
+  if (ActiveGemmPrecision() != GemmPrecision::kBf16) return;
+  const GemmBackend backend = ActiveGemmBackend();
+  if (backend == GemmBackend::kOneDnn) {
+    PackRounded(x, rows, cols, ld, bits_);
+  } else {
+    PackRounded(x, rows, cols, ld, widened_);
+  }
+  backend_ = static_cast<int>(backend);
+}
+
+bool Bf16Operand::Holds(const float* x, Eigen::Index rows, Eigen::Index cols) const {
+  return backend_ == static_cast<int>(ActiveGemmBackend()) && x == source_ && rows == rows_ &&
+         cols == cols_;
+}
+
 void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen::Index k,
               const float* a, Eigen::Index lda, const float* b, Eigen::Index ldb,
-              bool accumulate, float* c, Eigen::Index ldc) {
+              bool accumulate, float* c, Eigen::Index ldc, const Bf16Operand* b_rounded) {
   if (m == 0 || n == 0) return;
   using RowMajor = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   using CMap = Eigen::Map<RowMajor, 0, Eigen::OuterStride<>>;
@@ -288,21 +318,24 @@ void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen:
   // as stored: op(A) is m x k, A is (trans_a ? k x m : m x k)
   const Eigen::Index a_rows = trans_a ? k : m, a_cols = trans_a ? m : k;
   const Eigen::Index b_rows = trans_b ? n : k, b_cols = trans_b ? k : n;
+  const bool b_held = b_rounded != nullptr && b_rounded->Holds(b, b_rows, b_cols);
 #if NAVLAB_HAVE_ONEDNN
   if (ActiveGemmBackend() == GemmBackend::kOneDnn) {
     thread_local std::vector<uint16_t> a16, b16;
     PackRounded(a, a_rows, a_cols, lda, a16);
-    PackRounded(b, b_rows, b_cols, ldb, b16);
-    OneDnnBf16Gemm(trans_a, trans_b, m, n, k, a16.data(), b16.data(), accumulate, c,
+    if (!b_held) PackRounded(b, b_rows, b_cols, ldb, b16);
+    OneDnnBf16Gemm(trans_a, trans_b, m, n, k, a16.data(),
+                   b_held ? b_rounded->bits() : b16.data(), accumulate, c,
                    std::max<Eigen::Index>(ldc, n));
     return;
   }
 #endif
   thread_local std::vector<float> a32, b32;
   PackRounded(a, a_rows, a_cols, lda, a32);
-  PackRounded(b, b_rows, b_cols, ldb, b32);
+  if (!b_held) PackRounded(b, b_rows, b_cols, ldb, b32);
   const Eigen::Map<const RowMajor> a_map(a32.data(), a_rows, a_cols);
-  const Eigen::Map<const RowMajor> b_map(b32.data(), b_rows, b_cols);
+  const Eigen::Map<const RowMajor> b_map(b_held ? b_rounded->widened() : b32.data(), b_rows,
+                                         b_cols);
   internal::EigenMatMul(a_map, trans_a, b_map, trans_b, c_map, accumulate);
 }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <iostream>
 #include <map>
 #include <string>
 #include <vector>
@@ -78,6 +79,70 @@ TEST(ModelTest, WarmedUpTrainingStepDoesNotAllocate) {
   const int64_t before = test_support::AllocationCount();
   step();
   EXPECT_EQ(test_support::AllocationCount(), before);
+}
+
+// The GRU network at the peer's size in bf16 against fp32: the batch of 32
+// makes every per-step recurrent product one that rounds (RoundsToBf16),
+// with the recurrent weight rounded once per pass (nn::Bf16Operand).
+TEST(ModelTest, Bf16AgreesWithFp32AtThePeerSize) {
+  const ModelConfig c;
+  Model<float> model(c);
+  Rng init(6);
+  model.Init(init);
+  const int batch = 32, length = 45;
+  ASSERT_TRUE(nn::RoundsToBf16(batch, 3 * c.hidden, c.hidden));
+  const nn::Matrix<float> obs =
+      RandomMatrix(batch * length, c.obs_dim, init).cast<float>();
+  const nn::Matrix<float> dq =
+      RandomMatrix(batch * length, c.num_actions, init).cast<float>();
+  nn::ParameterList<float> params = model.Parameters();
+  auto run = [&](nn::GemmPrecision precision, nn::Matrix<float>& q,
+                 std::vector<nn::Matrix<float>>& grads) {
+    const nn::ScopedGemmPrecision scope(precision);
+    model.Forward(obs, batch, length, nullptr, q);
+    nn::ZeroGrad(params);
+    model.Backward(dq);
+    grads.clear();
+    for (const auto* p : params) grads.push_back(p->grad);
+  };
+  nn::Matrix<float> q32(batch * length, c.num_actions), q16 = q32;
+  std::vector<nn::Matrix<float>> g32, g16;
+  run(nn::GemmPrecision::kFp32, q32, g32);
+  run(nn::GemmPrecision::kBf16, q16, g16);
+  {
+    // navlab's buffers for bf16 (the packed operands, the rounded weight)
+    // stop growing once warmed up. Checked on Eigen's backend: oneDNN's bf16
+    // matmul builds a small argument map inside every execution.
+    const nn::GemmBackend saved = nn::ActiveGemmBackend();
+    nn::SetGemmBackend(nn::GemmBackend::kEigen);
+    const nn::ScopedGemmPrecision scope(nn::GemmPrecision::kBf16);
+    nn::Matrix<float> q(batch * length, c.num_actions);
+    auto step = [&] {
+      model.Forward(obs, batch, length, nullptr, q);
+      model.Backward(dq);
+    };
+    step();
+    const int64_t before = test_support::AllocationCount();
+    step();
+    EXPECT_EQ(test_support::AllocationCount(), before);
+    nn::SetGemmBackend(saved);
+  }
+  const double scale = q32.cwiseAbs().maxCoeff();
+  ASSERT_GT(scale, 0.0);
+  const double q_err = (q16 - q32).cwiseAbs().maxCoeff() / scale;
+  EXPECT_LT(q_err, 0.01);
+  EXPECT_GT(q_err, 1e-5) << "bf16 made no difference: not rounded?";
+  double worst = 0.0;
+  std::string worst_name;
+  for (size_t i = 0; i < params.size(); ++i) {
+    const double norm = g32[i].norm();
+    if (norm == 0.0) continue;
+    const double err = (g16[i] - g32[i]).norm() / norm;
+    if (err > worst) worst = err, worst_name = params[i]->name;
+  }
+  EXPECT_LT(worst, 0.05) << worst_name;
+  std::cout << "bf16 against fp32: Q " << q_err << ", worst gradient " << worst << " ("
+            << worst_name << ")\n";
 }
 
 // Carrying the state step by step gives what recomputing over the whole

@@ -23,7 +23,10 @@
 //
 // oneDNN runs single-threaded in every thread that calls it (trials run one
 // per core; see docs/PERFORMANCE.md). Like Eigen's, once warmed up it
-// allocates nothing per product (the dtqn and drqn allocation tests count).
+// allocates nothing per product (the dtqn and drqn allocation tests count);
+// the exception is the bf16 path below on oneDNN, whose matmul primitive
+// builds a small argument map in every execution (a few small allocations
+// per product, inside oneDNN 2.6).
 //
 // Precision (experimental bf16 path): in a thread whose GemmPrecision is
 // kBf16 (set with ScopedGemmPrecision; the DQN agents' `precision = "bf16"`),
@@ -49,6 +52,7 @@
 #include <string>
 #include <string_view>
 #include <type_traits>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -110,12 +114,45 @@ class NAVLAB_API ScopedGemmPrecision {
 // upper 16 bits of a float.
 NAVLAB_API uint16_t RoundToBf16(float x);
 
+// A weight that many products in a row multiply by (the recurrent weight
+// over the steps of one pass), rounded to bf16 once instead of once per
+// product. Round() it before the products and pass it to MatMul with the
+// same matrix; in a kFp32 thread Round() only records the matrix. The copy
+// is not updated when the matrix changes: Round() again after every update.
+// Reuse one object across passes (its buffer grows, then stays).
+class NAVLAB_API Bf16Operand {
+ public:
+  // Rounds the rows x cols matrix at `x` (row stride ld) if the calling
+  // thread's precision is kBf16.
+  void Round(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld);
+  template <typename M>
+  void Round(const M& x) {
+    Round(x.data(), x.rows(), x.cols(), x.outerStride());
+  }
+  // Whether it holds the bf16 copy of the rows x cols matrix at `x` for the
+  // active backend (what Bf16Gemm checks before using it).
+  bool Holds(const float* x, Eigen::Index rows, Eigen::Index cols) const;
+  // The copy, densely packed (row stride cols): bf16 bits for oneDNN, the
+  // same values as floats for Eigen.
+  const uint16_t* bits() const { return bits_.data(); }
+  const float* widened() const { return widened_.data(); }
+
+ private:
+  const float* source_ = nullptr;
+  Eigen::Index rows_ = 0, cols_ = 0;
+  int backend_ = -1;               // the GemmBackend it was rounded for; -1: none
+  std::vector<uint16_t> bits_;     // oneDNN: the bf16 values, densely packed
+  std::vector<float> widened_;     // Eigen: the same values as floats
+};
+
 // The bf16 product (row-major, C = op(A) op(B) + beta C, beta 0 or 1) with
 // the active backend; what MatMul calls in a kBf16 thread for the products
-// RoundsToBf16 selects.
+// RoundsToBf16 selects. With `b_rounded` holding B (Bf16Operand::Holds),
+// its copy stands in for rounding B; the bits are the same.
 NAVLAB_API void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
                          Eigen::Index k, const float* a, Eigen::Index lda, const float* b,
-                         Eigen::Index ldb, bool accumulate, float* c, Eigen::Index ldc);
+                         Eigen::Index ldb, bool accumulate, float* c, Eigen::Index ldc,
+                         const Bf16Operand* b_rounded = nullptr);
 
 namespace internal {
 
@@ -139,9 +176,10 @@ void EigenMatMul(const A& a, bool trans_a, const B& b, bool trans_b, C& c,
 
 }  // namespace internal
 
+// b_rounded: b's Bf16Operand, if the caller keeps one (float only).
 template <typename A, typename B, typename C>
 void MatMul(const A& a, bool trans_a, const B& b, bool trans_b, C&& c,
-            bool accumulate = false) {
+            bool accumulate = false, const Bf16Operand* b_rounded = nullptr) {
   using Scalar = typename std::decay_t<C>::Scalar;
   static_assert(std::is_same_v<Scalar, typename A::Scalar> &&
                 std::is_same_v<Scalar, typename B::Scalar>);
@@ -149,7 +187,7 @@ void MatMul(const A& a, bool trans_a, const B& b, bool trans_b, C&& c,
     const Eigen::Index k = trans_a ? a.rows() : a.cols();
     if (ActiveGemmPrecision() == GemmPrecision::kBf16 && RoundsToBf16(c.rows(), c.cols(), k)) {
       Bf16Gemm(trans_a, trans_b, c.rows(), c.cols(), k, a.data(), a.outerStride(), b.data(),
-               b.outerStride(), accumulate, c.data(), c.outerStride());
+               b.outerStride(), accumulate, c.data(), c.outerStride(), b_rounded);
       return;
     }
     if (ActiveGemmBackend() == GemmBackend::kOneDnn) {
@@ -159,6 +197,7 @@ void MatMul(const A& a, bool trans_a, const B& b, bool trans_b, C&& c,
       return;
     }
   }
+  (void)b_rounded;
   internal::EigenMatMul(a, trans_a, b, trans_b, c, accumulate);
 }
 

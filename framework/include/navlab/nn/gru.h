@@ -11,13 +11,15 @@
 //   "<name>.bias_ih_l0" [3H], "<name>.bias_hh_l0" [3H]
 //
 // The input projection of all steps is one matrix product; the recurrence
-// is one [B, H] x [H, 3H] product per step. The gates are computed on whole
-// [B, H] blocks with Eigen's vectorised logistic and tanh.
+// is one [B, H] x [H, 3H] product per step. Inside, steps are time-major
+// (each step a contiguous [B, .] block); the gates are computed a row at a
+// time with Eigen's vectorised logistic and tanh.
 #ifndef NAVLAB_NN_GRU_H_
 #define NAVLAB_NN_GRU_H_
 
 #include <cmath>
 #include <string>
+#include <type_traits>
 
 #include "navlab/nn/gemm.h"
 #include "navlab/nn/tensor.h"
@@ -61,12 +63,12 @@ class Gru {
     const Eigen::Index B = batch, L = length, H = h_;
     const Eigen::Index n = B * L;
     MatrixMap<T> xs = x_.Get(n, in_);
-    xs = x;
+    ToTimeMajor(x, B, L, xs);
     MatrixMap<T> gx = gx_.Get(n, 3 * H);
     MatMul(xs, false, w_ih_.value, true, gx);
     gx.rowwise() += b_ih_.value.row(0);
 
-    // hs holds h_0 .. h_L time-major: block t (rows t*B ..) is h_t.
+    // hs holds h_0 .. h_L: block t (rows t*B ..) is h_t.
     MatrixMap<T> hs = hs_.Get((L + 1) * B, H);
     if (state0 != nullptr) {
       hs.topRows(B) = Eigen::Map<const Matrix<T>>(state0, B, H);
@@ -76,26 +78,28 @@ class Gru {
     MatrixMap<T> gates = gates_.Get(L * B, 3 * H);  // r, z, n per step
     MatrixMap<T> ghn = ghn_.Get(L * B, H);          // h W_hn^T + b_hn
     MatrixMap<T> gh = gh_.Get(B, 3 * H);
+    const Bf16Operand* w_hh_rounded = RoundRecurrentWeight();
     for (Eigen::Index t = 0; t < L; ++t) {
-      auto hprev = hs.middleRows(t * B, B);
-      MatMul(hprev, false, w_hh_.value, true, gh);
-      gh.rowwise() += b_hh_.value.row(0);
-      // step t of every sequence: rows b*L + t of gx and y
-      const ConstStridedMap<T> gxt(gx.data() + t * 3 * H, B, 3 * H,
-                                   Eigen::OuterStride<>(L * 3 * H));
-      auto g = gates.middleRows(t * B, B);
-      auto r = g.leftCols(H).array();
-      auto z = g.middleCols(H, H).array();
-      auto nn = g.rightCols(H).array();
-      r = (gxt.leftCols(H).array() + gh.leftCols(H).array()).logistic();
-      z = (gxt.middleCols(H, H).array() + gh.middleCols(H, H).array()).logistic();
-      nn = (gxt.rightCols(H).array() + r * gh.rightCols(H).array()).tanh();
-      ghn.middleRows(t * B, B) = gh.rightCols(H);
-      auto hnext = hs.middleRows((t + 1) * B, B);
-      hnext.array() = (T(1) - z) * nn + z * hprev.array();
-      StridedMap<T>(y.data() + t * y.outerStride(), B, H,
-                    Eigen::OuterStride<>(L * y.outerStride())) = hnext;
+      MatMul(hs.middleRows(t * B, B), false, w_hh_.value, true, gh, false, w_hh_rounded);
+      // The gates one sequence at a time: each row's few arrays stay in L1
+      // between the expressions (whole [B, 3H] blocks would not).
+      for (Eigen::Index b = 0; b < B; ++b) {
+        const Eigen::Index row = t * B + b;
+        auto ghb = gh.row(b).array();
+        ghb += b_hh_.value.row(0).array();
+        const auto gxb = gx.row(row).array();
+        auto g = gates.row(row).array();
+        auto r = g.head(H);
+        auto z = g.segment(H, H);
+        auto nn = g.tail(H);
+        r = (gxb.head(H) + ghb.head(H)).logistic();
+        z = (gxb.segment(H, H) + ghb.segment(H, H)).logistic();
+        nn = (gxb.tail(H) + r * ghb.tail(H)).tanh();
+        ghn.row(row) = gh.row(b).tail(H);
+        hs.row(row + B).array() = (T(1) - z) * nn + z * hs.row(row).array();
+      }
     }
+    ToBatchMajor(hs.bottomRows(n), B, L, y);
   }
 
   // The state after the last step of the last Forward: [batch, H].
@@ -109,8 +113,8 @@ class Gru {
   // (training windows start from a constant state).
   //
   // Per step only the [B, 3H] x [3H, H] product into dh is sequential; the
-  // gate gradients of all steps are kept (time-major), so the weight
-  // gradients are two deep products after the loop.
+  // gate gradients of all steps are kept, so the weight gradients are two
+  // deep products after the loop.
   void Backward(const ConstMatrixRef<T>& dy, MatrixRef<T> dx) {
     const Eigen::Index B = batch_, L = length_, H = h_;
     const Eigen::Index n = B * L;
@@ -118,40 +122,52 @@ class Gru {
     MatrixMap<T> hs = hs_.View((L + 1) * B, H);
     MatrixMap<T> gates = gates_.View(L * B, 3 * H);
     MatrixMap<T> ghn = ghn_.View(L * B, H);
-    MatrixMap<T> dgx = dgx_.Get(n, 3 * H);      // batch-major, as gx
-    MatrixMap<T> dgh = dgh_.Get(L * B, 3 * H);  // time-major, as gates
+    MatrixMap<T> dys = dy_.Get(n, H);
+    ToTimeMajor(dy, B, L, dys);
+    MatrixMap<T> dgx = dgx_.Get(n, 3 * H);
+    MatrixMap<T> dgh = dgh_.Get(n, 3 * H);
     MatrixMap<T> dh = dh_.Get(B, H);
     MatrixMap<T> d = d_.Get(B, H);
     dh.setZero();
+    // the bias gradients, summed in the loop while the rows are in L1
+    auto db_ih = b_ih_.grad.row(0).array();
+    auto db_hh = b_hh_.grad.row(0).array();
+    const Bf16Operand* w_hh_rounded = RoundRecurrentWeight();
     for (Eigen::Index t = L - 1; t >= 0; --t) {
-      const auto g = gates.middleRows(t * B, B);
-      const auto r = g.leftCols(H).array();
-      const auto z = g.middleCols(H, H).array();
-      const auto nn = g.rightCols(H).array();
-      const auto hn = ghn.middleRows(t * B, B).array();
-      const auto hp = hs.middleRows(t * B, B).array();
-      const ConstStridedMap<T> dyt(dy.data() + t * dy.outerStride(), B, H,
-                                   Eigen::OuterStride<>(L * dy.outerStride()));
-      StridedMap<T> dgxt(dgx.data() + t * 3 * H, B, 3 * H, Eigen::OuterStride<>(L * 3 * H));
-      auto dght = dgh.middleRows(t * B, B);
-      d.array() = dh.array() + dyt.array();
-      auto dn = dgxt.rightCols(H).array();
-      auto dz = dgxt.middleCols(H, H).array();
-      auto dr = dgxt.leftCols(H).array();
-      dn = d.array() * (T(1) - z) * (T(1) - nn * nn);
-      dz = d.array() * (hp - nn) * z * (T(1) - z);
-      dr = dn * hn * r * (T(1) - r);
-      dght.leftCols(2 * H) = dgxt.leftCols(2 * H);
-      dght.rightCols(H).array() = dn * r;
-      // the direct path, then the matrix path
-      dh.array() = d.array() * z;
-      MatMul(dght, false, w_hh_.value, false, dh, /*accumulate=*/true);
+      for (Eigen::Index b = 0; b < B; ++b) {
+        const Eigen::Index row = t * B + b;
+        const auto g = gates.row(row).array();
+        const auto r = g.head(H);
+        const auto z = g.segment(H, H);
+        const auto nn = g.tail(H);
+        const auto hn = ghn.row(row).array();
+        const auto hp = hs.row(row).array();
+        auto dgxb = dgx.row(row).array();
+        auto dghb = dgh.row(row).array();
+        auto dhb = dh.row(b).array();
+        auto db = d.row(b).array();
+        db = dhb + dys.row(row).array();
+        auto dr = dgxb.head(H);
+        auto dz = dgxb.segment(H, H);
+        auto dn = dgxb.tail(H);
+        dn = db * (T(1) - z) * (T(1) - nn * nn);
+        dz = db * (hp - nn) * z * (T(1) - z);
+        dr = dn * hn * r * (T(1) - r);
+        dghb.head(2 * H) = dgxb.head(2 * H);
+        dghb.tail(H) = dn * r;
+        db_ih += dgxb;
+        db_hh += dghb;
+        // the direct path; the matrix path follows for the whole batch
+        dhb = db * z;
+      }
+      MatMul(dgh.middleRows(t * B, B), false, w_hh_.value, false, dh, /*accumulate=*/true,
+             w_hh_rounded);
     }
-    MatMul(dgh, true, hs.topRows(L * B), false, w_hh_.grad, /*accumulate=*/true);
-    b_hh_.grad.row(0) += dgh.colwise().sum();
+    MatMul(dgh, true, hs.topRows(n), false, w_hh_.grad, /*accumulate=*/true);
     MatMul(dgx, true, xs, false, w_ih_.grad, /*accumulate=*/true);
-    b_ih_.grad.row(0) += dgx.colwise().sum();
-    MatMul(dgx, false, w_ih_.value, false, dx);
+    MatrixMap<T> dxs = dx_.Get(n, in_);
+    MatMul(dgx, false, w_ih_.value, false, dxs);
+    ToBatchMajor(dxs, B, L, dx);
   }
 
   void CollectParameters(ParameterList<T>& out) {
@@ -162,12 +178,40 @@ class Gru {
   }
 
  private:
+  // Inside, every [B*L, .] buffer is time-major (row t*B + b is step t of
+  // sequence b), so that a step reads and writes contiguous [B, .] blocks;
+  // the interface is batch-major (row b*L + t). These convert.
+  template <typename In, typename Out>
+  static void ToTimeMajor(const In& in, Eigen::Index B, Eigen::Index L, Out&& out) {
+    for (Eigen::Index b = 0; b < B; ++b) {
+      for (Eigen::Index t = 0; t < L; ++t) out.row(t * B + b) = in.row(b * L + t);
+    }
+  }
+  template <typename In, typename Out>
+  static void ToBatchMajor(const In& in, Eigen::Index B, Eigen::Index L, Out&& out) {
+    for (Eigen::Index b = 0; b < B; ++b) {
+      for (Eigen::Index t = 0; t < L; ++t) out.row(b * L + t) = in.row(t * B + b);
+    }
+  }
+
+  // The recurrent weight rounded to bf16 once per pass rather than once per
+  // step, in a kBf16 thread (navlab/nn/gemm.h); float only.
+  const Bf16Operand* RoundRecurrentWeight() {
+    if constexpr (std::is_same_v<T, float>) {
+      w_hh_rounded_.Round(w_hh_.value);
+      return &w_hh_rounded_;
+    } else {
+      return nullptr;
+    }
+  }
+
   int in_ = 0;
   int h_ = 0;
   int batch_ = 0;
   int length_ = 0;
   Parameter<T> w_ih_, w_hh_, b_ih_, b_hh_;
-  Workspace<T> x_, gx_, hs_, gates_, ghn_, gh_, dgx_, dgh_, dh_, d_;
+  Workspace<T> x_, gx_, hs_, gates_, ghn_, gh_, dy_, dgx_, dgh_, dh_, d_, dx_;
+  Bf16Operand w_hh_rounded_;
 };
 
 }  // namespace navlab::nn
