@@ -14,7 +14,9 @@
 
 #include <cmath>
 #include <string>
+#include <type_traits>
 
+#include "navlab/nn/gemm.h"
 #include "navlab/nn/gru.h"  // Sigmoid
 #include "navlab/nn/tensor.h"
 
@@ -52,7 +54,7 @@ class Lstm {
     MatrixMap<T> xs = x_.Get(n, in_);
     xs = x;
     MatrixMap<T> gx = gx_.Get(n, 4 * H);
-    gx.noalias() = xs * w_ih_.value.transpose();
+    MatMul(xs, false, w_ih_.value, true, gx);
     gx.rowwise() += b_ih_.value.row(0);
 
     // time-major: block t of hs/cs is the state before step t; block L the
@@ -72,8 +74,9 @@ class Lstm {
     }
     MatrixMap<T> gates = gates_.Get(L * B, 4 * H);  // i, f, g, o (activated)
     MatrixMap<T> gh = gh_.Get(B, 4 * H);
+    const Bf16Operand* w_hh_rounded = RoundRecurrentWeight();
     for (Eigen::Index t = 0; t < L; ++t) {
-      gh.noalias() = hs.middleRows(t * B, B) * w_hh_.value.transpose();
+      MatMul(hs.middleRows(t * B, B), false, w_hh_.value, true, gh, false, w_hh_rounded);
       gh.rowwise() += b_hh_.value.row(0);
       for (Eigen::Index b = 0; b < B; ++b) {
         const T* gxr = gx.data() + (b * L + t) * 4 * H;
@@ -127,6 +130,7 @@ class Lstm {
     MatrixMap<T> dc = dc_.Get(B, H);
     dh.setZero();
     dc.setZero();
+    const Bf16Operand* w_hh_rounded = RoundRecurrentWeight();
     for (Eigen::Index t = L - 1; t >= 0; --t) {
       for (Eigen::Index b = 0; b < B; ++b) {
         const T* g = gates.data() + (t * B + b) * 4 * H;
@@ -154,13 +158,13 @@ class Lstm {
         }
       }
       auto hprev = hs.middleRows(t * B, B);
-      w_hh_.grad.noalias() += dgh.transpose() * hprev;
+      MatMul(dgh, true, hprev, false, w_hh_.grad, /*accumulate=*/true);
       b_hh_.grad.row(0) += dgh.colwise().sum();
-      dh.noalias() = dgh * w_hh_.value;
+      MatMul(dgh, false, w_hh_.value, false, dh, /*accumulate=*/false, w_hh_rounded);
     }
-    w_ih_.grad.noalias() += dgx.transpose() * xs;
+    MatMul(dgx, true, xs, false, w_ih_.grad, /*accumulate=*/true);
     b_ih_.grad.row(0) += dgx.colwise().sum();
-    dx.noalias() = dgx * w_ih_.value;
+    MatMul(dgx, false, w_ih_.value, false, dx);
   }
 
   void CollectParameters(ParameterList<T>& out) {
@@ -171,12 +175,23 @@ class Lstm {
   }
 
  private:
+  // As Gru's: the recurrent weight rounded once per pass in a kBf16 thread.
+  const Bf16Operand* RoundRecurrentWeight() {
+    if constexpr (std::is_same_v<T, float>) {
+      w_hh_rounded_.Round(w_hh_.value);
+      return &w_hh_rounded_;
+    } else {
+      return nullptr;
+    }
+  }
+
   int in_ = 0;
   int h_ = 0;
   int batch_ = 0;
   int length_ = 0;
   Parameter<T> w_ih_, w_hh_, b_ih_, b_hh_;
   Workspace<T> x_, gx_, hs_, cs_, gates_, gh_, dgx_, dgh_, dh_, dc_;
+  Bf16Operand w_hh_rounded_;
 };
 
 }  // namespace navlab::nn
