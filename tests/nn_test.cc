@@ -1,6 +1,8 @@
 // Gradient checks and behaviour tests of every nn layer (navlab/nn/).
 #include <cmath>
+#include <cstdint>
 #include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -151,6 +153,36 @@ TEST(DropoutTest, SeededMaskRateAndScale) {
   EXPECT_EQ(x3, (Matrix<float>::Ones(2, 3)));
   drop.Backward(x3);
   EXPECT_EQ(x3, (Matrix<float>::Ones(2, 3)));
+}
+
+// FillMask's 32-at-a-time path (AVX-512, float) gives every element the
+// value of the element-wise formula (the double instantiation always takes
+// the formula), for any start, length and rate: heads and tails that do
+// not fall on a group of four or a whole vector, parts of one mask, and the
+// rates 0 and 1.
+TEST(DropoutTest, VectorisedMaskMatchesTheFormula) {
+  for (const double p : {0.0, 0.1, 0.4, 0.999, 1.0}) {
+    const Dropout<float> drop(p);
+    const Dropout<double> reference(p);
+    const uint64_t threshold = static_cast<uint64_t>(p * 65536.0 + 0.5);
+    const float scale = static_cast<float>(1.0 / (1.0 - p));
+    for (const Eigen::Index first : {0, 1, 2, 3, 4, 5, 31, 32, 33, 1000, 4097}) {
+      for (const Eigen::Index n : {0, 1, 3, 4, 31, 32, 33, 64, 67, 200}) {
+        const uint64_t key = 0x1234567887654321ull + static_cast<uint64_t>(first * 1000 + n);
+        std::vector<float> got(static_cast<size_t>(n) + 1, -1.0f);
+        drop.FillMask(got.data(), first, n, key);
+        std::vector<double> ref(static_cast<size_t>(n));
+        reference.FillMask(ref.data(), first, n, key);
+        for (Eigen::Index k = 0; k < n; ++k) {
+          ASSERT_EQ(got[k], Dropout<float>::MaskValue(first + k, key, threshold, scale))
+              << "p " << p << " first " << first << " n " << n << " k " << k;
+          ASSERT_EQ(static_cast<double>(got[k]), ref[k] == 0.0 ? 0.0 : double{scale})
+              << "p " << p << " first " << first << " n " << n << " k " << k;
+        }
+        EXPECT_EQ(got[n], -1.0f) << "wrote past n";
+      }
+    }
+  }
 }
 
 TEST(DropoutTest, BackwardUsesTheForwardMask) {
