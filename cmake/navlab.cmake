@@ -33,10 +33,12 @@ function(navlab_target_options target)
     target_compile_options(${target} PUBLIC
       -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
       # Three of UBSan's checks cost a quarter of the Eigen-heavy units'
-      # compile time (nn_test.cc: 200 -> 154 s) and add little here: ASan
-      # already stops at a null dereference, and a misaligned aligned SIMD
-      # load faults. The rest of UBSan (integer overflow, shifts, bounds,
-      # float casts, vptr, ...) stays on.
+      # compile time (nn_test.cc: 200 -> 154 s), for which CI time buys more
+      # tests. What is lost: null references and member calls on null that
+      # touch no memory (ASan still stops at a null dereference), misaligned
+      # scalar and unaligned-tolerant vector accesses (an aligned SIMD load
+      # still faults), and pointer arithmetic that wraps. The rest of UBSan
+      # (integer overflow, shifts, bounds, float casts, vptr, ...) stays on.
       -fno-sanitize=alignment,null,pointer-overflow
       # GCC 12 reports false -Wuninitialized inside its AVX-512 intrinsics
       # (Eigen's ptranspose) in this configuration only.

@@ -245,9 +245,10 @@ TEST(Bf16Test, PreRoundedOperandGivesTheSameBits) {
     const ScopedGemmPrecision scope(GemmPrecision::kBf16);
     Bf16Operand rounded;
     rounded.Round(w);
-    EXPECT_TRUE(rounded.Holds(w.data(), n, k));
-    EXPECT_FALSE(rounded.Holds(w.data(), k, n));
-    EXPECT_FALSE(rounded.Holds(x.data(), n, k));
+    EXPECT_TRUE(rounded.Holds(w.data(), n, k, k));
+    EXPECT_FALSE(rounded.Holds(w.data(), k, n, n));
+    EXPECT_FALSE(rounded.Holds(w.data(), n, k, 2 * k));  // another row stride
+    EXPECT_FALSE(rounded.Holds(x.data(), n, k, k));
     Matrix<float> y(m, n), y_ref(m, n), dx(m, k), dx_ref(m, k);
     MatMul(x, false, w, true, y, false, &rounded);
     MatMul(x, false, w, true, y_ref);
@@ -275,7 +276,7 @@ TEST(Bf16Test, PreRoundedOperandGivesTheSameBits) {
       const ScopedGemmPrecision inner(GemmPrecision::kFp32);
       unrounded.Round(w);
     }
-    EXPECT_FALSE(unrounded.Holds(w.data(), n, k));
+    EXPECT_FALSE(unrounded.Holds(w.data(), n, k, k));
 
     // a stale copy is used: what Round()'s contract is about
     Matrix<float> changed = w;
@@ -296,7 +297,7 @@ TEST(Bf16Test, PreRoundedOperandGivesTheSameBits) {
     Bf16Operand rounded;
     rounded.Round(w);
     SetGemmBackend(GemmBackend::kEigen);
-    EXPECT_FALSE(rounded.Holds(w.data(), n, k));
+    EXPECT_FALSE(rounded.Holds(w.data(), n, k, k));
   }
 }
 

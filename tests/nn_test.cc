@@ -1,6 +1,7 @@
 // Gradient checks and behaviour tests of every nn layer (navlab/nn/).
 #include <cmath>
 #include <cstdint>
+#include <iostream>
 #include <string>
 #include <vector>
 
@@ -161,6 +162,9 @@ TEST(DropoutTest, SeededMaskRateAndScale) {
 // not fall on a group of four or a whole vector, parts of one mask, and the
 // rates 0 and 1.
 TEST(DropoutTest, VectorisedMaskMatchesTheFormula) {
+#if !(defined(__AVX512F__) && defined(__AVX512DQ__) && defined(__AVX512BW__))
+  std::cout << "this build has no AVX-512 mask path: only the formula is checked\n";
+#endif
   for (const double p : {0.0, 0.1, 0.4, 0.999, 1.0}) {
     const Dropout<float> drop(p);
     const Dropout<double> reference(p);
@@ -369,6 +373,47 @@ TEST(LstmTest, GradientsMatchFiniteDifferences) {
   Lstm<double> lstm("lstm", 5, 6);
   CheckRecurrent(lstm, false);
   CheckRecurrent(lstm, true);
+}
+
+// The sequences of a batch are independent: rows b*L .. b*L + L-1 of the
+// batch's output and input gradient are what sequence b gives alone, from
+// its own initial state. The gradient checks cannot see a layout error that
+// Forward and Backward share; this can (the cells order steps time-major
+// inside and batch-major outside).
+template <typename Cell>
+void CheckBatchRowsIndependent(Cell& cell) {
+  Rng rng(18);
+  cell.Init(rng);
+  const int batch = 3, length = 4, in = 5, hidden = cell.hidden();
+  const MatrixD x = RandomMatrix(batch * length, in, rng);
+  const MatrixD dy = RandomMatrix(batch * length, hidden, rng);
+  const MatrixD state = RandomMatrix(batch, cell.state_size(), rng);
+  for (const bool with_state : {false, true}) {
+    SCOPED_TRACE(with_state ? "with state" : "zero state");
+    MatrixD y(batch * length, hidden), dx(batch * length, in);
+    cell.Forward(x, batch, length, with_state ? state.data() : nullptr, y);
+    cell.Backward(dy, dx);
+    for (int b = 0; b < batch; ++b) {
+      const MatrixD xb = x.middleRows(b * length, length);
+      const MatrixD dyb = dy.middleRows(b * length, length);
+      const MatrixD sb = state.row(b);
+      MatrixD yb(length, hidden), dxb(length, in);
+      cell.Forward(xb, 1, length, with_state ? sb.data() : nullptr, yb);
+      cell.Backward(dyb, dxb);
+      EXPECT_LT((y.middleRows(b * length, length) - yb).cwiseAbs().maxCoeff(), 1e-12) << b;
+      EXPECT_LT((dx.middleRows(b * length, length) - dxb).cwiseAbs().maxCoeff(), 1e-12) << b;
+    }
+  }
+}
+
+TEST(GruTest, BatchRowsAreIndependent) {
+  Gru<double> gru("gru", 5, 6);
+  CheckBatchRowsIndependent(gru);
+}
+
+TEST(LstmTest, BatchRowsAreIndependent) {
+  Lstm<double> lstm("lstm", 5, 6);
+  CheckBatchRowsIndependent(lstm);
 }
 
 // Acting carries the state one step at a time; it must give what one pass

@@ -288,6 +288,7 @@ void Bf16Operand::Round(const float* x, Eigen::Index rows, Eigen::Index cols,
   source_ = x;
   rows_ = rows;
   cols_ = cols;
+  ld_ = ld;
   backend_ = -1;
   if (ActiveGemmPrecision() != GemmPrecision::kBf16) return;
   const GemmBackend backend = ActiveGemmBackend();
@@ -299,9 +300,10 @@ void Bf16Operand::Round(const float* x, Eigen::Index rows, Eigen::Index cols,
   backend_ = static_cast<int>(backend);
 }
 
-bool Bf16Operand::Holds(const float* x, Eigen::Index rows, Eigen::Index cols) const {
+bool Bf16Operand::Holds(const float* x, Eigen::Index rows, Eigen::Index cols,
+                        Eigen::Index ld) const {
   return backend_ == static_cast<int>(ActiveGemmBackend()) && x == source_ && rows == rows_ &&
-         cols == cols_;
+         cols == cols_ && (rows <= 1 || ld == ld_);
 }
 
 void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen::Index k,
@@ -318,7 +320,7 @@ void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen:
   // as stored: op(A) is m x k, A is (trans_a ? k x m : m x k)
   const Eigen::Index a_rows = trans_a ? k : m, a_cols = trans_a ? m : k;
   const Eigen::Index b_rows = trans_b ? n : k, b_cols = trans_b ? k : n;
-  const bool b_held = b_rounded != nullptr && b_rounded->Holds(b, b_rows, b_cols);
+  const bool b_held = b_rounded != nullptr && b_rounded->Holds(b, b_rows, b_cols, ldb);
 #if NAVLAB_HAVE_ONEDNN
   if (ActiveGemmBackend() == GemmBackend::kOneDnn) {
     thread_local std::vector<uint16_t> a16, b16;

@@ -81,16 +81,34 @@ TEST(ModelTest, WarmedUpTrainingStepDoesNotAllocate) {
   EXPECT_EQ(test_support::AllocationCount(), before);
 }
 
-// The GRU network at the peer's size in bf16 against fp32: the batch of 32
-// makes every per-step recurrent product one that rounds (RoundsToBf16),
-// with the recurrent weight rounded once per pass (nn::Bf16Operand).
-TEST(ModelTest, Bf16AgreesWithFp32AtThePeerSize) {
-  const ModelConfig c;
+// Restores the GEMM backend a test switched.
+class BackendGuard {
+ public:
+  BackendGuard() : saved_(nn::ActiveGemmBackend()) {}
+  ~BackendGuard() { nn::SetGemmBackend(saved_); }
+  BackendGuard(const BackendGuard&) = delete;
+  BackendGuard& operator=(const BackendGuard&) = delete;
+
+ private:
+  nn::GemmBackend saved_;
+};
+
+class ModelBf16Test : public ::testing::TestWithParam<bool> {};
+
+// The network at the peer's size in bf16 against fp32, GRU and LSTM: a
+// precision check. The batch of 32 makes every per-step recurrent product
+// one that rounds (RoundsToBf16), with the recurrent weight rounded once
+// per pass (nn::Bf16Operand; that it gives the same bits as rounding per
+// product is Bf16Test.PreRoundedOperandGivesTheSameBits).
+TEST_P(ModelBf16Test, AgreesWithFp32AtThePeerSize) {
+  ModelConfig c;
+  c.lstm = GetParam();
   Model<float> model(c);
   Rng init(6);
   model.Init(init);
   const int batch = 32, length = 45;
-  ASSERT_TRUE(nn::RoundsToBf16(batch, 3 * c.hidden, c.hidden));
+  const int gates = (c.lstm ? 4 : 3) * c.hidden;
+  ASSERT_TRUE(nn::RoundsToBf16(batch, gates, c.hidden));
   const nn::Matrix<float> obs =
       RandomMatrix(batch * length, c.obs_dim, init).cast<float>();
   const nn::Matrix<float> dq =
@@ -113,7 +131,7 @@ TEST(ModelTest, Bf16AgreesWithFp32AtThePeerSize) {
     // navlab's buffers for bf16 (the packed operands, the rounded weight)
     // stop growing once warmed up. Checked on Eigen's backend: oneDNN's bf16
     // matmul builds a small argument map inside every execution.
-    const nn::GemmBackend saved = nn::ActiveGemmBackend();
+    const BackendGuard guard;
     nn::SetGemmBackend(nn::GemmBackend::kEigen);
     const nn::ScopedGemmPrecision scope(nn::GemmPrecision::kBf16);
     nn::Matrix<float> q(batch * length, c.num_actions);
@@ -125,7 +143,6 @@ TEST(ModelTest, Bf16AgreesWithFp32AtThePeerSize) {
     const int64_t before = test_support::AllocationCount();
     step();
     EXPECT_EQ(test_support::AllocationCount(), before);
-    nn::SetGemmBackend(saved);
   }
   const double scale = q32.cwiseAbs().maxCoeff();
   ASSERT_GT(scale, 0.0);
@@ -144,6 +161,9 @@ TEST(ModelTest, Bf16AgreesWithFp32AtThePeerSize) {
   std::cout << "bf16 against fp32: Q " << q_err << ", worst gradient " << worst << " ("
             << worst_name << ")\n";
 }
+
+INSTANTIATE_TEST_SUITE_P(Cells, ModelBf16Test, ::testing::Values(false, true),
+                         [](const auto& test) { return test.param ? "lstm" : "gru"; });
 
 // Carrying the state step by step gives what recomputing over the whole
 // episode gives (up to float rounding).

@@ -129,9 +129,9 @@ class NAVLAB_API Bf16Operand {
   void Round(const M& x) {
     Round(x.data(), x.rows(), x.cols(), x.outerStride());
   }
-  // Whether it holds the bf16 copy of the rows x cols matrix at `x` for the
-  // active backend (what Bf16Gemm checks before using it).
-  bool Holds(const float* x, Eigen::Index rows, Eigen::Index cols) const;
+  // Whether it holds the bf16 copy of the rows x cols matrix at `x` (row
+  // stride ld) for the active backend (what Bf16Gemm checks before using it).
+  bool Holds(const float* x, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld) const;
   // The copy, densely packed (row stride cols): bf16 bits for oneDNN, the
   // same values as floats for Eigen.
   const uint16_t* bits() const { return bits_.data(); }
@@ -139,7 +139,7 @@ class NAVLAB_API Bf16Operand {
 
  private:
   const float* source_ = nullptr;
-  Eigen::Index rows_ = 0, cols_ = 0;
+  Eigen::Index rows_ = 0, cols_ = 0, ld_ = 0;
   int backend_ = -1;               // the GemmBackend it was rounded for; -1: none
   std::vector<uint16_t> bits_;     // oneDNN: the bf16 values, densely packed
   std::vector<float> widened_;     // Eigen: the same values as floats
