@@ -12,6 +12,7 @@
 #include <cmath>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -69,6 +70,27 @@ inline double ParameterGradientError(const nn::ParameterList<double>& params,
     }
   }
   return max_error;
+}
+
+// The largest relative difference ||other - reference|| / ||reference||
+// over the gradients of `params` (reference[i] and other[i] are gradients
+// of params[i], e.g. from fp32 and bf16 runs); parameters whose reference
+// gradient is zero are skipped. *worst_name gets the parameter's name.
+template <typename M>
+double WorstRelativeGradientDifference(const nn::ParameterList<float>& params,
+                                       const std::vector<M>& reference,
+                                       const std::vector<M>& other, std::string* worst_name) {
+  double worst = 0.0;
+  for (size_t i = 0; i < params.size(); ++i) {
+    const double norm = reference[i].norm();
+    if (norm == 0.0) continue;
+    const double err = (other[i] - reference[i]).norm() / norm;
+    if (err > worst) {
+      worst = err;
+      *worst_name = params[i]->name;
+    }
+  }
+  return worst;
 }
 
 }  // namespace navlab::test_support

@@ -149,14 +149,9 @@ TEST_P(ModelBf16Test, AgreesWithFp32AtThePeerSize) {
   const double q_err = (q16 - q32).cwiseAbs().maxCoeff() / scale;
   EXPECT_LT(q_err, 0.01);
   EXPECT_GT(q_err, 1e-5) << "bf16 made no difference: not rounded?";
-  double worst = 0.0;
   std::string worst_name;
-  for (size_t i = 0; i < params.size(); ++i) {
-    const double norm = g32[i].norm();
-    if (norm == 0.0) continue;
-    const double err = (g16[i] - g32[i]).norm() / norm;
-    if (err > worst) worst = err, worst_name = params[i]->name;
-  }
+  const double worst =
+      test_support::WorstRelativeGradientDifference(params, g32, g16, &worst_name);
   EXPECT_LT(worst, 0.05) << worst_name;
   std::cout << "bf16 against fp32: Q " << q_err << ", worst gradient " << worst << " ("
             << worst_name << ")\n";

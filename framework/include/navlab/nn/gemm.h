@@ -145,6 +145,27 @@ class NAVLAB_API Bf16Operand {
   std::vector<float> widened_;     // Eigen: the same values as floats
 };
 
+// What a layer passes as MatMul's b_rounded for its products of `rows`-row
+// blocks by `weight` ([out, in], used as weight^T or weight): `rounded`,
+// after rounding `weight` into it, when the calling thread's precision is
+// kBf16 and those products round (RoundsToBf16); else nullptr, without
+// rounding (a one-row acting step would pay more for the weight than for
+// the product). The GRU and the LSTM call it once per pass for their
+// recurrent weight.
+template <typename M>
+const Bf16Operand* RoundedForRows(const M& weight, Eigen::Index rows, Bf16Operand& rounded) {
+  if constexpr (std::is_same_v<typename M::Scalar, float>) {
+    if (ActiveGemmPrecision() != GemmPrecision::kBf16 ||
+        !RoundsToBf16(rows, weight.rows(), weight.cols())) {
+      return nullptr;
+    }
+    rounded.Round(weight);
+    return &rounded;
+  } else {
+    return nullptr;
+  }
+}
+
 // The bf16 product (row-major, C = op(A) op(B) + beta C, beta 0 or 1) with
 // the active backend; what MatMul calls in a kBf16 thread for the products
 // RoundsToBf16 selects. With `b_rounded` holding B (Bf16Operand::Holds),

@@ -19,7 +19,6 @@
 
 #include <cmath>
 #include <string>
-#include <type_traits>
 
 #include "navlab/nn/gemm.h"
 #include "navlab/nn/tensor.h"
@@ -78,7 +77,7 @@ class Gru {
     MatrixMap<T> gates = gates_.Get(L * B, 3 * H);  // r, z, n per step
     MatrixMap<T> ghn = ghn_.Get(L * B, H);          // h W_hn^T + b_hn
     MatrixMap<T> gh = gh_.Get(B, 3 * H);
-    const Bf16Operand* w_hh_rounded = RoundRecurrentWeight(B);
+    const Bf16Operand* w_hh_rounded = RoundedForRows(w_hh_.value, B, w_hh_rounded_);
     for (Eigen::Index t = 0; t < L; ++t) {
       MatMul(hs.middleRows(t * B, B), false, w_hh_.value, true, gh, false, w_hh_rounded);
       // The gates one sequence at a time: each row's few arrays stay in L1
@@ -132,7 +131,7 @@ class Gru {
     // the bias gradients, summed in the loop while the rows are in L1
     auto db_ih = b_ih_.grad.row(0).array();
     auto db_hh = b_hh_.grad.row(0).array();
-    const Bf16Operand* w_hh_rounded = RoundRecurrentWeight(B);
+    const Bf16Operand* w_hh_rounded = RoundedForRows(w_hh_.value, B, w_hh_rounded_);
     for (Eigen::Index t = L - 1; t >= 0; --t) {
       for (Eigen::Index b = 0; b < B; ++b) {
         const Eigen::Index row = t * B + b;
@@ -194,30 +193,13 @@ class Gru {
     }
   }
 
-  // The recurrent weight rounded to bf16 once per pass rather than once per
-  // step, in a kBf16 thread (navlab/nn/gemm.h); float only.
-  // Only when the batch's per-step products round (a one-row acting step's
-  // do not, and rounding the weight would cost more than the product).
-  const Bf16Operand* RoundRecurrentWeight(Eigen::Index batch) {
-    if constexpr (std::is_same_v<T, float>) {
-      if (ActiveGemmPrecision() != GemmPrecision::kBf16 ||
-          !RoundsToBf16(batch, w_hh_.value.rows(), w_hh_.value.cols())) {
-        return nullptr;
-      }
-      w_hh_rounded_.Round(w_hh_.value);
-      return &w_hh_rounded_;
-    } else {
-      return nullptr;
-    }
-  }
-
   int in_ = 0;
   int h_ = 0;
   int batch_ = 0;
   int length_ = 0;
   Parameter<T> w_ih_, w_hh_, b_ih_, b_hh_;
   Workspace<T> x_, gx_, hs_, gates_, ghn_, gh_, dy_, dgx_, dgh_, dh_, d_, dx_;
-  Bf16Operand w_hh_rounded_;
+  Bf16Operand w_hh_rounded_;  // the recurrent weight in bf16, once per pass
 };
 
 }  // namespace navlab::nn

@@ -14,7 +14,6 @@
 
 #include <cmath>
 #include <string>
-#include <type_traits>
 
 #include "navlab/nn/gemm.h"
 #include "navlab/nn/gru.h"  // Sigmoid
@@ -74,7 +73,7 @@ class Lstm {
     }
     MatrixMap<T> gates = gates_.Get(L * B, 4 * H);  // i, f, g, o (activated)
     MatrixMap<T> gh = gh_.Get(B, 4 * H);
-    const Bf16Operand* w_hh_rounded = RoundRecurrentWeight(B);
+    const Bf16Operand* w_hh_rounded = RoundedForRows(w_hh_.value, B, w_hh_rounded_);
     for (Eigen::Index t = 0; t < L; ++t) {
       MatMul(hs.middleRows(t * B, B), false, w_hh_.value, true, gh, false, w_hh_rounded);
       gh.rowwise() += b_hh_.value.row(0);
@@ -130,7 +129,7 @@ class Lstm {
     MatrixMap<T> dc = dc_.Get(B, H);
     dh.setZero();
     dc.setZero();
-    const Bf16Operand* w_hh_rounded = RoundRecurrentWeight(B);
+    const Bf16Operand* w_hh_rounded = RoundedForRows(w_hh_.value, B, w_hh_rounded_);
     for (Eigen::Index t = L - 1; t >= 0; --t) {
       for (Eigen::Index b = 0; b < B; ++b) {
         const T* g = gates.data() + (t * B + b) * 4 * H;
@@ -175,29 +174,13 @@ class Lstm {
   }
 
  private:
-  // As Gru's: the recurrent weight rounded once per pass in a kBf16 thread.
-  // Only when the batch's per-step products round (a one-row acting step's
-  // do not, and rounding the weight would cost more than the product).
-  const Bf16Operand* RoundRecurrentWeight(Eigen::Index batch) {
-    if constexpr (std::is_same_v<T, float>) {
-      if (ActiveGemmPrecision() != GemmPrecision::kBf16 ||
-          !RoundsToBf16(batch, w_hh_.value.rows(), w_hh_.value.cols())) {
-        return nullptr;
-      }
-      w_hh_rounded_.Round(w_hh_.value);
-      return &w_hh_rounded_;
-    } else {
-      return nullptr;
-    }
-  }
-
   int in_ = 0;
   int h_ = 0;
   int batch_ = 0;
   int length_ = 0;
   Parameter<T> w_ih_, w_hh_, b_ih_, b_hh_;
   Workspace<T> x_, gx_, hs_, cs_, gates_, gh_, dgx_, dgh_, dh_, dc_;
-  Bf16Operand w_hh_rounded_;
+  Bf16Operand w_hh_rounded_;  // the recurrent weight in bf16, once per pass
 };
 
 }  // namespace navlab::nn
