@@ -10,6 +10,7 @@
 #include <limits>
 
 #include "navlab/nn/tensor.h"
+#include "testing/gemm_backend_guard.h"
 #include "testing/gradient_check.h"
 
 namespace navlab::nn {
@@ -33,22 +34,12 @@ float FromBits(uint32_t u) {
 // The float a bf16 value stands for.
 float Widen(uint16_t h) { return FromBits(static_cast<uint32_t>(h) << 16); }
 
-// Restores the backend a test switched.
-class BackendGuard {
- public:
-  BackendGuard() : saved_(ActiveGemmBackend()) {}
-  ~BackendGuard() { SetGemmBackend(saved_); }
-
- private:
-  GemmBackend saved_;
-};
-
 // Every GEMM backend built in gives Eigen's products to float rounding, on
 // strided views, in all four transpose cases, with and without accumulation.
 TEST(GemmTest, BackendsAgree) {
   if (!GemmBackendAvailable(GemmBackend::kOneDnn)) GTEST_SKIP() << "oneDNN not built in";
   Rng rng(22);
-  BackendGuard guard;
+  const test_support::GemmBackendGuard guard;
   for (const bool ta : {false, true}) {
     for (const bool tb : {false, true}) {
       for (const bool acc : {false, true}) {
@@ -127,7 +118,7 @@ TEST(Bf16Test, RoundsToNearestEven) {
 // strided views, in all four transpose cases, with and without
 // accumulation. It is also measurably not the fp32 product.
 TEST(Bf16Test, ProductsOfTheRoundedOperandsOnEveryBackend) {
-  BackendGuard guard;
+  const test_support::GemmBackendGuard guard;
   Rng rng(23);
   for (const GemmBackend backend : {GemmBackend::kEigen, GemmBackend::kOneDnn}) {
     if (!GemmBackendAvailable(backend)) continue;
@@ -232,7 +223,7 @@ TEST(Bf16Test, MatMulRoundsLargeProductsInABf16ScopeOnly) {
 // another backend, rounded in a kFp32 scope), and a stale copy is used as
 // documented (Round again after an update).
 TEST(Bf16Test, PreRoundedOperandGivesTheSameBits) {
-  BackendGuard guard;
+  const test_support::GemmBackendGuard guard;
   Rng rng(25);
   const int m = 64, k = 128, n = 96;
   const Matrix<float> w = RandomMatrix(n, k, rng).cast<float>();  // [out, in]

@@ -12,6 +12,7 @@
 #include "navlab/params.h"
 #include "testing/agent_testing.h"
 #include "testing/allocation_counter.h"
+#include "testing/gemm_backend_guard.h"
 #include "testing/gradient_check.h"
 
 namespace navlab::drqn {
@@ -81,18 +82,6 @@ TEST(ModelTest, WarmedUpTrainingStepDoesNotAllocate) {
   EXPECT_EQ(test_support::AllocationCount(), before);
 }
 
-// Restores the GEMM backend a test switched.
-class BackendGuard {
- public:
-  BackendGuard() : saved_(nn::ActiveGemmBackend()) {}
-  ~BackendGuard() { nn::SetGemmBackend(saved_); }
-  BackendGuard(const BackendGuard&) = delete;
-  BackendGuard& operator=(const BackendGuard&) = delete;
-
- private:
-  nn::GemmBackend saved_;
-};
-
 class ModelBf16Test : public ::testing::TestWithParam<bool> {};
 
 // The network at the peer's size in bf16 against fp32, GRU and LSTM: a
@@ -131,7 +120,7 @@ TEST_P(ModelBf16Test, AgreesWithFp32AtThePeerSize) {
     // navlab's buffers for bf16 (the packed operands, the rounded weight)
     // stop growing once warmed up. Checked on Eigen's backend: oneDNN's bf16
     // matmul builds a small argument map inside every execution.
-    const BackendGuard guard;
+    const test_support::GemmBackendGuard guard;
     nn::SetGemmBackend(nn::GemmBackend::kEigen);
     const nn::ScopedGemmPrecision scope(nn::GemmPrecision::kBf16);
     nn::Matrix<float> q(batch * length, c.num_actions);
