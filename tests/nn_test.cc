@@ -341,10 +341,12 @@ TEST(AttentionTest, BatchRowsAreIndependent) {
 }
 
 template <typename Cell>
-void CheckRecurrent(Cell& cell, bool with_state) {
+void CheckRecurrent(Cell& cell, bool with_state, int length = 4) {
+  SCOPED_TRACE(::testing::Message() << (with_state ? "with state" : "zero state")
+                                    << ", length " << length);
   Rng rng(14);
   cell.Init(rng);
-  const int batch = 3, length = 4, in = 5, hidden = cell.hidden();
+  const int batch = 3, in = 5, hidden = cell.hidden();
   MatrixD x = RandomMatrix(batch * length, in, rng);
   MatrixD r = RandomMatrix(batch * length, hidden, rng);
   MatrixD state = RandomMatrix(batch, cell.state_size(), rng);
@@ -367,12 +369,16 @@ TEST(GruTest, GradientsMatchFiniteDifferences) {
   Gru<double> gru("gru", 5, 6);
   CheckRecurrent(gru, false);
   CheckRecurrent(gru, true);
+  CheckRecurrent(gru, false, 1);  // one step: W_hh gets a gradient only from the state
+  CheckRecurrent(gru, true, 1);
 }
 
 TEST(LstmTest, GradientsMatchFiniteDifferences) {
   Lstm<double> lstm("lstm", 5, 6);
   CheckRecurrent(lstm, false);
   CheckRecurrent(lstm, true);
+  CheckRecurrent(lstm, false, 1);
+  CheckRecurrent(lstm, true, 1);
 }
 
 // The sequences of a batch are independent: rows b*L .. b*L + L-1 of the
@@ -414,6 +420,59 @@ TEST(GruTest, BatchRowsAreIndependent) {
 TEST(LstmTest, BatchRowsAreIndependent) {
   Lstm<double> lstm("lstm", 5, 6);
   CheckBatchRowsIndependent(lstm);
+}
+
+// The time-major interface (what the DRQN uses) computes what the
+// batch-major one does, on the same rows reordered: outputs, input
+// gradients and parameter gradients.
+template <typename Cell>
+void CheckTimeMajorMatchesBatchMajor(Cell& cell) {
+  Rng rng(19);
+  cell.Init(rng);
+  const int batch = 3, length = 4, in = 5, hidden = cell.hidden();
+  const MatrixD x = RandomMatrix(batch * length, in, rng);
+  const MatrixD dy = RandomMatrix(batch * length, hidden, rng);
+  const MatrixD state = RandomMatrix(batch, cell.state_size(), rng);
+  ParameterList<double> params;
+  cell.CollectParameters(params);
+  for (const bool with_state : {false, true}) {
+    SCOPED_TRACE(with_state ? "with state" : "zero state");
+    const double* s0 = with_state ? state.data() : nullptr;
+    MatrixD y(batch * length, hidden), dx(batch * length, in);
+    ZeroGrad(params);
+    cell.Forward(x, batch, length, s0, y);
+    cell.Backward(dy, dx);
+    std::vector<MatrixD> grads;
+    for (const Parameter<double>* p : params) grads.push_back(p->grad);
+
+    MatrixD xt(batch * length, in), dyt(batch * length, hidden);
+    ToTimeMajor(x, batch, length, xt);
+    ToTimeMajor(dy, batch, length, dyt);
+    MatrixD yt(batch * length, hidden), dxt(batch * length, in);
+    ZeroGrad(params);
+    cell.ForwardTimeMajor(xt, batch, length, s0, yt);
+    cell.BackwardTimeMajor(xt, yt, dyt, dxt);
+    MatrixD y2(batch * length, hidden), dx2(batch * length, in);
+    ToBatchMajor(yt, batch, length, y2);
+    ToBatchMajor(dxt, batch, length, dx2);
+    EXPECT_LT((y2 - y).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT((dx2 - dx).cwiseAbs().maxCoeff(), 1e-12);
+    for (size_t i = 0; i < params.size(); ++i) {
+      EXPECT_LT((params[i]->grad - grads[i]).cwiseAbs().maxCoeff(), 1e-12) << params[i]->name;
+    }
+    // and the reordering is not the identity here
+    EXPECT_GT((xt - x).cwiseAbs().maxCoeff(), 0.0);
+  }
+}
+
+TEST(GruTest, TimeMajorMatchesBatchMajor) {
+  Gru<double> gru("gru", 5, 6);
+  CheckTimeMajorMatchesBatchMajor(gru);
+}
+
+TEST(LstmTest, TimeMajorMatchesBatchMajor) {
+  Lstm<double> lstm("lstm", 5, 6);
+  CheckTimeMajorMatchesBatchMajor(lstm);
 }
 
 // Acting carries the state one step at a time; it must give what one pass

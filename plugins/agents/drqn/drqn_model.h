@@ -56,25 +56,30 @@ class Model {
     head_.Init(config_.init_std, rng);
   }
 
-  // obs: [batch*length, obs_dim] -> q: [batch*length, A]. state0: [batch,
-  // state_size()] or nullptr for zeros.
+  // obs: [batch*length, obs_dim] -> q: [batch*length, A], batch-major.
+  // state0: [batch, state_size()] or nullptr for zeros. Inside, activations
+  // are time-major (the cells' native layout): only obs and q are reordered,
+  // the narrowest tensors.
   void Forward(const nn::ConstMatrixRef<T>& obs, int batch, int length,
                const T* state0, nn::MatrixRef<T> q) {
-    const Eigen::Index n = static_cast<Eigen::Index>(batch) * length;
+    const Eigen::Index B = batch, L = length, n = B * L;
     auto o = obs_.Get(n, config_.obs_dim);
-    o = obs;
+    nn::ToTimeMajor(obs, B, L, o);
     auto e = e_.Get(n, config_.embed);
     auto a = a_.Get(n, config_.embed);
     auto h = h_.Get(n, config_.hidden);
-    embed_.Forward(o, e);
-    relu_.Forward(e, a);
+    auto qt = q_.Get(n, config_.num_actions);
+    embed_.ForwardProduct(o, e);
+    nn::Relu<T>::ForwardBiased(e, embed_.bias().value, a);  // e keeps the pre-activation
     if (config_.lstm) {
-      lstm_.Forward(a, batch, length, state0, h);
+      lstm_.ForwardTimeMajor(a, batch, length, state0, h);
     } else {
-      gru_.Forward(a, batch, length, state0, h);
+      gru_.ForwardTimeMajor(a, batch, length, state0, h);
     }
-    head_.Forward(h, q);
-    rows_ = n;
+    head_.Forward(h, qt);
+    nn::ToBatchMajor(qt, B, L, q);
+    batch_ = batch;
+    length_ = length;
   }
 
   // Writes the state after the last Forward ([batch, state_size()]).
@@ -87,18 +92,23 @@ class Model {
     }
   }
 
+  // dq: [batch*length, A] batch-major, for the last Forward.
   void Backward(const nn::ConstMatrixRef<T>& dq) {
-    auto h = h_.View(rows_, config_.hidden);
-    auto dh = dh_.Get(rows_, config_.hidden);
-    auto da = da_.Get(rows_, config_.embed);
-    head_.Backward(h, dq, dh);
+    const Eigen::Index B = batch_, L = length_, n = B * L;
+    auto dqt = dq_.Get(n, config_.num_actions);
+    nn::ToTimeMajor(dq, B, L, dqt);
+    auto a = a_.View(n, config_.embed);
+    auto h = h_.View(n, config_.hidden);
+    auto dh = dh_.Get(n, config_.hidden);
+    auto da = da_.Get(n, config_.embed);
+    head_.Backward(h, dqt, dh);
     if (config_.lstm) {
-      lstm_.Backward(dh, da);
+      lstm_.BackwardTimeMajor(a, h, dh, da);
     } else {
-      gru_.Backward(dh, da);
+      gru_.BackwardTimeMajor(a, h, dh, da);
     }
-    relu_.Backward(da, da);
-    embed_.BackwardParams(obs_.View(rows_, config_.obs_dim), da);
+    nn::Relu<T>::BackwardGiven(e_.View(n, config_.embed), da, da);
+    embed_.BackwardParams(obs_.View(n, config_.obs_dim), da);
   }
 
   nn::ParameterList<T> Parameters() {
@@ -116,12 +126,13 @@ class Model {
  private:
   ModelConfig config_;
   nn::Linear<T> embed_;
-  nn::Relu<T> relu_;
   nn::Gru<T> gru_;
   nn::Lstm<T> lstm_;
   nn::Linear<T> head_;
-  Eigen::Index rows_ = 0;
-  nn::Workspace<T> obs_, e_, a_, h_, dh_, da_;
+  int batch_ = 0;
+  int length_ = 0;
+  // time-major activations of the last Forward, and their gradients
+  nn::Workspace<T> obs_, e_, a_, h_, q_, dq_, dh_, da_;
 };
 
 }  // namespace navlab::drqn

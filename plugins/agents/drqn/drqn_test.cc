@@ -55,6 +55,50 @@ TEST_P(ModelGradientTest, MatchesFiniteDifferences) {
 INSTANTIATE_TEST_SUITE_P(Cells, ModelGradientTest, ::testing::Values(false, true),
                          [](const auto& test) { return test.param ? "lstm" : "gru"; });
 
+// The model keeps its activations time-major and reorders only obs and q:
+// sequence b of a batch gets what it gets alone, and the batch's parameter
+// gradients are the sum of the sequences'. A reordering missed or done twice
+// mixes sequences and fails this (the gradient check above cannot see it:
+// its loss is a fixed function of the same wrong network).
+TEST_P(ModelGradientTest, BatchRowsAreIndependent) {
+  ModelConfig c;
+  c.obs_dim = 5;
+  c.num_actions = 3;
+  c.embed = 6;
+  c.hidden = 7;
+  c.lstm = GetParam();
+  c.init_std = 0.4;
+  Model<double> model(c);
+  Rng rng(2);
+  model.Init(rng);
+  const int batch = 3, length = 4;
+  const MatrixD obs = RandomMatrix(batch * length, c.obs_dim, rng);
+  const MatrixD dq = RandomMatrix(batch * length, c.num_actions, rng);
+  nn::ParameterList<double> params = model.Parameters();
+  MatrixD q(batch * length, c.num_actions);
+  nn::ZeroGrad(params);
+  model.Forward(obs, batch, length, nullptr, q);
+  model.Backward(dq);
+  std::vector<MatrixD> batch_grads, summed;
+  for (const nn::Parameter<double>* p : params) {
+    batch_grads.push_back(p->grad);
+    summed.push_back(MatrixD::Zero(p->grad.rows(), p->grad.cols()));
+  }
+  for (int b = 0; b < batch; ++b) {
+    const MatrixD ob = obs.middleRows(b * length, length);
+    const MatrixD dqb = dq.middleRows(b * length, length);
+    MatrixD qb(length, c.num_actions);
+    nn::ZeroGrad(params);
+    model.Forward(ob, 1, length, nullptr, qb);
+    model.Backward(dqb);
+    EXPECT_LT((q.middleRows(b * length, length) - qb).cwiseAbs().maxCoeff(), 1e-12) << b;
+    for (size_t i = 0; i < params.size(); ++i) summed[i] += params[i]->grad;
+  }
+  for (size_t i = 0; i < params.size(); ++i) {
+    EXPECT_LT((summed[i] - batch_grads[i]).cwiseAbs().maxCoeff(), 1e-12) << params[i]->name;
+  }
+}
+
 TEST(ModelTest, ParameterNamesFollowThePyTorchPeer) {
   Model<float> model(ModelConfig{});
   std::map<std::string, std::vector<int64_t>> shapes;

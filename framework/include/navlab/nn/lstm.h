@@ -5,7 +5,8 @@
 //   i, f, o = sigmoid(.), g = tanh(.)
 //   c' = f * c + i * g,   h' = o * tanh(c')
 //
-//   x: [B*L, in] batch-major, y: [B*L, H] (h after each step)
+//   x: [B*L, in], y: [B*L, H] (h after each step), batch-major (Forward)
+//   or time-major (ForwardTimeMajor)
 //   "<name>.weight_ih_l0" [4H, in], "<name>.weight_hh_l0" [4H, H],
 //   "<name>.bias_ih_l0" [4H], "<name>.bias_hh_l0" [4H]
 // The recurrent state of a sequence is [h, c]: [B, 2H].
@@ -43,17 +44,71 @@ class Lstm {
     }
   }
 
-  // state0: [batch, 2H] ([h, c] per row), or nullptr for zeros.
-  void Forward(const ConstMatrixRef<T>& x, int batch, int length,
-               const T* state0, MatrixRef<T> y) {
+  // Batch-major (row b*L + t is step t of sequence b): x: [B*L, in] -> y:
+  // [B*L, H]. state0: [batch, 2H] ([h, c] per row), or nullptr for zeros.
+  void Forward(const ConstMatrixRef<T>& x, int batch, int length, const T* state0,
+               MatrixRef<T> y) {
+    MatrixMap<T> xs = x_.Get(x.rows(), in_);
+    xs = x;  // kept for Backward
+    Run(xs, batch, length, state0, y, /*time_major=*/false);
+  }
+
+  // dy: [B*L, H] batch-major, for the last Forward; writes dx: [B*L, in].
+  // The initial state gets no gradient.
+  void Backward(const ConstMatrixRef<T>& dy, MatrixRef<T> dx) {
+    RunBackward(x_.View(static_cast<Eigen::Index>(batch_) * length_, in_), dy, dx, false);
+  }
+
+  // Time-major (row t*B + b), as Gru::ForwardTimeMajor.
+  void ForwardTimeMajor(const ConstMatrixRef<T>& x, int batch, int length, const T* state0,
+                        MatrixRef<T> y) {
+    Run(x, batch, length, state0, y, /*time_major=*/true);
+  }
+
+  // As Gru::BackwardTimeMajor: x and y are the last ForwardTimeMajor's input
+  // and output (y is not needed: the cell keeps its states).
+  void BackwardTimeMajor(const ConstMatrixRef<T>& x, const ConstMatrixRef<T>& y,
+                         const ConstMatrixRef<T>& dy, MatrixRef<T> dx) {
+    (void)y;
+    RunBackward(x, dy, dx, true);
+  }
+
+  // Writes the state after the last step, [batch, 2H], into `out`.
+  void FinalState(T* out) {
+    const Eigen::Index B = batch_, L = length_, H = h_;
+    MatrixMap<T> hs = hs_.View((L + 1) * B, H);
+    MatrixMap<T> cs = cs_.View((L + 1) * B, H);
+    for (Eigen::Index b = 0; b < B; ++b) {
+      for (Eigen::Index j = 0; j < H; ++j) {
+        out[b * 2 * H + j] = hs(L * B + b, j);
+        out[b * 2 * H + H + j] = cs(L * B + b, j);
+      }
+    }
+  }
+
+  void CollectParameters(ParameterList<T>& out) {
+    out.push_back(&w_ih_);
+    out.push_back(&w_hh_);
+    out.push_back(&b_ih_);
+    out.push_back(&b_hh_);
+  }
+
+ private:
+  // The row of step t of sequence b in x, y, dy, dx and the gate
+  // pre-activations of the input.
+  static Eigen::Index Row(bool time_major, Eigen::Index B, Eigen::Index L, Eigen::Index b,
+                          Eigen::Index t) {
+    return time_major ? t * B + b : b * L + t;
+  }
+
+  void Run(const ConstMatrixRef<T>& x, int batch, int length, const T* state0,
+           MatrixRef<T> y, bool time_major) {
     batch_ = batch;
     length_ = length;
     const Eigen::Index B = batch, L = length, H = h_;
     const Eigen::Index n = B * L;
-    MatrixMap<T> xs = x_.Get(n, in_);
-    xs = x;
     MatrixMap<T> gx = gx_.Get(n, 4 * H);
-    MatMul(xs, false, w_ih_.value, true, gx);
+    MatMul(x, false, w_ih_.value, true, gx);
     gx.rowwise() += b_ih_.value.row(0);
 
     // time-major: block t of hs/cs is the state before step t; block L the
@@ -78,13 +133,14 @@ class Lstm {
       MatMul(hs.middleRows(t * B, B), false, w_hh_.value, true, gh, false, w_hh_rounded);
       gh.rowwise() += b_hh_.value.row(0);
       for (Eigen::Index b = 0; b < B; ++b) {
-        const T* gxr = gx.data() + (b * L + t) * 4 * H;
+        const Eigen::Index row = Row(time_major, B, L, b, t);
+        const T* gxr = gx.data() + row * 4 * H;
         const T* ghr = gh.data() + b * 4 * H;
         T* g = gates.data() + (t * B + b) * 4 * H;
         const T* cp = cs.data() + (t * B + b) * H;
         T* co = cs.data() + ((t + 1) * B + b) * H;
         T* ho = hs.data() + ((t + 1) * B + b) * H;
-        T* yo = y.data() + (b * L + t) * y.outerStride();
+        T* yo = y.data() + row * y.outerStride();
         for (Eigen::Index j = 0; j < H; ++j) {
           const T i = Sigmoid(gxr[j] + ghr[j]);
           const T f = Sigmoid(gxr[H + j] + ghr[H + j]);
@@ -102,24 +158,10 @@ class Lstm {
     }
   }
 
-  // Writes the state after the last step, [batch, 2H], into `out`.
-  void FinalState(T* out) {
-    const Eigen::Index B = batch_, L = length_, H = h_;
-    MatrixMap<T> hs = hs_.View((L + 1) * B, H);
-    MatrixMap<T> cs = cs_.View((L + 1) * B, H);
-    for (Eigen::Index b = 0; b < B; ++b) {
-      for (Eigen::Index j = 0; j < H; ++j) {
-        out[b * 2 * H + j] = hs(L * B + b, j);
-        out[b * 2 * H + H + j] = cs(L * B + b, j);
-      }
-    }
-  }
-
-  // dy: [B*L, H]; writes dx: [B*L, in]. The initial state gets no gradient.
-  void Backward(const ConstMatrixRef<T>& dy, MatrixRef<T> dx) {
+  void RunBackward(const ConstMatrixRef<T>& xs, const ConstMatrixRef<T>& dy, MatrixRef<T> dx,
+                   bool time_major) {
     const Eigen::Index B = batch_, L = length_, H = h_;
     const Eigen::Index n = B * L;
-    MatrixMap<T> xs = x_.View(n, in_);
     MatrixMap<T> hs = hs_.View((L + 1) * B, H);
     MatrixMap<T> cs = cs_.View((L + 1) * B, H);
     MatrixMap<T> gates = gates_.View(L * B, 4 * H);
@@ -135,10 +177,11 @@ class Lstm {
         const T* g = gates.data() + (t * B + b) * 4 * H;
         const T* cp = cs.data() + (t * B + b) * H;
         const T* cn = cs.data() + ((t + 1) * B + b) * H;
-        const T* dyr = dy.data() + (b * L + t) * dy.outerStride();
+        const Eigen::Index row = Row(time_major, B, L, b, t);
+        const T* dyr = dy.data() + row * dy.outerStride();
         T* dhr = dh.data() + b * H;
         T* dcr = dc.data() + b * H;
-        T* dgxr = dgx.data() + (b * L + t) * 4 * H;
+        T* dgxr = dgx.data() + row * 4 * H;
         T* dghr = dgh.data() + b * 4 * H;
         for (Eigen::Index j = 0; j < H; ++j) {
           const T i = g[j], f = g[H + j], gg = g[2 * H + j], o = g[3 * H + j];
@@ -166,14 +209,6 @@ class Lstm {
     MatMul(dgx, false, w_ih_.value, false, dx);
   }
 
-  void CollectParameters(ParameterList<T>& out) {
-    out.push_back(&w_ih_);
-    out.push_back(&w_hh_);
-    out.push_back(&b_ih_);
-    out.push_back(&b_hh_);
-  }
-
- private:
   int in_ = 0;
   int h_ = 0;
   int batch_ = 0;

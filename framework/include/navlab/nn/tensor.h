@@ -3,7 +3,9 @@
 // Conventions, held by every layer in this folder:
 //   * Activations are row-major matrices with one row per token: a batch of
 //     B sequences of length L is a [B*L, features] matrix whose row b*L + t
-//     is position t of sequence b ("batch-major").
+//     is position t of sequence b ("batch-major"). The recurrent cells also
+//     take time-major activations (row t*B + b: each step a contiguous
+//     block), which ToTimeMajor and ToBatchMajor convert to and from.
 //   * Layers are templated on the scalar: float for training, double for the
 //     finite-difference gradient checks.
 //   * Forward(x, y) keeps what Backward needs inside the layer; Backward(dy)
@@ -43,6 +45,21 @@ template <typename T>
 using StridedMap = Eigen::Map<Matrix<T>, 0, Eigen::OuterStride<>>;
 template <typename T>
 using ConstStridedMap = Eigen::Map<const Matrix<T>, 0, Eigen::OuterStride<>>;
+
+// Rows of B sequences of L steps: batch-major (row b*L + t) to time-major
+// (row t*B + b), and back. `out` must not alias `in`.
+template <typename In, typename Out>
+void ToTimeMajor(const In& in, Eigen::Index B, Eigen::Index L, Out&& out) {
+  for (Eigen::Index b = 0; b < B; ++b) {
+    for (Eigen::Index t = 0; t < L; ++t) out.row(t * B + b) = in.row(b * L + t);
+  }
+}
+template <typename In, typename Out>
+void ToBatchMajor(const In& in, Eigen::Index B, Eigen::Index L, Out&& out) {
+  for (Eigen::Index b = 0; b < B; ++b) {
+    for (Eigen::Index t = 0; t < L; ++t) out.row(b * L + t) = in.row(t * B + b);
+  }
+}
 
 // A growable scratch buffer handing out matrix views. Get() reallocates only
 // when asked for more elements than ever before, so a layer that sees a
