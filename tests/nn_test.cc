@@ -3,6 +3,7 @@
 #include <cstdint>
 #include <iostream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -386,14 +387,32 @@ TEST(LstmTest, GradientsMatchFiniteDifferences) {
 // its own initial state. The gradient checks cannot see a layout error that
 // Forward and Backward share; this can (the cells order steps time-major
 // inside and batch-major outside).
+// A cell initialised from `seed`, with 3 sequences of 4 steps of 5 inputs:
+// x, an output gradient dy and an initial state per sequence.
+struct RecurrentCase {
+  static constexpr int batch = 3, length = 4, in = 5;
+  int hidden;
+  MatrixD x, dy, state;
+};
+template <typename Cell>
+RecurrentCase MakeRecurrentCase(Cell& cell, uint64_t seed) {
+  Rng rng(seed);
+  cell.Init(rng);
+  using C = RecurrentCase;
+  const int hidden = cell.hidden();
+  MatrixD x = RandomMatrix(C::batch * C::length, C::in, rng);
+  MatrixD dy = RandomMatrix(C::batch * C::length, hidden, rng);
+  MatrixD state = RandomMatrix(C::batch, cell.state_size(), rng);
+  return {hidden, std::move(x), std::move(dy), std::move(state)};
+}
+
 template <typename Cell>
 void CheckBatchRowsIndependent(Cell& cell) {
-  Rng rng(18);
-  cell.Init(rng);
-  const int batch = 3, length = 4, in = 5, hidden = cell.hidden();
-  const MatrixD x = RandomMatrix(batch * length, in, rng);
-  const MatrixD dy = RandomMatrix(batch * length, hidden, rng);
-  const MatrixD state = RandomMatrix(batch, cell.state_size(), rng);
+  const RecurrentCase c = MakeRecurrentCase(cell, 18);
+  const int batch = c.batch, length = c.length, in = c.in, hidden = c.hidden;
+  const MatrixD& x = c.x;
+  const MatrixD& dy = c.dy;
+  const MatrixD& state = c.state;
   for (const bool with_state : {false, true}) {
     SCOPED_TRACE(with_state ? "with state" : "zero state");
     MatrixD y(batch * length, hidden), dx(batch * length, in);
@@ -427,12 +446,11 @@ TEST(LstmTest, BatchRowsAreIndependent) {
 // gradients and parameter gradients.
 template <typename Cell>
 void CheckTimeMajorMatchesBatchMajor(Cell& cell) {
-  Rng rng(19);
-  cell.Init(rng);
-  const int batch = 3, length = 4, in = 5, hidden = cell.hidden();
-  const MatrixD x = RandomMatrix(batch * length, in, rng);
-  const MatrixD dy = RandomMatrix(batch * length, hidden, rng);
-  const MatrixD state = RandomMatrix(batch, cell.state_size(), rng);
+  const RecurrentCase c = MakeRecurrentCase(cell, 19);
+  const int batch = c.batch, length = c.length, in = c.in, hidden = c.hidden;
+  const MatrixD& x = c.x;
+  const MatrixD& dy = c.dy;
+  const MatrixD& state = c.state;
   ParameterList<double> params;
   cell.CollectParameters(params);
   for (const bool with_state : {false, true}) {

@@ -24,15 +24,21 @@ using test_support::RandomMatrix;
 
 class ModelGradientTest : public ::testing::TestWithParam<bool> {};
 
-// The whole network against finite differences in double, GRU and LSTM.
-TEST_P(ModelGradientTest, MatchesFiniteDifferences) {
+// A network small enough for finite differences in double.
+ModelConfig SmallConfig(bool lstm) {
   ModelConfig c;
   c.obs_dim = 5;
   c.num_actions = 3;
   c.embed = 6;
   c.hidden = 7;
-  c.lstm = GetParam();
+  c.lstm = lstm;
   c.init_std = 0.4;
+  return c;
+}
+
+// The whole network against finite differences in double, GRU and LSTM.
+TEST_P(ModelGradientTest, MatchesFiniteDifferences) {
+  const ModelConfig c = SmallConfig(GetParam());
   Model<double> model(c);
   Rng rng(1);
   model.Init(rng);
@@ -61,13 +67,7 @@ INSTANTIATE_TEST_SUITE_P(Cells, ModelGradientTest, ::testing::Values(false, true
 // mixes sequences and fails this (the gradient check above cannot see it:
 // its loss is a fixed function of the same wrong network).
 TEST_P(ModelGradientTest, BatchRowsAreIndependent) {
-  ModelConfig c;
-  c.obs_dim = 5;
-  c.num_actions = 3;
-  c.embed = 6;
-  c.hidden = 7;
-  c.lstm = GetParam();
-  c.init_std = 0.4;
+  const ModelConfig c = SmallConfig(GetParam());
   Model<double> model(c);
   Rng rng(2);
   model.Init(rng);
