@@ -48,11 +48,7 @@ class Model {
   // initialisation); the recurrent cell as PyTorch initialises it.
   void Init(Rng& rng) {
     embed_.Init(config_.init_std, rng);
-    if (config_.lstm) {
-      lstm_.Init(rng);
-    } else {
-      gru_.Init(rng);
-    }
+    WithCell([&](auto& cell) { cell.Init(rng); });
     head_.Init(config_.init_std, rng);
   }
 
@@ -71,11 +67,7 @@ class Model {
     auto qt = q_.Get(n, config_.num_actions);
     embed_.ForwardProduct(o, e);
     nn::Relu<T>::ForwardBiased(e, embed_.bias().value, a);  // e keeps the pre-activation
-    if (config_.lstm) {
-      lstm_.ForwardTimeMajor(a, batch, length, state0, h);
-    } else {
-      gru_.ForwardTimeMajor(a, batch, length, state0, h);
-    }
+    WithCell([&](auto& cell) { cell.ForwardTimeMajor(a, batch, length, state0, h); });
     head_.Forward(h, qt);
     nn::ToBatchMajor(qt, B, L, q);
     batch_ = batch;
@@ -102,11 +94,7 @@ class Model {
     auto dh = dh_.Get(n, config_.hidden);
     auto da = da_.Get(n, config_.embed);
     head_.Backward(h, dqt, dh);
-    if (config_.lstm) {
-      lstm_.BackwardTimeMajor(a, h, dh, da);
-    } else {
-      gru_.BackwardTimeMajor(a, h, dh, da);
-    }
+    WithCell([&](auto& cell) { cell.BackwardTimeMajor(a, h, dh, da); });
     nn::Relu<T>::BackwardGiven(e_.View(n, config_.embed), da, da);
     embed_.BackwardParams(obs_.View(n, config_.obs_dim), da);
   }
@@ -114,16 +102,22 @@ class Model {
   nn::ParameterList<T> Parameters() {
     nn::ParameterList<T> out;
     embed_.CollectParameters(out);
-    if (config_.lstm) {
-      lstm_.CollectParameters(out);
-    } else {
-      gru_.CollectParameters(out);
-    }
+    WithCell([&](auto& cell) { cell.CollectParameters(out); });
     head_.CollectParameters(out);
     return out;
   }
 
  private:
+  // f(the configured cell): the GRU and the LSTM share these calls.
+  template <typename F>
+  void WithCell(F&& f) {
+    if (config_.lstm) {
+      f(lstm_);
+    } else {
+      f(gru_);
+    }
+  }
+
   ModelConfig config_;
   nn::Linear<T> embed_;
   nn::Gru<T> gru_;
