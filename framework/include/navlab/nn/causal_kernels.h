@@ -74,9 +74,11 @@ struct CausalKernels {
             acc[r] = pmadd(pset1<Packet>(ar[r][x]), cv, acc[r]);
           }
         }
-        for (Index r = 0; r < rows; ++r) {
+        // a fixed trip count here too: with `rows` as the bound, acc[] would
+        // be indexed by a variable and live in memory, stored at every FMA
+        for (Index r = 0; r < kRows; ++r) {
           const Index i = i0 + r;
-          pstoreu(s + i * lp + j0, pand(pmul(acc[r], vscale), CausalMask(i, j0)));
+          if (r < rows) pstoreu(s + i * lp + j0, pand(pmul(acc[r], vscale), CausalMask(i, j0)));
         }
       }
     }
@@ -245,7 +247,9 @@ struct CausalKernels {
             }
           }
         }
-        for (Index q = 0; q < rows; ++q) pstoreu(out + (i0 + q) * out_stride + x0, acc[q]);
+        for (Index q = 0; q < kRows; ++q) {  // fixed trip count, as in Scores
+          if (q < rows) pstoreu(out + (i0 + q) * out_stride + x0, acc[q]);
+        }
       }
     }
   }
