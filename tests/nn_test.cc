@@ -237,7 +237,9 @@ class AttentionTest : public ::testing::TestWithParam<AttentionCase> {};
 
 // Head width 4 runs the kernels' any-width path; 16 (two double packets on
 // AVX-512) their packet path, at lengths that are not a whole number of
-// packets.
+// packets. Combine's rows run on CombineStrips at lengths 11 and 19 (score
+// rows of 16 and 24) and on its general loop at 5 (fewer than kRows rows)
+// and 70 (rows of 72, longer than the strips' widths).
 TEST_P(AttentionTest, GradientsMatchFiniteDifferences) {
   const AttentionCase c = GetParam();
   const double p = c.dropout;
@@ -266,7 +268,8 @@ INSTANTIATE_TEST_SUITE_P(Shapes, AttentionTest,
                          ::testing::Values(AttentionCase{0.0, 2, 5, 8, 2},
                                            AttentionCase{0.4, 2, 5, 8, 2},
                                            AttentionCase{0.0, 2, 11, 32, 2},
-                                           AttentionCase{0.4, 1, 19, 32, 2}));
+                                           AttentionCase{0.4, 1, 19, 32, 2},
+                                           AttentionCase{0.0, 1, 70, 32, 2}));
 
 // The float layer (packet kernels, the active GEMM backend) against a dense
 // double reference written from the definition, at the paper's sizes.

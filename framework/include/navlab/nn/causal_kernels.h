@@ -19,6 +19,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 #include <Eigen/Core>
 
@@ -219,6 +220,11 @@ struct CausalKernels {
       CombineAnyWidth(L, dh, w, r, r_stride, out, out_stride, transposed);
       return;
     }
+    if (!transposed && L >= kRows &&
+        CombineStripsFor(std::make_index_sequence<kStripWidths>(), L, dh, w, r, r_stride, out,
+                         out_stride)) {
+      return;
+    }
     using namespace Eigen::internal;
     for (Index i0 = 0; i0 < L; i0 += kRows) {
       const Index rows = std::min(kRows, L - i0);
@@ -252,6 +258,54 @@ struct CausalKernels {
         }
       }
     }
+  }
+
+  // Combine's out = w r with a row length of w known at compile time, for
+  // L >= kRows. The kRows rows of a strip are then one pointer with constant
+  // offsets; with a run-time row length the compiler keeps kRows pointers,
+  // more general registers than the loop has left, and moves two of them
+  // in and out of vector registers at every step. The last strip, when
+  // short, is moved up to end at row L - 1 so that all its rows exist; its
+  // first rows, stored by the strip before, are not stored again. Each row
+  // sums the same terms in the same order as in Combine's general loop.
+  static constexpr Index kStripWidths = 8;  // row lengths kPad, 2 kPad, ..., 8 kPad
+
+  template <Index kLp>
+  static void CombineStrips(Index L, Index dh, const T* w, const T* r, Index r_stride, T* out,
+                            Index out_stride) {
+    using namespace Eigen::internal;
+    for (Index i0 = 0; i0 < L; i0 += kRows) {
+      const Index s0 = std::min(i0, L - kRows);
+      const T* w0 = w + s0 * kLp;
+      const Index end = s0 + kRows;  // rows s0.. are nonzero up to column end - 1
+      for (Index x0 = 0; x0 < dh; x0 += kLane) {
+        Packet acc[kRows];
+        for (Index q = 0; q < kRows; ++q) acc[q] = pset1<Packet>(T(0));
+        for (Index j = 0; j < end; ++j) {
+          const Packet rv = ploadu<Packet>(r + j * r_stride + x0);
+          for (Index q = 0; q < kRows; ++q) {
+            acc[q] = pmadd(pset1<Packet>(w0[q * kLp + j]), rv, acc[q]);
+          }
+        }
+        for (Index q = 0; q < kRows; ++q) {
+          if (s0 + q >= i0) pstoreu(out + (s0 + q) * out_stride + x0, acc[q]);
+        }
+      }
+    }
+  }
+
+  // Runs CombineStrips<(k + 1) kPad> for the k with Padded(L) = (k + 1) kPad;
+  // false if there is none.
+  template <std::size_t... k>
+  static bool CombineStripsFor(std::index_sequence<k...>, Index L, Index dh, const T* w,
+                               const T* r, Index r_stride, T* out, Index out_stride) {
+    const Index lp = Padded(L);
+    return ((lp == kPad * static_cast<Index>(k + 1)
+                 ? (CombineStrips<kPad * static_cast<Index>(k + 1)>(L, dh, w, r, r_stride, out,
+                                                                     out_stride),
+                    true)
+                 : false) ||
+            ...);
   }
 
   // Combine for head widths that are not a multiple of the packet size.
