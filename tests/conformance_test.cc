@@ -266,11 +266,13 @@ TrialConfig MakeTrial(const std::string& agent, const std::string& env) {
   return t;
 }
 
+// Twice the same, and the same again with a second thread for the agent
+// (AgentContext::num_threads: results must not depend on it).
 TEST_P(EveryAgent, RunsEpisodesDeterministically) {
   const auto& [agent_name, env_name] = GetParam();
   const ResolvedTrial trial = ResolveTrial(TheRegistry(), MakeTrial(agent_name, env_name));
-  auto run = [&] {
-    TrialObjects objects(TheRegistry(), trial);
+  auto run = [&](int threads) {
+    TrialObjects objects(TheRegistry(), trial, threads);
     std::string rows;
     std::vector<TrajectoryPoint> trajectory;
     for (int k = 0; k < 3; ++k) {
@@ -284,7 +286,9 @@ TEST_P(EveryAgent, RunsEpisodesDeterministically) {
     }
     return rows;
   };
-  EXPECT_EQ(run(), run());
+  const std::string once = run(1);
+  EXPECT_EQ(once, run(1));
+  EXPECT_EQ(once, run(2));
 }
 
 TEST_P(EveryAgent, SaveAndLoadRoundTrip) {

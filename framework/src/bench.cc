@@ -283,7 +283,7 @@ int MinReplay(int length) { return std::max(300, 2 * length); }
 
 std::shared_ptr<Agent> MakeBenchAgent(const Registry& registry,
                                       const AgentBench& bench, int length,
-                                      int batch, const std::string& precision,
+                                      int batch, const BenchOptions& options,
                                       const EnvSpec& spec) {
   const SourceLocation where{"navlab bench", 0, 0};
   std::map<std::string, UserValue> user = {
@@ -298,7 +298,7 @@ std::shared_ptr<Agent> MakeBenchAgent(const Registry& registry,
       {"dropout_target", {false, where}},
   };
   // only when asked for: an agent without the parameter still runs in fp32
-  if (precision != "fp32") user["precision"] = {precision, where};
+  if (options.precision != "fp32") user["precision"] = {options.precision, where};
   for (const auto& [k, v] : bench.params) user[k] = {v, where};
   const ParamSet params = ResolvePluginParams(registry, bench.plugin,
                                               PluginKind::kAgent, user, where);
@@ -307,7 +307,7 @@ std::shared_ptr<Agent> MakeBenchAgent(const Registry& registry,
   context.env = &spec;
   context.seed = 0;
   context.exploration_seed = DeriveSeed(0, "exploration");
-  context.num_threads = 1;
+  context.num_threads = options.threads;
   return registry.MakeAgent(bench.plugin, params, context);
 }
 
@@ -315,7 +315,7 @@ BenchResult BenchTrain(const Registry& registry, const AgentBench& bench,
                        const EnvSpec& spec, int length,
                        const BenchOptions& options, const std::string& name) {
   const int batch = options.batch_size;
-  auto agent = MakeBenchAgent(registry, bench, length, batch, options.precision, spec);
+  auto agent = MakeBenchAgent(registry, bench, length, batch, options, spec);
   AgentDriver driver(*agent, spec, 0.02);
   // the pre-fill (random actions, no learning), a few steps past it, then
   // the warm-up: every Observe from here on is one training step
@@ -352,7 +352,7 @@ BenchResult BenchAct(const Registry& registry, const AgentBench& bench,
                      const EnvSpec& spec, int length,
                      const BenchOptions& options, const std::string& name) {
   auto agent =
-      MakeBenchAgent(registry, bench, length, options.batch_size, options.precision, spec);
+      MakeBenchAgent(registry, bench, length, options.batch_size, options, spec);
   agent->SetMode(Agent::Mode::kEval);
   AgentDriver driver(*agent, spec, 0.0);
   const int warmup = length + 10 * options.warmup;  // fills the window first

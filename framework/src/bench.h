@@ -49,7 +49,7 @@ struct BenchResult {
 };
 
 struct BenchOptions {
-  // Phases to run, among "env", "train", "act"; empty: all.
+  // Phases to run, among "peak", "env", "train", "act"; empty: all.
   std::vector<std::string> phases;
   // Only benchmarks whose name contains this text; empty: all.
   std::string filter;
@@ -64,6 +64,9 @@ struct BenchOptions {
   int warmup = 5;
   // The agents' `precision` parameter: "fp32" or "bf16" (navlab/nn/gemm.h).
   std::string precision = "fp32";
+  // The agents' AgentContext::num_threads (the DQN agents run the target
+  // network's forward pass on a second thread); 1: everything on one.
+  int threads = 1;
   // Called after each benchmark, e.g. to print progress; may be empty.
   std::function<void(const BenchResult&)> progress;
 };

@@ -76,7 +76,7 @@ every trial's plugins and parameters and prints the trials. Runs nothing and
 writes nothing. Exit code 2 and a message naming file, line and key on error.
 )";
 
-constexpr const char* kRunHelp = R"(usage: navlab run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--overwrite] [--quiet]
+constexpr const char* kRunHelp = R"(usage: navlab run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--threads N] [--overwrite] [--quiet]
 
 Runs every trial (variant x sweep point x seed) of experiment FILE.
   --set KEY=VALUE  override a value, e.g. --set env.platform_radius=1.0 or
@@ -85,6 +85,10 @@ Runs every trial (variant x sweep point x seed) of experiment FILE.
   --out DIR        output folder (default: [experiment].output, else
                    runs/<name>)
   --jobs N         trials run in parallel (default: one per core)
+  --threads N      threads of each trial's agent (default: the cores that no
+                   trial runs on, shared out: cores / jobs, at least 1); the
+                   DQN agents use 2 (the target network's forward pass on
+                   the second); results do not depend on it
   --overwrite      replace an existing, non-empty output folder
   --quiet          no progress line (it is shown only on a terminal anyway)
 
@@ -131,9 +135,9 @@ them from FILE.
   --seed N         the seed (default 0)
 )";
 
-constexpr const char* kBenchHelp = R"(usage: navlab bench [--only PHASES] [--filter TEXT] [--seconds S] [--lengths LIST] [--batch B] [--reps N] [--warmup N] [--precision P] [--json FILE]
+constexpr const char* kBenchHelp = R"(usage: navlab bench [--only PHASES] [--filter TEXT] [--seconds S] [--lengths LIST] [--batch B] [--reps N] [--warmup N] [--precision P] [--threads N] [--json FILE]
 
-Speed benchmarks on one thread, in four phases:
+Speed benchmarks on one thread (unless --threads), in four phases:
   peak   the core's fp32 FMA throughput (independent chains of SIMD FMAs):
          what the GFLOP/s below are a fraction of
   env    every environment plugin, alone and with every encoder plugin,
@@ -161,6 +165,9 @@ machine and the build. Results and the command go into docs/PERFORMANCE.md.
                   the window has filled
   --precision P   the agents' `precision` parameter: fp32 (default) or
                   bf16 (experimental; navlab/nn/gemm.h)
+  --threads N     the agents' threads (AgentContext::num_threads, default
+                  1): with 2 the DQN agents run the target network's
+                  forward pass on a second thread, with the same results
   --json FILE     also write the results as JSON (machine, build, and per
                   benchmark: name, phase, model, B, L, median_ms, min_ms,
                   flops, ...)
@@ -378,6 +385,9 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
     } else if (auto j = args.Option("--jobs")) {
       options.jobs = static_cast<int>(ParseInt(*j, "--jobs"));
       if (options.jobs < 1) throw UsageError("--jobs must be at least 1");
+    } else if (auto t = args.Option("--threads")) {
+      options.threads = static_cast<int>(ParseInt(*t, "--threads"));
+      if (options.threads < 1) throw UsageError("--threads must be at least 1");
     } else if (args.Flag("--overwrite")) {
       options.overwrite = true;
     } else if (args.Flag("--quiet") || args.Flag("-q")) {
@@ -598,7 +608,7 @@ int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out,
         if (std::find(phases.begin(), phases.end(), p) != phases.end()) continue;
         const std::string near = NearestName(p, phases);
         throw UsageError(fmt::format(
-            "--only: unknown phase \"{}\" (phases: env, train, act)\n  hint: {}",
+            "--only: unknown phase \"{}\" (phases: peak, env, train, act)\n  hint: {}",
             p,
             near.empty() ? "navlab bench --only train,act"
                          : "did you mean `" + near + "`?"));
@@ -619,6 +629,8 @@ int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out,
             "--precision: unknown precision \"{}\"\n  hint: fp32 (the default) or bf16", *p));
       }
       options.precision = *p;
+    } else if (auto t = args.Option("--threads")) {
+      options.threads = one_int(*t, "--threads", 1, 256);
     } else if (auto j = args.Option("--json")) {
       json = *j;
     } else {
@@ -635,6 +647,9 @@ int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out,
   BenchMachine machine = DescribeMachine();
   if (options.precision != "fp32") {
     machine.gemm += fmt::format("; agents' products in {}", options.precision);
+  }
+  if (options.threads > 1) {
+    machine.gemm += fmt::format("; agents on {} threads", options.threads);
   }
   const auto results = RunBenchmarks(registry, options);
   if (results.empty()) {

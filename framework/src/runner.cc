@@ -420,7 +420,7 @@ int RunExperiment(const Registry& registry, const Experiment& experiment,
   int jobs = options.jobs > 0 ? options.jobs : hardware;
   jobs = std::max(1, std::min<int>(jobs, static_cast<int>(trials.size())));
   // With fewer trials than cores, the spare cores go to the agents.
-  const int agent_threads = std::max(1, hardware / jobs);
+  const int agent_threads = options.threads > 0 ? options.threads : std::max(1, hardware / jobs);
 
   RunProgress progress;
   progress.trials_total = static_cast<int>(trials.size());

@@ -132,6 +132,7 @@ struct RunOptions {
   std::filesystem::path output;  // the experiment's output folder
   bool overwrite = false;
   int jobs = 0;               // trials in parallel; 0: automatic
+  int threads = 0;            // each trial's agent threads; 0: the cores / jobs
   bool progress = false;      // a progress line on stderr
 };
 

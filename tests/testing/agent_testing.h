@@ -32,7 +32,7 @@ inline EnvSpec FakeEnvSpec() {
 inline std::unique_ptr<Agent> MakeAgentFrom(const PluginDescriptor& descriptor,
                                             const EnvSpec& env,
                                             const std::map<std::string, UserValue>& user,
-                                            uint64_t seed) {
+                                            uint64_t seed, int num_threads = 1) {
   const ParamSet params =
       ResolveParams(descriptor.name, descriptor.params, descriptor.presets, user);
   AgentContext context;
@@ -40,6 +40,7 @@ inline std::unique_ptr<Agent> MakeAgentFrom(const PluginDescriptor& descriptor,
   context.observation = env.observation;
   context.seed = seed;
   context.exploration_seed = seed + 100;
+  context.num_threads = num_threads;
   return descriptor.make_agent(params, context);
 }
 

@@ -76,7 +76,9 @@ struct NAVLAB_API AgentContext {
   // Seeds of the trial's "agent" and "exploration" streams.
   uint64_t seed = 0;
   uint64_t exploration_seed = 0;
-  // Threads the agent may use for its own computation.
+  // Threads the agent may use for its own computation: the runner gives a
+  // trial's agent the cores that no other trial uses (navlab run --jobs).
+  // Results must not depend on it (the conformance suite compares 1 and 2).
   int num_threads = 1;
 };
 

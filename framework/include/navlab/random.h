@@ -78,6 +78,15 @@ class Rng {
     return result;
   }
 
+  // Advances the state by n numbers, as n calls of Next().
+  void Discard(uint64_t n) {
+    for (uint64_t i = 0; i < n; ++i) Next();
+  }
+  bool operator==(const Rng& other) const {
+    return s_[0] == other.s_[0] && s_[1] == other.s_[1] && s_[2] == other.s_[2] &&
+           s_[3] == other.s_[3];
+  }
+
   // Uniform in [0, 1) with 53 random bits.
   double Uniform() { return static_cast<double>(Next() >> 11) * 0x1.0p-53; }
   // Uniform in [lo, hi).

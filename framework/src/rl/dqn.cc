@@ -2,7 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <condition_variable>
+#include <exception>
 #include <limits>
+#include <mutex>
+#include <thread>
+#include <utility>
 
 #include <fmt/format.h>
 
@@ -30,6 +35,17 @@ ReplayMode ParseReplay(const std::string& s) {
 
 int Int(const ParamSet& p, const char* name) {
   return static_cast<int>(p.GetInt(name));
+}
+
+// How many numbers `after` is past `before` (a network's forward pass draws
+// a few: one per dropout layer).
+int64_t CountDraws(Rng before, const Rng& after) {
+  constexpr int64_t kMax = 1 << 20;
+  for (int64_t n = 0; n < kMax; ++n) {
+    if (before == after) return n;
+    before.Next();
+  }
+  throw Error("DqnAgent: the target network's forward pass drew more than 2^20 random numbers");
 }
 
 }  // namespace
@@ -231,6 +247,67 @@ struct DqnAgent::Optimizer {
   nn::Adam<float> adam;
 };
 
+// A thread that runs one fixed task (the target network's forward pass)
+// each time Start() is called, while the caller goes on; Wait() waits for
+// it and rethrows what it threw. A thread of its own for the agent's life,
+// so that its thread-local state (oneDNN's primitives, the GEMM buffers)
+// is built once.
+struct DqnAgent::TargetThread {
+  explicit TargetThread(std::function<void()> task)
+      : task_(std::move(task)), thread_([this] { Loop(); }) {}
+  ~TargetThread() {
+    {
+      const std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+
+  void Start() {
+    {
+      const std::lock_guard<std::mutex> lock(mutex_);
+      pending_ = true;
+      error_ = nullptr;
+    }
+    cv_.notify_all();
+  }
+
+  void Wait() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    cv_.wait(lock, [this] { return !pending_; });
+    if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+  }
+
+ private:
+  void Loop() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    for (;;) {
+      cv_.wait(lock, [this] { return pending_ || stop_; });
+      if (!pending_) return;  // stop_
+      lock.unlock();
+      std::exception_ptr error;
+      try {
+        task_();
+      } catch (...) {
+        error = std::current_exception();
+      }
+      lock.lock();
+      error_ = error;
+      pending_ = false;
+      cv_.notify_all();
+    }
+  }
+
+  std::function<void()> task_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool pending_ = false;
+  bool stop_ = false;
+  std::exception_ptr error_;
+  std::thread thread_;  // last: it starts in the constructor
+};
+
 DqnAgent::DqnAgent(std::string plugin, const DqnConfig& config,
                    const AgentContext& context, const NetworkFactory& make_network)
     : plugin_(std::move(plugin)),
@@ -259,6 +336,12 @@ DqnAgent::DqnAgent(std::string plugin, const DqnConfig& config,
                        .max_grad_norm = config_.max_grad_norm})});
   window_.setZero(config_.context_length, obs_dim_);
   q_.assign(static_cast<size_t>(num_actions_), 0.0f);
+  if (context.num_threads >= 2) {
+    target_thread_ = std::make_unique<TargetThread>([this] {
+      const nn::ScopedGemmPrecision precision(config_.precision);
+      TargetForward(target_rng_);
+    });
+  }
 }
 
 DqnAgent::~DqnAgent() = default;
@@ -349,15 +432,54 @@ double DqnAgent::TrainStep() {
   q_next_.resize(n, A);
   dq_.resize(n, A);
 
-  // targets first: the online network's Forward below must be the last one
-  // before its Backward
-  target_->Forward(batch_.next_obs, B, L, config_.dropout_target, dropout_rng_, q_next_);
-  if (config_.double_dqn) {
-    q_next_online_.resize(n, A);
-    online_->Forward(batch_.next_obs, B, L, config_.dropout_target, dropout_rng_,
-                     q_next_online_);
+  // Targets first: the online network's Forward below must be the last one
+  // before its Backward. With a second thread the target network's pass
+  // runs there, at the same time as the online network's, on a copy of
+  // dropout_rng_, which this thread advances past the numbers that pass
+  // draws. So both threads draw what one thread would, in the same order,
+  // and the bits do not depend on the number of threads. That count is
+  // measured on the first step (run on this thread) and checked on every
+  // later one.
+  bool target_running = false;
+  Rng online_rng;
+  if (target_thread_ != nullptr && target_draws_ >= 0) {
+    target_rng_ = dropout_rng_;
+    dropout_rng_.Discard(static_cast<uint64_t>(target_draws_));
+    online_rng = dropout_rng_;
+    target_thread_->Start();
+    target_running = true;
+  } else if (target_thread_ != nullptr) {
+    const Rng before = dropout_rng_;
+    TargetForward(dropout_rng_);
+    target_draws_ = CountDraws(before, dropout_rng_);
+  } else {
+    TargetForward(dropout_rng_);
   }
-  online_->Forward(batch_.obs, B, L, true, dropout_rng_, q_batch_);
+  try {
+    if (config_.double_dqn) {
+      q_next_online_.resize(n, A);
+      online_->Forward(batch_.next_obs, B, L, config_.dropout_target, dropout_rng_,
+                       q_next_online_);
+    }
+    online_->Forward(batch_.obs, B, L, true, dropout_rng_, q_batch_);
+  } catch (...) {
+    if (target_running) {
+      try {
+        target_thread_->Wait();
+      } catch (...) {
+      }
+    }
+    throw;
+  }
+  if (target_running) {
+    target_thread_->Wait();
+    if (!(target_rng_ == online_rng)) {
+      throw Error(fmt::format("{}: the target network's forward pass drew another count of "
+                              "random numbers than on the first training step ({}); it must "
+                              "draw the same count on every step",
+                              plugin_, target_draws_));
+    }
+  }
 
   error_.resize(static_cast<size_t>(n));
   weight_.resize(static_cast<size_t>(n));
@@ -397,6 +519,12 @@ double DqnAgent::TrainStep() {
   optimizer_->adam.Step();
   ++updates_;
   return static_cast<double>(loss);
+}
+
+void DqnAgent::TargetForward(Rng& rng) {
+  target_->Forward(batch_.next_obs, config_.batch_size,
+                   config_.context_length + config_.burn_in, config_.dropout_target, rng,
+                   q_next_);
 }
 
 std::span<const float> DqnAgent::ActionValues() const {

@@ -234,12 +234,18 @@ using test_support::GreedyQ;
 
 // At the paper's size (B = 64, L = 45, d = 128), once warmed up, a training
 // step (sample, target forward, forward, backward, Adam) and an acting step
-// allocate nothing.
-TEST(DtqnAgentTest, PaperSizeTrainingStepDoesNotAllocate) {
+// allocate nothing, on one thread and with the target network's pass on a
+// second.
+class PaperSizeStepTest : public ::testing::TestWithParam<int> {};
+
+TEST_P(PaperSizeStepTest, DoesNotAllocate) {
   EnvSpec env = Spec();
-  const auto agent = MakeAgent(env, {{"preset", {std::string("paper-code"), {}}},
-                                     {"min_replay", {int64_t{60}, {}}},
-                                     {"train_every", {int64_t{1}, {}}}});
+  const auto agent = test_support::MakeAgentFrom(
+      Describe(), env,
+      {{"preset", {std::string("paper-code"), {}}},
+       {"min_replay", {int64_t{60}, {}}},
+       {"train_every", {int64_t{1}, {}}}},
+      3, /*num_threads=*/GetParam());
   auto& dqn = dynamic_cast<rl::DqnAgent&>(*agent);
   std::vector<float> obs(6, 0.5f), next(6, 0.25f);
   Transition tr;
@@ -260,6 +266,8 @@ TEST(DtqnAgentTest, PaperSizeTrainingStepDoesNotAllocate) {
   EXPECT_EQ(dqn.updates(), updates + 2);
 }
 
+INSTANTIATE_TEST_SUITE_P(Threads, PaperSizeStepTest, ::testing::Values(1, 2));
+
 TEST(DtqnAgentTest, TrainsAndIsDeterministic) {
   const EnvSpec env = Spec();
   auto a = MakeAgent(env), b = MakeAgent(env), c = MakeAgent(env, SmallAgent(), 4);
@@ -272,6 +280,27 @@ TEST(DtqnAgentTest, TrainsAndIsDeterministic) {
   const auto qa = GreedyQ(*a, probe), qb = GreedyQ(*b, probe), qc = GreedyQ(*c, probe);
   EXPECT_EQ(qa, qb);  // same seed: bit for bit
   EXPECT_NE(qa, qc);  // another seed: another network
+}
+
+// A second thread (AgentContext::num_threads = 2: the target network's
+// forward pass runs there) gives the same bits, with dropout in both
+// networks, whose passes draw from one stream, and with double DQN.
+TEST(DtqnAgentTest, ASecondThreadGivesTheSameBits) {
+  const EnvSpec env = Spec();
+  std::vector<std::vector<float>> probe(5, std::vector<float>(6, 0.25f));
+  for (const bool double_dqn : {false, true}) {
+    SCOPED_TRACE(double_dqn ? "double DQN" : "DQN");
+    auto user = SmallAgent();
+    user["double_dqn"] = {double_dqn, {}};
+    user["dropout"] = {0.3, {}};
+    user["dropout_target"] = {true, {}};
+    auto one = test_support::MakeAgentFrom(Describe(), env, user, 3, 1);
+    auto two = test_support::MakeAgentFrom(Describe(), env, user, 3, 2);
+    Play(*one, 200);
+    Play(*two, 200);
+    EXPECT_GT(dynamic_cast<rl::DqnAgent&>(*two).updates(), 50);
+    EXPECT_EQ(GreedyQ(*one, probe), GreedyQ(*two, probe));
+  }
 }
 
 TEST(DtqnAgentTest, SaveLoadGivesIdenticalQValues) {

@@ -172,6 +172,9 @@ class NAVLAB_API DqnAgent : public Agent {
   nn::ParameterList<float> target_params_;
   struct Optimizer;
   std::unique_ptr<Optimizer> optimizer_;
+  // TrainStep's forward pass of the target network on the batch's next
+  // observations, drawing from `rng`, into q_next_.
+  void TargetForward(Rng& rng);
   ReplayBuffer replay_;
   Rng explore_rng_;
   Rng dropout_rng_;
@@ -196,9 +199,20 @@ class NAVLAB_API DqnAgent : public Agent {
   nn::Matrix<float> q_batch_, q_next_, q_next_online_, dq_;
   std::vector<float> error_, weight_, grad_;
 
+  // with num_threads >= 2: a second thread for the target network's
+  // forward pass (TrainStep); the numbers that pass draws from dropout_rng_
+  // (measured on the first step, checked on every later one) and its copy
+  // of dropout_rng_
+  struct TargetThread;
+  int64_t target_draws_ = -1;
+  Rng target_rng_;
+
   // per-episode metrics
   double episode_loss_sum_ = 0.0;
   int episode_updates_ = 0;
+
+  // last, so that its thread stops before anything it uses goes
+  std::unique_ptr<TargetThread> target_thread_;
 };
 
 }  // namespace navlab::rl
