@@ -17,6 +17,7 @@ add_library(navlab_framework SHARED
   src/rl/replay.cc
   src/rl/dqn.cc
   src/nn/gemm.cc
+  src/nn/helper_thread.cc
 )
 add_library(navlab::framework ALIAS navlab_framework)
 navlab_target_options(navlab_framework)

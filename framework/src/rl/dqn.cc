@@ -2,17 +2,13 @@
 
 #include <algorithm>
 #include <cmath>
-#include <condition_variable>
-#include <exception>
 #include <limits>
-#include <mutex>
-#include <thread>
-#include <utility>
 
 #include <fmt/format.h>
 
 #include "navlab/error.h"
 #include "navlab/nn/adam.h"
+#include "navlab/nn/helper_thread.h"
 #include "navlab/safetensors.h"
 
 namespace navlab::rl {
@@ -247,66 +243,6 @@ struct DqnAgent::Optimizer {
   nn::Adam<float> adam;
 };
 
-// A thread that runs one fixed task (the target network's forward pass)
-// each time Start() is called, while the caller goes on; Wait() waits for
-// it and rethrows what it threw. A thread of its own for the agent's life,
-// so that its thread-local state (oneDNN's primitives, the GEMM buffers)
-// is built once.
-struct DqnAgent::TargetThread {
-  explicit TargetThread(std::function<void()> task)
-      : task_(std::move(task)), thread_([this] { Loop(); }) {}
-  ~TargetThread() {
-    {
-      const std::lock_guard<std::mutex> lock(mutex_);
-      stop_ = true;
-    }
-    cv_.notify_all();
-    thread_.join();
-  }
-
-  void Start() {
-    {
-      const std::lock_guard<std::mutex> lock(mutex_);
-      pending_ = true;
-      error_ = nullptr;
-    }
-    cv_.notify_all();
-  }
-
-  void Wait() {
-    std::unique_lock<std::mutex> lock(mutex_);
-    cv_.wait(lock, [this] { return !pending_; });
-    if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
-  }
-
- private:
-  void Loop() {
-    std::unique_lock<std::mutex> lock(mutex_);
-    for (;;) {
-      cv_.wait(lock, [this] { return pending_ || stop_; });
-      if (!pending_) return;  // stop_
-      lock.unlock();
-      std::exception_ptr error;
-      try {
-        task_();
-      } catch (...) {
-        error = std::current_exception();
-      }
-      lock.lock();
-      error_ = error;
-      pending_ = false;
-      cv_.notify_all();
-    }
-  }
-
-  std::function<void()> task_;
-  std::mutex mutex_;
-  std::condition_variable cv_;
-  bool pending_ = false;
-  bool stop_ = false;
-  std::exception_ptr error_;
-  std::thread thread_;  // last: it starts in the constructor
-};
 
 DqnAgent::DqnAgent(std::string plugin, const DqnConfig& config,
                    const AgentContext& context, const NetworkFactory& make_network)
@@ -336,12 +272,7 @@ DqnAgent::DqnAgent(std::string plugin, const DqnConfig& config,
                        .max_grad_norm = config_.max_grad_norm})});
   window_.setZero(config_.context_length, obs_dim_);
   q_.assign(static_cast<size_t>(num_actions_), 0.0f);
-  if (context.num_threads >= 2) {
-    target_thread_ = std::make_unique<TargetThread>([this] {
-      const nn::ScopedGemmPrecision precision(config_.precision);
-      TargetForward(target_rng_);
-    });
-  }
+  if (context.num_threads >= 2) helper_ = std::make_unique<nn::HelperThread>();
 }
 
 DqnAgent::~DqnAgent() = default;
@@ -433,7 +364,7 @@ double DqnAgent::TrainStep() {
   dq_.resize(n, A);
 
   // Targets first: the online network's Forward below must be the last one
-  // before its Backward. With a second thread the target network's pass
+  // before its Backward. With a helper thread the target network's pass
   // runs there, at the same time as the online network's, on a copy of
   // dropout_rng_, which this thread advances past the numbers that pass
   // draws. So both threads draw what one thread would, in the same order,
@@ -442,13 +373,16 @@ double DqnAgent::TrainStep() {
   // later one.
   bool target_running = false;
   Rng online_rng;
-  if (target_thread_ != nullptr && target_draws_ >= 0) {
+  if (helper_ != nullptr && target_draws_ >= 0) {
     target_rng_ = dropout_rng_;
     dropout_rng_.Discard(static_cast<uint64_t>(target_draws_));
     online_rng = dropout_rng_;
-    target_thread_->Start();
+    helper_->Start([](void* self) {
+      auto* agent = static_cast<DqnAgent*>(self);
+      agent->TargetForward(agent->target_rng_);
+    }, this);
     target_running = true;
-  } else if (target_thread_ != nullptr) {
+  } else if (helper_ != nullptr) {
     const Rng before = dropout_rng_;
     TargetForward(dropout_rng_);
     target_draws_ = CountDraws(before, dropout_rng_);
@@ -463,16 +397,11 @@ double DqnAgent::TrainStep() {
     }
     online_->Forward(batch_.obs, B, L, true, dropout_rng_, q_batch_);
   } catch (...) {
-    if (target_running) {
-      try {
-        target_thread_->Wait();
-      } catch (...) {
-      }
-    }
+    if (target_running) helper_->WaitQuietly();
     throw;
   }
   if (target_running) {
-    target_thread_->Wait();
+    helper_->Wait();
     if (!(target_rng_ == online_rng)) {
       throw Error(fmt::format("{}: the target network's forward pass drew another count of "
                               "random numbers than on the first training step ({}); it must "
@@ -515,7 +444,11 @@ double DqnAgent::TrainStep() {
     dq_(i, batch_.action[k]) = grad_[k];
   }
   nn::ZeroGrad(online_params_);
-  online_->Backward(dq_);
+  {
+    // the layers' weight gradients on the helper, their input gradients here
+    const nn::ScopedHelper helper(helper_.get());
+    online_->Backward(dq_);
+  }
   optimizer_->adam.Step();
   ++updates_;
   return static_cast<double>(loss);

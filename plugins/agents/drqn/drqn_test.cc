@@ -219,7 +219,7 @@ TEST(DrqnNetworkTest, CarriedActingEqualsWindowActing) {
 EnvSpec Spec() { return test_support::FakeEnvSpec(); }
 
 std::unique_ptr<Agent> MakeAgent(const EnvSpec& env, std::map<std::string, UserValue> user,
-                                 uint64_t seed = 3) {
+                                 uint64_t seed = 3, int num_threads = 1) {
   const PluginDescriptor d = Describe();
   user.insert({"hidden", {int64_t{16}, {}}});
   user.insert({"embed", {int64_t{16}, {}}});
@@ -229,7 +229,7 @@ std::unique_ptr<Agent> MakeAgent(const EnvSpec& env, std::map<std::string, UserV
   user.insert({"train_every", {int64_t{2}, {}}});
   user.insert({"lr", {1e-3, {}}});
   user.insert({"clear_context_on_reset", {true, {}}});
-  return test_support::MakeAgentFrom(d, env, user, seed);
+  return test_support::MakeAgentFrom(d, env, user, seed, num_threads);
 }
 
 void Play(Agent& agent, int steps) {
@@ -266,6 +266,23 @@ TEST_P(DrqnAgentTest, TrainsDeterministicallyAndSavesExactly) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Cells, DrqnAgentTest, ::testing::Values("gru", "lstm"));
+
+// A helper thread (AgentContext::num_threads = 2: the target network's
+// forward pass, and the weight gradients of the backward pass) gives the
+// same bits. The sizes are large enough for the GRU's and the head's
+// products to go to the helper (nn::WorthAHelper).
+TEST(DrqnAgentTest, ASecondThreadGivesTheSameBits) {
+  const EnvSpec env = Spec();
+  const std::map<std::string, UserValue> user = {
+      {"hidden", {int64_t{64}, {}}},      {"embed", {int64_t{64}, {}}},
+      {"context_length", {int64_t{16}, {}}}, {"batch_size", {int64_t{16}, {}}},
+      {"burn_in", {int64_t{2}, {}}}};
+  auto one = MakeAgent(env, user, 3, 1), two = MakeAgent(env, user, 3, 2);
+  Play(*one, 200);
+  Play(*two, 200);
+  EXPECT_GT(dynamic_cast<rl::DqnAgent&>(*two).updates(), 50);
+  EXPECT_EQ(GreedyQ(*one), GreedyQ(*two));
+}
 
 TEST(DrqnParamsTest, SharesTheTrainingPresetsWithDtqn) {
   const PluginDescriptor d = Describe();

@@ -139,8 +139,7 @@ class Block {
     if (pre_ln_) {
       // x2 = x1 + drop(fc2(act(fc1(ln2(x1)))))
       drop_ffn_.Backward(dx, da);
-      fc2_.BackwardParams(g, da);
-      fc2_.BackwardInput(da, df);
+      fc2_.Backward(g, da, df);
       ActivationBackward(f, df);
       // h holds ln2's output, fc1's input
       fc1_.Backward(h, df, dh);
@@ -156,8 +155,7 @@ class Block {
       ln2_.Backward(dx, da);  // da: grad of the residual sum
       dx = da;                // the skip path into x1
       drop_ffn_.Backward(da);
-      fc2_.BackwardParams(g, da);
-      fc2_.BackwardInput(da, df);
+      fc2_.Backward(g, da, df);
       ActivationBackward(f, df);
       fc1_.Backward(h, df, dh);
       dx += dh;

@@ -282,15 +282,21 @@ TEST(DtqnAgentTest, TrainsAndIsDeterministic) {
   EXPECT_NE(qa, qc);  // another seed: another network
 }
 
-// A second thread (AgentContext::num_threads = 2: the target network's
-// forward pass runs there) gives the same bits, with dropout in both
-// networks, whose passes draw from one stream, and with double DQN.
+// A helper thread (AgentContext::num_threads = 2: the target network's
+// forward pass, and the weight gradients of the backward pass) gives the
+// same bits, with dropout in both networks, whose passes draw from one
+// stream, and with double DQN. The sizes are large enough for the layers'
+// products to go to the helper (nn::WorthAHelper).
 TEST(DtqnAgentTest, ASecondThreadGivesTheSameBits) {
   const EnvSpec env = Spec();
   std::vector<std::vector<float>> probe(5, std::vector<float>(6, 0.25f));
   for (const bool double_dqn : {false, true}) {
     SCOPED_TRACE(double_dqn ? "double DQN" : "DQN");
     auto user = SmallAgent();
+    user["d_model"] = {int64_t{64}, {}};
+    user["ffn"] = {int64_t{256}, {}};
+    user["context_length"] = {int64_t{16}, {}};
+    user["batch_size"] = {int64_t{16}, {}};
     user["double_dqn"] = {double_dqn, {}};
     user["dropout"] = {0.3, {}};
     user["dropout_target"] = {true, {}};

@@ -22,6 +22,7 @@
 #include <string>
 
 #include "navlab/nn/gemm.h"
+#include "navlab/nn/helper_thread.h"
 #include "navlab/nn/tensor.h"
 
 namespace navlab::nn {
@@ -191,13 +192,24 @@ class Gru {
     }
     // W_hh's gradient sums dgh_t^T h_{t-1}: h_0 (skipped when zero), then
     // h_1 .. h_{L-1}, the first L-1 blocks of y
-    if (has_state0_) MatMul(dgh.topRows(B), true, h0, false, w_hh_.grad, /*accumulate=*/true);
-    if (L > 1) {
-      MatMul(dgh.bottomRows(n - B), true, y.topRows(n - B), false, w_hh_.grad,
-             /*accumulate=*/true);
+    auto weight_gradients = [&] {
+      if (has_state0_) {
+        MatMul(dgh.topRows(B), true, h0, false, w_hh_.grad, /*accumulate=*/true);
+      }
+      if (L > 1) {
+        MatMul(dgh.bottomRows(n - B), true, y.topRows(n - B), false, w_hh_.grad,
+               /*accumulate=*/true);
+      }
+      MatMul(dgx, true, x, false, w_ih_.grad, /*accumulate=*/true);
+    };
+    auto input_gradient = [&] { MatMul(dgx, false, w_ih_.value, false, dx); };
+    // with a helper thread (ScopedHelper), the two at the same time
+    if (ActiveHelper() != nullptr && WorthAHelper(n, in_, 3 * H)) {
+      InParallel(weight_gradients, input_gradient);
+    } else {
+      weight_gradients();
+      input_gradient();
     }
-    MatMul(dgx, true, x, false, w_ih_.grad, /*accumulate=*/true);
-    MatMul(dgx, false, w_ih_.value, false, dx);
   }
 
   // The state after the last step of the last Forward: [batch, H].

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "navlab/nn/gemm.h"
+#include "navlab/nn/helper_thread.h"
 #include "navlab/nn/tensor.h"
 
 namespace navlab::nn {
@@ -56,8 +57,14 @@ class Linear {
     MatMul(dy, false, weight_.value, false, dx);
   }
 
+  // Both; with a helper thread (ScopedHelper) and a large enough product,
+  // the parameters' gradients on the helper while this thread computes dx.
   void Backward(const ConstMatrixRef<T>& x, const ConstMatrixRef<T>& dy,
                 MatrixRef<T> dx) {
+    if (ActiveHelper() != nullptr && WorthAHelper(dy.cols(), x.cols(), dy.rows())) {
+      InParallel([&] { BackwardParams(x, dy); }, [&] { BackwardInput(dy, dx); });
+      return;
+    }
     BackwardParams(x, dy);
     BackwardInput(dy, dx);
   }

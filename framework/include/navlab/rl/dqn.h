@@ -33,6 +33,10 @@
 #include "navlab/random.h"
 #include "navlab/rl/replay.h"
 
+namespace navlab::nn {
+class HelperThread;
+}  // namespace navlab::nn
+
 namespace navlab::rl {
 
 // A network mapping sequences of observations to a Q-value per action at
@@ -199,11 +203,10 @@ class NAVLAB_API DqnAgent : public Agent {
   nn::Matrix<float> q_batch_, q_next_, q_next_online_, dq_;
   std::vector<float> error_, weight_, grad_;
 
-  // with num_threads >= 2: a second thread for the target network's
-  // forward pass (TrainStep); the numbers that pass draws from dropout_rng_
-  // (measured on the first step, checked on every later one) and its copy
-  // of dropout_rng_
-  struct TargetThread;
+  // with num_threads >= 2, a helper thread (TrainStep: the target network's
+  // forward pass, and the weight gradients of the backward pass); the
+  // numbers the target network's pass draws from dropout_rng_ (measured on
+  // the first step, checked on every later one) and its copy of dropout_rng_
   int64_t target_draws_ = -1;
   Rng target_rng_;
 
@@ -212,7 +215,7 @@ class NAVLAB_API DqnAgent : public Agent {
   int episode_updates_ = 0;
 
   // last, so that its thread stops before anything it uses goes
-  std::unique_ptr<TargetThread> target_thread_;
+  std::unique_ptr<nn::HelperThread> helper_;
 };
 
 }  // namespace navlab::rl
