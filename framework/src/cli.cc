@@ -87,8 +87,9 @@ Runs every trial (variant x sweep point x seed) of experiment FILE.
   --jobs N         trials run in parallel (default: one per core)
   --threads N      threads of each trial's agent (default: the cores that no
                    trial runs on, shared out: cores / jobs, at least 1); the
-                   DQN agents use 2 (the target network's forward pass on
-                   the second); results do not depend on it
+                   DQN agents use 2 (the target network's forward pass and
+                   the weight gradients on the second); results do not
+                   depend on it
   --overwrite      replace an existing, non-empty output folder
   --quiet          no progress line (it is shown only on a terminal anyway)
 
@@ -167,7 +168,8 @@ machine and the build. Results and the command go into docs/PERFORMANCE.md.
                   bf16 (experimental; navlab/nn/gemm.h)
   --threads N     the agents' threads (AgentContext::num_threads, default
                   1): with 2 the DQN agents run the target network's
-                  forward pass on a second thread, with the same results
+                  forward pass and the weight gradients on a second
+                  thread, with the same results
   --json FILE     also write the results as JSON (machine, build, and per
                   benchmark: name, phase, model, B, L, median_ms, min_ms,
                   flops, ...)

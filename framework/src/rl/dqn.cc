@@ -403,9 +403,9 @@ double DqnAgent::TrainStep() {
   if (target_running) {
     helper_->Wait();
     if (!(target_rng_ == online_rng)) {
-      throw Error(fmt::format("{}: the target network's forward pass drew another count of "
-                              "random numbers than on the first training step ({}); it must "
-                              "draw the same count on every step",
+      throw Error(fmt::format("{}: the target network's forward pass drew a different count "
+                              "of random numbers from the first training step's ({}); with "
+                              "num_threads >= 2 it must draw the same count on every step",
                               plugin_, target_draws_));
     }
   }
