@@ -65,7 +65,8 @@ struct BenchOptions {
   // The agents' `precision` parameter: "fp32" or "bf16" (navlab/nn/gemm.h).
   std::string precision = "fp32";
   // The agents' AgentContext::num_threads (the DQN agents run the target
-  // network's forward pass on a second thread); 1: everything on one.
+  // network's forward pass and the weight gradients on a helper thread);
+  // 1: everything on one.
   int threads = 1;
   // Called after each benchmark, e.g. to print progress; may be empty.
   std::function<void(const BenchResult&)> progress;

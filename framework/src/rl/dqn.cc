@@ -243,7 +243,6 @@ struct DqnAgent::Optimizer {
   nn::Adam<float> adam;
 };
 
-
 DqnAgent::DqnAgent(std::string plugin, const DqnConfig& config,
                    const AgentContext& context, const NetworkFactory& make_network)
     : plugin_(std::move(plugin)),

@@ -234,8 +234,7 @@ using test_support::GreedyQ;
 
 // At the paper's size (B = 64, L = 45, d = 128), once warmed up, a training
 // step (sample, target forward, forward, backward, Adam) and an acting step
-// allocate nothing, on one thread and with the target network's pass on a
-// second.
+// allocate nothing, on one thread and with a helper thread.
 class PaperSizeStepTest : public ::testing::TestWithParam<int> {};
 
 TEST_P(PaperSizeStepTest, DoesNotAllocate) {

@@ -202,14 +202,9 @@ class Gru {
       }
       MatMul(dgx, true, x, false, w_ih_.grad, /*accumulate=*/true);
     };
-    auto input_gradient = [&] { MatMul(dgx, false, w_ih_.value, false, dx); };
     // with a helper thread (ScopedHelper), the two at the same time
-    if (ActiveHelper() != nullptr && WorthAHelper(n, in_, 3 * H)) {
-      InParallel(weight_gradients, input_gradient);
-    } else {
-      weight_gradients();
-      input_gradient();
-    }
+    InParallel(WorthAHelper(n, in_, 3 * H), weight_gradients,
+               [&] { MatMul(dgx, false, w_ih_.value, false, dx); });
   }
 
   // The state after the last step of the last Forward: [batch, H].

@@ -80,11 +80,11 @@ constexpr bool WorthAHelper(Eigen::Index m, Eigen::Index n, Eigen::Index k) {
 }
 
 // Runs first() on the calling thread's helper and second() here, at the same
-// time, when there is a helper; else first() then second(), here. Either
-// way both have finished when it returns.
+// time, when there is a helper and `worth_it` (WorthAHelper); else first()
+// then second(), here. Either way both have finished when it returns.
 template <typename First, typename Second>
-void InParallel(First&& first, Second&& second) {
-  HelperThread* helper = ActiveHelper();
+void InParallel(bool worth_it, First&& first, Second&& second) {
+  HelperThread* helper = worth_it ? ActiveHelper() : nullptr;
   if (helper == nullptr) {
     first();
     second();

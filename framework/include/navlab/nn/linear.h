@@ -61,12 +61,8 @@ class Linear {
   // the parameters' gradients on the helper while this thread computes dx.
   void Backward(const ConstMatrixRef<T>& x, const ConstMatrixRef<T>& dy,
                 MatrixRef<T> dx) {
-    if (ActiveHelper() != nullptr && WorthAHelper(dy.cols(), x.cols(), dy.rows())) {
-      InParallel([&] { BackwardParams(x, dy); }, [&] { BackwardInput(dy, dx); });
-      return;
-    }
-    BackwardParams(x, dy);
-    BackwardInput(dy, dx);
+    InParallel(WorthAHelper(dy.cols(), x.cols(), dy.rows()),
+               [&] { BackwardParams(x, dy); }, [&] { BackwardInput(dy, dx); });
   }
 
   void CollectParameters(ParameterList<T>& out) {
