@@ -23,6 +23,7 @@
 
 #include "navlab/environment.h"
 #include "navlab/export.h"
+#include "navlab/params.h"
 
 namespace navlab {
 
@@ -44,6 +45,11 @@ class NAVLAB_API Agent {
   enum class Mode {
     kTrain,  // explore and learn (the default)
     kEval,   // act greedily, no learning, no exploration
+    // Act exactly as in training (exploration at its current rate, dropout
+    // as in training) but learn nothing: no replay writes, no updates, no
+    // schedule or counter advances. A protocol phase with `learn = false`
+    // (a probe trial) runs in this mode.
+    kFrozen,
   };
 
   virtual ~Agent() = default;
@@ -61,8 +67,16 @@ class NAVLAB_API Agent {
   // Called after the last Observe of an episode.
   virtual void EndEpisode() {}
 
-  // Switches between training and greedy evaluation.
+  // Switches between training, greedy evaluation and frozen acting.
   virtual void SetMode(Mode mode) { (void)mode; }
+
+  // Takes new values of the parameters the plugin declared `PerPhase()`
+  // (navlab/params.h) at the start of a protocol phase: `params` is the whole
+  // resolved set, and only per-phase parameters differ from the factory's.
+  // The learned state (network, replay, counters) carries on. Called only
+  // when a value differs; plugins that declare no per-phase parameter keep
+  // this default, which refuses.
+  virtual void Reconfigure(const ParamSet& params);
 
   // The action values (e.g. Q-values) behind the last Act, one per action,
   // or an empty span for agents that have none. Valid until the next Act.

@@ -42,6 +42,24 @@ struct NAVLAB_API ObservationSpec {
   int size() const { return static_cast<int>(elements.size()); }
 };
 
+// The arena's geometry, for the water-maze measures (navlab/measures.h) and
+// the exports to tracking tools. Quadrants, zones and the wall ring are taken
+// around (centre_x, centre_y).
+struct NAVLAB_API ArenaGeometry {
+  enum class Shape {
+    kUnknown,  // no measures that need the wall (wall zone, strategies)
+    kCircle,   // a pool of radius `radius`
+    kSquare,   // an axis-aligned square of half side `radius`
+  };
+  Shape shape = Shape::kUnknown;
+  double centre_x = 0.0;
+  double centre_y = 0.0;
+  double radius = 0.0;  // world units
+};
+
+// "circle", "square", "unknown".
+NAVLAB_API const char* ShapeName(ArenaGeometry::Shape shape);
+
 // A static description of an environment instance.
 struct NAVLAB_API EnvSpec {
   std::string name;  // the plugin name
@@ -53,6 +71,11 @@ struct NAVLAB_API EnvSpec {
   // Discount-free scale facts for analysis and agents that need them: the
   // arena's bounding box in world units.
   double x_min = 0.0, x_max = 0.0, y_min = 0.0, y_max = 0.0;
+  // The arena's shape, for analysis (measures, exports).
+  ArenaGeometry arena;
+  // The farthest one step can move the agent, in world units (the speed of
+  // the ideal path of the search-error measure); 0 if unknown.
+  double step_length = 0.0;
   // The environment's resolved parameters (for privileged agents and
   // analysis; learning agents should not read them).
   ParamSet params;

@@ -61,6 +61,11 @@ struct NAVLAB_API ParamSpec {
   std::vector<std::string> choices;
   // Allowed lengths of an array parameter (empty: any length).
   std::vector<int> lengths;
+  // The value may change between the protocol phases of a trial ([[phase]]
+  // agent.<name> = ...; see Agent::Reconfigure and Environment rebuilds).
+  // Environment parameters are always per-phase; for agents only those
+  // marked here are.
+  bool per_phase = false;
 
   // Builder-style setters: FloatParam("radius", 10.0).Unit("pool units")...
   ParamSpec& Unit(std::string u) { unit = std::move(u); return *this; }
@@ -73,6 +78,7 @@ struct NAVLAB_API ParamSpec {
     return *this;
   }
   ParamSpec& Lengths(std::vector<int> l) { lengths = std::move(l); return *this; }
+  ParamSpec& PerPhase() { per_phase = true; return *this; }
 
   // "[0, 10]", "> 0" ... or "" when unconstrained; as `describe` prints it.
   std::string RangeString() const;

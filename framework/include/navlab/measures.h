@@ -1,0 +1,121 @@
+// Water-maze measures of one episode, computed from the pose at every step.
+//
+// The runner calls Measure for every episode of every trial (for any
+// environment whose EnvSpec describes its arena and whose StepInfo reports
+// the platform) and writes the result as columns of episodes.csv
+// (MeasureColumns / AppendMeasureCsv). Definitions, units and references of
+// every measure: docs/measures.md. The zones follow Rtrack and Pathfinder
+// (../shared/REFERENCE.md section 5): radial distances are normalised by the
+// arena radius R (circle: distance from the centre / R; square: Chebyshev
+// distance from the centre / half side).
+//
+// Two platforms enter: the episode's own (`platform`: where the escape is,
+// or its empty site in a probe) and the acquisition platform (`reference`:
+// the platform of the trial's first phase). Quadrants, platform crossings
+// and the annulus are taken around the reference, so that a probe after a
+// reversal shows perseverance at the old site.
+#ifndef NAVLAB_MEASURES_H_
+#define NAVLAB_MEASURES_H_
+
+#include <span>
+#include <string>
+#include <vector>
+
+#include "navlab/environment.h"
+#include "navlab/export.h"
+
+namespace navlab::measures {
+
+// A platform disc and whether it is there this episode.
+struct NAVLAB_API Disc {
+  double x = 0.0;
+  double y = 0.0;
+  double radius = 0.0;
+  bool present = true;
+};
+
+// What Measure needs besides the path.
+struct NAVLAB_API EpisodeContext {
+  ArenaGeometry arena;
+  Disc platform;   // this episode's platform (its site when absent)
+  Disc reference;  // the acquisition platform
+  // The farthest one step moves (EnvSpec::step_length); the ideal path of
+  // cumulative_search_error swims at this speed. 0: the episode's largest
+  // per-step displacement is used.
+  double step_length = 0.0;
+  // The episode ended on the platform (the runner's `success`).
+  bool success = false;
+};
+
+// Search strategies (Garthe, Behr & Kempermann 2009, PLoS One 4:e5464), by
+// the rule cascade of docs/measures.md.
+enum class Strategy {
+  kDirect,        // direct path
+  kFocal,         // focal search (around the platform)
+  kDirected,      // directed search (inside the corridor)
+  kChaining,      // circling at the platform's distance from the centre
+  kScanning,      // sweeping the centre
+  kThigmotaxis,   // along the wall
+  kRandom,        // random search (covers the pool)
+  kPerseverance,  // focal search at the old site after a reversal
+  kUnclassified,
+};
+
+// "direct", "focal", "directed", "chaining", "scanning", "thigmotaxis",
+// "random", "perseverance", "unclassified".
+NAVLAB_API const char* StrategyName(Strategy strategy);
+
+// How an episode got stuck (the paper's "rotating back and forth"), if it
+// did.
+enum class Stuck {
+  kNo,
+  kTurning,  // turning in place away from the wall
+  kWall,     // pressing against the wall
+};
+
+// "no", "turning", "wall".
+NAVLAB_API const char* StuckName(Stuck stuck);
+
+// The measures of one episode. Shares are fractions of the samples (poses,
+// start included) in [0, 1]; distances are world units; angles radians.
+struct NAVLAB_API EpisodeMeasures {
+  int latency = 0;  // steps until inside the platform, or all steps
+  double path_length = 0.0;
+  double mean_distance_to_platform = 0.0;  // Gallagher proximity
+  double cumulative_search_error = 0.0;
+  double target_quadrant_share = 0.0;
+  double opposite_quadrant_share = 0.0;
+  int platform_crossings = 0;  // entries into the reference disc
+  int annulus_crossings = 0;
+  double wall_zone_share = 0.0;  // r >= 0.8 R (thigmotaxis)
+  double corridor_share = 0.0;   // inside +-20 deg from start to platform
+  double initial_heading_error = 0.0;
+  Stuck stuck = Stuck::kNo;
+  Strategy strategy = Strategy::kUnclassified;
+};
+
+// A path: the pose before the first step and after every step (n + 1 poses
+// for an episode of n steps). The three spans have the same length >= 1.
+struct NAVLAB_API Path {
+  std::span<const double> x;
+  std::span<const double> y;
+  std::span<const double> heading;
+};
+
+// Computes every measure. Does not allocate. Throws std::invalid_argument
+// when the spans differ in length or are empty.
+NAVLAB_API EpisodeMeasures Measure(const Path& path,
+                                   const EpisodeContext& context);
+
+// The episodes.csv columns, in order: "latency", "mean_distance_to_platform",
+// ..., "stuck", "strategy" (path_length is already a runner column and is not
+// repeated).
+NAVLAB_API const std::vector<std::string>& MeasureColumns();
+
+// Appends ",v1,v2,..." for MeasureColumns() to `row` (floats with the
+// shortest text that reads back to the same double).
+NAVLAB_API void AppendMeasureCsv(const EpisodeMeasures& m, std::string& row);
+
+}  // namespace navlab::measures
+
+#endif  // NAVLAB_MEASURES_H_
