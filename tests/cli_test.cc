@@ -4,10 +4,14 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include "cli.h"
 #include "registry.h"
@@ -199,7 +203,7 @@ TEST_F(CliTest, RunWritesCompleteOutputs) {
   for (const char* seed : {"seed_0", "seed_1"}) {
     const std::string episodes = Read(out / seed / "episodes.csv");
     EXPECT_EQ(Lines(episodes), 4) << "header + 3 episodes";
-    EXPECT_THAT(episodes, HasSubstr("episode,steps,return,success"));
+    EXPECT_THAT(episodes, HasSubstr("episode,phase,steps,return,success"));
     const std::string resolved = Read(out / seed / "resolved.toml");
     // Every parameter is written, defaults included.
     EXPECT_THAT(resolved, AllOf(HasSubstr("radius = 10.0"),
@@ -423,6 +427,226 @@ TEST_F(CliTest, NonFiniteAndHugeValuesAreRejected) {
 
 TEST_F(CliTest, ReplayRejectsAFolderAsActionsFile) {
   EXPECT_EQ(Cli({"replay", "circular_mwm", "--actions", "@" + dir_.string()}).code, 2);
+}
+
+// --- protocol phases ------------------------------------------------------------
+
+// acquisition, a probe without the platform, a reversal to the opposite side
+constexpr const char* kPhases = R"([experiment]
+name = "phases"
+seeds = [0]
+trajectory_every = 1
+[env]
+plugin = "circular_mwm"
+platform_polar = [0.5, 3.0]
+max_steps = 60
+[encoder]
+plugin = "sightlines_raw"
+[agent]
+plugin = "random"
+[[phase]]
+name = "acquisition"
+episodes = 3
+[[phase]]
+name = "probe"
+episodes = 2
+learn = false
+env.platform_present = false
+env.max_steps = 30
+[[phase]]
+name = "reversal"
+episodes = 2
+env.platform_rotation = 3.141592653589793
+env.start = "sequence"
+)";
+
+// The rows of a CSV file as fields (no quoting needed in these tests).
+std::vector<std::vector<std::string>> CsvRows(const std::string& text) {
+  std::vector<std::vector<std::string>> rows;
+  std::stringstream lines(text);
+  std::string line;
+  while (std::getline(lines, line)) {
+    std::vector<std::string> fields;
+    std::stringstream cells(line);
+    std::string cell;
+    while (std::getline(cells, cell, ',')) fields.push_back(cell);
+    if (!line.empty() && line.back() == ',') fields.emplace_back();
+    rows.push_back(std::move(fields));
+  }
+  return rows;
+}
+
+size_t Column(const std::vector<std::string>& header, const std::string& name) {
+  const auto it = std::find(header.begin(), header.end(), name);
+  EXPECT_NE(it, header.end()) << name;
+  return static_cast<size_t>(it - header.begin());
+}
+
+TEST_F(CliTest, PhasesRunInOrderWithTheirOverrides) {
+  const fs::path out = dir_ / "out";
+  const Result r = Cli({"run", Write("phases.toml", kPhases).string(), "--out",
+                        out.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto rows = CsvRows(Read(out / "seed_0/episodes.csv"));
+  ASSERT_EQ(rows.size(), 8u) << "header + 3 + 2 + 2 episodes";
+  const auto& h = rows[0];
+  const std::vector<std::string> phases = {"acquisition", "acquisition",
+                                           "acquisition", "probe", "probe",
+                                           "reversal", "reversal"};
+  const double x = 3.0 * std::cos(0.5), y = 3.0 * std::sin(0.5);
+  for (size_t k = 1; k < rows.size(); ++k) {
+    const auto& row = rows[k];
+    SCOPED_TRACE(k);
+    EXPECT_EQ(row[Column(h, "episode")], std::to_string(k - 1));
+    EXPECT_EQ(row[Column(h, "phase")], phases[k - 1]);
+    const bool probe = phases[k - 1] == "probe";
+    const bool reversal = phases[k - 1] == "reversal";
+    EXPECT_EQ(row[Column(h, "platform_present")], probe ? "0" : "1");
+    EXPECT_NEAR(std::stod(row[Column(h, "platform_x")]), reversal ? -x : x, 1e-12);
+    EXPECT_NEAR(std::stod(row[Column(h, "platform_y")]), reversal ? -y : y, 1e-12);
+    if (probe) {
+      // nothing ends a probe but its own step limit
+      EXPECT_EQ(row[Column(h, "steps")], "30");
+      EXPECT_EQ(row[Column(h, "success")], "0");
+    }
+    // the measures are there, quadrants taken about the acquisition site
+    const double target = std::stod(row[Column(h, "target_quadrant_share")]);
+    EXPECT_GE(target, 0.0);
+    EXPECT_LE(target, 1.0);
+    EXPECT_FALSE(row[Column(h, "strategy")].empty());
+  }
+  const std::string resolved = Read(out / "seed_0/resolved.toml");
+  EXPECT_THAT(resolved,
+              AllOf(HasSubstr("[[phase]]\nname = \"probe\"\nepisodes = 2\n"
+                              "learn = false\n"),
+                    HasSubstr("env.platform_present = false"),
+                    HasSubstr("[arena]\nshape = \"circle\"\ncentre = [0.0, 0.0]\n"
+                              "radius = 10.0\n"),
+                    HasSubstr("episodes = 7\n")));
+  // resolved.toml reruns the phases exactly
+  const Result again = Cli({"run", (out / "seed_0/resolved.toml").string(),
+                            "--out", (dir_ / "again").string()});
+  ASSERT_EQ(again.code, 0) << again.err;
+  EXPECT_EQ(Read(out / "seed_0/episodes.csv"),
+            Read(dir_ / "again/seed_0/episodes.csv"));
+  EXPECT_EQ(Read(out / "seed_0/trajectories.csv"),
+            Read(dir_ / "again/seed_0/trajectories.csv"));
+}
+
+TEST_F(CliTest, AFrozenPhaseLearnsNothing) {
+  // The same acquisition with and without a frozen probe after it: the
+  // saved network is the same, byte for byte.
+  const std::string base = R"([experiment]
+name = "frozen"
+seeds = [3]
+[env]
+plugin = "circular_mwm"
+radius = 5.0
+platform_max_distance = 2.0
+max_steps = 80
+[encoder]
+plugin = "sightlines_normalized"
+[agent]
+plugin = "dtqn"
+preset = "tiny"
+[[phase]]
+name = "acquisition"
+episodes = 4
+)";
+  const std::string probe = R"([[phase]]
+name = "probe"
+episodes = 3
+learn = false
+env.platform_present = false
+)";
+  ASSERT_EQ(Cli({"run", Write("a.toml", base).string(), "--out",
+                 (dir_ / "a").string()}).code, 0);
+  const Result r = Cli({"run", Write("b.toml", base + probe).string(), "--out",
+                        (dir_ / "b").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(HashFile(dir_ / "a/seed_3/model.safetensors"),
+            HashFile(dir_ / "b/seed_3/model.safetensors"));
+  // and the acquisition did learn: its network is not the initial one
+  const auto rows = CsvRows(Read(dir_ / "b/seed_3/episodes.csv"));
+  const size_t updates = Column(rows[0], "updates");
+  double learned = 0;
+  for (size_t k = 1; k <= 4; ++k) learned += std::stod(rows[k][updates]);
+  EXPECT_GT(learned, 0.0);
+  for (size_t k = 5; k <= 7; ++k) EXPECT_EQ(rows[k][updates], "0") << k;
+}
+
+TEST_F(CliTest, BadPhasesNameTheirFileLineAndKey) {
+  const std::string head = R"([experiment]
+name = "bad"
+[env]
+plugin = "circular_mwm"
+[agent]
+plugin = "dtqn"
+preset = "tiny"
+)";
+  struct Case {
+    std::string phases;
+    std::vector<std::string> expected;
+  };
+  const std::vector<Case> cases = {
+      {"[[phase]]\nname = \"a\"\nepisodes = 2\nlern = false\n",
+       {"bad.toml:11:", "`lern`", "did you mean `learn`?"}},
+      {"[[phase]]\nname = \"a\"\n", {"bad.toml:8:", "has no `episodes`"}},
+      {"[[phase]]\nepisodes = 2\n", {"bad.toml:8:", "has no `name`"}},
+      {"[[phase]]\nname = \"a\"\nepisodes = 2\n[[phase]]\nname = \"a\"\n"
+       "episodes = 1\n",
+       {"bad.toml:12:", "duplicate phase name"}},
+      {"[[phase]]\nname = \"a\"\nepisodes = 2\nenv.platform_radius = \"big\"\n",
+       {"bad.toml:11:", "platform_radius"}},
+      {"[[phase]]\nname = \"a\"\nepisodes = 2\nenv.plugin = \"square_mwm\"\n",
+       {"bad.toml:11:", "cannot change the plugin"}},
+      {"[[phase]]\nname = \"a\"\nepisodes = 2\nagent.context_length = 4\n",
+       {"bad.toml:11:", "phase.0.agent.context_length",
+        "cannot change between phases", "per-phase parameters of `dtqn`"}},
+      {"[[phase]]\nname = \"a\"\nepisodes = 2\n[[phase]]\nname = \"b\"\n"
+       "episodes = 2\nenv.num_sight_lines = 4\n",
+       {"bad.toml:11:", "phase \"b\"", "not the agent's inputs"}},
+  };
+  for (const Case& c : cases) {
+    const fs::path f = Write("bad.toml", head + c.phases);
+    const Result r = Cli({"validate", f.string()});
+    EXPECT_EQ(r.code, 2) << c.phases;
+    for (const std::string& e : c.expected) {
+      EXPECT_THAT(r.err, HasSubstr(e)) << c.phases;
+    }
+  }
+  // experiment.episodes must agree with the phases
+  const Result r = Cli({"validate",
+                        Write("bad.toml", head + "[[phase]]\nname = \"a\"\n"
+                                                 "episodes = 2\n").string(),
+                        "--set", "experiment.episodes=5"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("the phases add up to 2"));
+}
+
+TEST_F(CliTest, EvalRunsAPhasesEnvironmentAndEndsTraceRowsWithTheFinalPose) {
+  const fs::path out = dir_ / "out";
+  ASSERT_EQ(Cli({"run", Write("phases.toml", kPhases).string(), "--out",
+                 out.string()}).code, 0);
+  const Result r = Cli({"eval", (out / "seed_0").string(), "--episodes", "2",
+                        "--phase", "probe"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto rows = CsvRows(Read(out / "seed_0/eval/episodes.csv"));
+  ASSERT_EQ(rows.size(), 3u);
+  for (size_t k = 1; k < 3; ++k) {
+    EXPECT_EQ(rows[k][Column(rows[0], "phase")], "probe");
+    EXPECT_EQ(rows[k][Column(rows[0], "steps")], "30");
+  }
+  const auto trace = CsvRows(Read(out / "seed_0/eval/trace.csv"));
+  // 30 decisions and the final pose per episode
+  ASSERT_EQ(trace.size(), 1u + 2u * 31u);
+  const auto& last = trace[31];
+  EXPECT_EQ(last[0], "0");
+  EXPECT_EQ(last[1], "30");
+  EXPECT_EQ(last[5], "-1");
+  EXPECT_EQ(last.size(), trace[0].size());
+  EXPECT_EQ(Cli({"eval", (out / "seed_0").string(), "--phase", "prob",
+                 "--overwrite"}).code, 2);
 }
 
 }  // namespace

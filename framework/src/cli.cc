@@ -36,7 +36,7 @@ commands:
                      check an experiment file against the plugins; run nothing
   run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--overwrite] [--quiet]
                      run every trial of an experiment file
-  eval TRIAL_DIR [--episodes N] [--checkpoint DIR] [--output DIR] [--seed S]
+  eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S]
        [--set KEY=VALUE]... [--overwrite]
                      run a trained trial's agent greedily; write a per-step trace
   replay ENV [--set KEY=VALUE]... [--seed N] --actions 3,3,1,... | --actions @FILE
@@ -99,7 +99,7 @@ and, with experiment.checkpoint_every = k, checkpoints/episode_<n>/ every k
 episodes. See docs/experiments.md.
 )";
 
-constexpr const char* kEvalHelp = R"(usage: navlab eval TRIAL_DIR [--episodes N] [--checkpoint DIR] [--output DIR] [--seed S] [--set KEY=VALUE]... [--overwrite]
+constexpr const char* kEvalHelp = R"(usage: navlab eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S] [--set KEY=VALUE]... [--overwrite]
 
 Evaluates the agent of a trial that `navlab run` wrote: rebuilds the trial
 from TRIAL_DIR/resolved.toml (with the --set overrides), loads the agent's
@@ -107,6 +107,9 @@ state from the checkpoint folder, switches it to greedy evaluation and runs N
 episodes. The platform is the trial's (drawn from the trial seed); the start
 poses are new: episode k resets with DeriveSeed(S, "eval.episode", k).
   --episodes N      evaluation episodes (default 100)
+  --phase NAME      run in the environment of this [[phase]] of the trial
+                    (default: the first); a probe on a trained trial:
+                    --phase probe, or --set env.platform_present=false
   --checkpoint DIR  the folder the agent loads (default TRIAL_DIR, the final
                     state; e.g. TRIAL_DIR/checkpoints/episode_000500)
   --output DIR      output folder (default TRIAL_DIR/eval); also --out DIR
@@ -120,8 +123,9 @@ of training's) and DIR/trace.csv, one row per step:
   episode,step,x,y,heading,action,reward,q_<action>...,obs_<element>...
 where x, y, heading are the pose the action was chosen in (before the step),
 reward what the step earned, q_* the agent's action values (omitted for
-agents without them) and obs_* the encoded observation it saw. Prints a
-summary line. See docs/experiments.md.
+agents without them) and obs_* the encoded observation it saw. Each episode
+ends with a row of its final pose (action -1, reward 0, no q or obs values).
+Prints a summary line. See docs/experiments.md.
 )";
 
 constexpr const char* kReplayHelp = R"(usage: navlab replay ENV [--set KEY=VALUE]... [--seed N] --actions LIST | --actions @FILE
@@ -427,6 +431,8 @@ int CmdEval(const Registry& registry, ArgReader& args, std::ostream& out) {
       options.episodes = ParseInt(*n, "--episodes");  // range: RunEval
     } else if (auto c = args.Option("--checkpoint")) {
       options.checkpoint = *c;
+    } else if (auto ph = args.Option("--phase")) {
+      options.phase = *ph;
     } else if (auto o = args.Option("--output")) {
       options.output = *o;
     } else if (auto o2 = args.Option("--out")) {

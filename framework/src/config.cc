@@ -42,12 +42,15 @@ struct Node {
 };
 
 const std::vector<std::string> kTopKeys = {
-    "extends", "experiment", "env", "encoder", "agent", "sweep", "variant"};
+    "extends", "experiment", "env",    "encoder", "agent",
+    "sweep",   "variant",    "phase",  "arena"};
+const std::vector<std::string> kPhaseKeys = {
+    "name", "episodes", "learn", "greedy", "trajectory_every", "env", "agent"};
 const std::vector<std::string> kExperimentKeys = {
     "name",   "description",      "seeds",           "episodes",
     "output", "trajectory_every", "checkpoint_every"};
 const std::vector<std::string> kVariantKeys = {"name", "experiment", "env",
-                                               "encoder", "agent"};
+                                               "encoder", "agent", "phase"};
 
 bool Contains(const std::vector<std::string>& list, const std::string& s) {
   return std::find(list.begin(), list.end(), s) != list.end();
@@ -712,6 +715,7 @@ struct Parts {
   ComponentConfig env;
   std::vector<ComponentConfig> encoders;
   ComponentConfig agent;
+  std::vector<PhaseConfig> phases;
 };
 
 [[noreturn]] void TypeError(const Node& n, const std::string& key,
@@ -875,6 +879,133 @@ ComponentConfig ExtractComponent(const Node& table, const std::string& key,
   return out;
 }
 
+// The [[phase]] list; `episodes` is [experiment].episodes as the file (or
+// --set) gave it, null when it was left at its default.
+std::vector<PhaseConfig> ExtractPhases(const Node& list,
+                                       const Node* episodes) {
+  const char* example =
+      "[[phase]] name = \"acquisition\" episodes = 3000 (one [[phase]] per "
+      "phase, in order)";
+  if (!list.IsArray()) TypeError(list, "phase", "an array of tables", example);
+  std::vector<PhaseConfig> out;
+  std::set<std::string> names;
+  int64_t total = 0;
+  for (size_t k = 0; k < list.items.size(); ++k) {
+    const Node& item = list.items[k];
+    const std::string key = fmt::format("phase.{}", k);
+    if (!item.IsTable()) TypeError(item, key, "a table", example);
+    PhaseConfig phase;
+    phase.where = item.where;
+    bool has_episodes = false;
+    for (const Node& m : item.members) {
+      const std::string full = key + "." + m.key;
+      if (m.key == "name") {
+        if (m.kind != Node::Kind::kString) {
+          TypeError(m, full, "a string", "name = \"probe\"");
+        }
+        if (!IsSafeName(m.s) || m.s.size() > 100) {
+          throw ConfigError(
+              m.where, full,
+              fmt::format("phase name {} is not a valid name",
+                          FormatValue(ParamValue(m.s))),
+              "use up to 100 letters, digits, '_', '-' and '.'");
+        }
+        if (!names.insert(m.s).second) {
+          throw ConfigError(m.where, full,
+                            fmt::format("duplicate phase name \"{}\"", m.s),
+                            "every phase of a trial needs its own name");
+        }
+        phase.name = m.s;
+      } else if (m.key == "episodes") {
+        constexpr int64_t kMax = 1'000'000'000;
+        if (m.kind != Node::Kind::kInt || m.i < 1 || m.i > kMax) {
+          throw ConfigError(
+              m.where, full,
+              fmt::format("`{}` must be an integer in [1, {}], got {}", full,
+                          kMax, Describe(m)),
+              "e.g. episodes = 10");
+        }
+        phase.episodes = m.i;
+        has_episodes = true;
+      } else if (m.key == "trajectory_every") {
+        if (m.kind != Node::Kind::kInt || m.i < 0 || m.i > 1'000'000'000) {
+          throw ConfigError(
+              m.where, full,
+              fmt::format("`{}` must be an integer in [0, 1000000000], got {}",
+                          full, Describe(m)),
+              "0 writes no trajectories in this phase; k > 0 every k-th "
+              "episode of the phase, from its first");
+        }
+        phase.trajectory_every = m.i;
+      } else if (m.key == "learn" || m.key == "greedy") {
+        if (m.kind != Node::Kind::kBool) {
+          TypeError(m, full, "a boolean", m.key + " = false");
+        }
+        (m.key == "learn" ? phase.learn : phase.greedy) = m.b;
+      } else if (m.key == "env" || m.key == "agent") {
+        if (!m.IsTable()) {
+          TypeError(m, full, "a table of parameters",
+                    m.key == "env" ? "env.platform_present = false"
+                                   : "agent.epsilon_end = 0.0");
+        }
+        auto& params = m.key == "env" ? phase.env : phase.agent;
+        for (const Node& v : m.members) {
+          const std::string param = full + "." + v.key;
+          if (v.key == "plugin") {
+            throw ConfigError(v.key_where, param,
+                              "a phase cannot change the plugin",
+                              "phases change parameters of the trial's "
+                              "plugins; compare plugins with [[variant]]");
+          }
+          params[v.key] = UserValue{ToParamValue(v, param), v.where};
+        }
+      } else {
+        throw ConfigError(m.key_where, full,
+                          fmt::format("unknown key `{}` in [[phase]]", m.key),
+                          SuggestHint(m.key, kPhaseKeys));
+      }
+    }
+    if (phase.name.empty()) {
+      throw ConfigError(item.where, key + ".name",
+                        fmt::format("phase {} has no `name`", k),
+                        "name every phase, e.g. name = \"probe\"");
+    }
+    if (!has_episodes) {
+      throw ConfigError(item.where, key + ".episodes",
+                        fmt::format("phase \"{}\" has no `episodes`",
+                                    phase.name),
+                        "give its length, e.g. episodes = 10");
+    }
+    if (!phase.learn && phase.greedy) {
+      // greedy already means no learning; say it once
+      throw ConfigError(item.where, key + ".learn",
+                        "`learn = false` and `greedy = true` together",
+                        "greedy = true alone acts greedily without learning; "
+                        "learn = false alone acts as in training, frozen");
+    }
+    total += phase.episodes;
+    out.push_back(std::move(phase));
+  }
+  if (out.empty()) {
+    throw ConfigError(list.where, "phase", "`phase` is an empty array",
+                      "leave [[phase]] out for a single phase, or add one");
+  }
+  if (episodes && episodes->kind == Node::Kind::kInt && episodes->i != total) {
+    throw ConfigError(
+        episodes->where, "experiment.episodes",
+        fmt::format("`experiment.episodes` = {} but the phases add up to {}",
+                    episodes->i, total),
+        "with [[phase]], each phase gives its episodes; remove "
+        "experiment.episodes or set it to their sum");
+  }
+  if (total > 1'000'000'000) {
+    throw ConfigError(list.where, "phase",
+                      fmt::format("the phases add up to {} episodes", total),
+                      "at most 1,000,000,000 episodes per trial");
+  }
+  return out;
+}
+
 // Checks the whole document and extracts what the trials need. Without
 // `require_components` (a file with variants, checked before they are
 // merged in), [env], [agent] and their `plugin` may be missing.
@@ -889,6 +1020,15 @@ Parts Extract(const Node& doc, const SourceLocation& file,
   }
   Parts out;
   out.settings = ExtractSettings(Find(doc, "experiment"), file);
+  if (const Node* phases = Find(doc, "phase")) {
+    const Node* experiment = Find(doc, "experiment");
+    out.phases = ExtractPhases(
+        *phases, experiment && experiment->IsTable()
+                     ? Find(*experiment, "episodes")
+                     : nullptr);
+    out.settings.episodes = 0;
+    for (const PhaseConfig& p : out.phases) out.settings.episodes += p.episodes;
+  }
   for (const char* section : {"env", "agent"}) {
     ComponentConfig& c = std::string(section) == "env" ? out.env : out.agent;
     if (const Node* table = Find(doc, section)) {
@@ -1347,6 +1487,7 @@ Experiment LoadExperiment(const std::filesystem::path& file,
         t.env = parts.env;
         t.encoders = parts.encoders;
         t.agent = parts.agent;
+        t.phases = parts.phases;
         if (auto [it, fresh] = ids.emplace(t.id, out.trials.size()); !fresh) {
           throw ConfigError(
               axes.empty() ? file_where : axes.front().key_where, "sweep",

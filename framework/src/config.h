@@ -41,6 +41,11 @@
 //    exist). Sweep values are written with FormatValue, strings unquoted,
 //    arrays as [a,b]; characters outside [A-Za-z0-9_.,=+[]-] become '_', and
 //    a label over 200 characters is cut and suffixed with a hash.
+//  * [[phase]]: name, episodes (required), learn, greedy, trajectory_every,
+//    env.<param>, agent.<param>; names unique and folder-safe. With phases,
+//    experiment.episodes, if given, must equal their sum. A variant may
+//    replace the phases; --set phase.<i>.<key> changes one.
+//  * [arena] (written by navlab into resolved.toml for analysis) is ignored.
 //  * At most 1,000,000 trials.
 #ifndef NAVLAB_SRC_CONFIG_H_
 #define NAVLAB_SRC_CONFIG_H_
@@ -83,6 +88,25 @@ struct ExperimentSettings {
   int64_t checkpoint_every = 0;
 };
 
+// One [[phase]] of a trial's protocol: episodes run in order, each phase with
+// its own overrides of env and agent parameters (docs/experiments.md,
+// "Protocol phases"). The agent's learned state carries on from phase to
+// phase; the environment is rebuilt with the phase's parameters (same trial
+// seed, so the same platform draw).
+struct PhaseConfig {
+  std::string name;      // a folder-safe name, unique in the trial
+  SourceLocation where;  // the [[phase]] table
+  int64_t episodes = 1;
+  bool learn = true;    // false: Agent::Mode::kFrozen (a probe)
+  bool greedy = false;  // true: Agent::Mode::kEval (greedy, no learning)
+  // Write trajectories.csv for every k-th episode of the phase, counted from
+  // its first; -1: experiment.trajectory_every.
+  int64_t trajectory_every = -1;
+  // Overrides of [env] and [agent] parameters, with their locations.
+  std::map<std::string, UserValue> env;
+  std::map<std::string, UserValue> agent;
+};
+
 // One run: a variant, a sweep point and a seed.
 struct TrialConfig {
   std::string variant;  // "" when the file has no [[variant]]
@@ -99,6 +123,9 @@ struct TrialConfig {
   ComponentConfig env;
   std::vector<ComponentConfig> encoders;  // in chain order; may be empty
   ComponentConfig agent;
+  // The protocol; empty: one phase named "main" of experiment.episodes.
+  // With phases, experiment.episodes is their sum.
+  std::vector<PhaseConfig> phases;
 };
 
 struct Experiment {

@@ -1,6 +1,7 @@
 #include "eval.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <algorithm>
 #include <iterator>
@@ -95,6 +96,14 @@ class TraceCsv {
     for (float q : s.action_values) fmt::format_to(out, ",{}", q);
     for (float o : s.observation) fmt::format_to(out, ",{}", o);
     rows_ += '\n';
+    if (s.after->done()) {
+      // the final pose: nothing was chosen in it
+      const StepInfo& end = s.after->info;
+      fmt::format_to(out, "{},{},{},{},{},-1,0", episode, s.step + 1, end.x,
+                     end.y, end.heading);
+      rows_.append(*q_count_ + s.observation.size(), ',');
+      rows_ += '\n';
+    }
   }
 
   // Hands the rows of the episode to the file.
@@ -127,7 +136,8 @@ class TraceCsv {
 std::string Quoted(const std::string& s) { return FormatValue(ParamValue(s)); }
 
 std::string EvalToml(const ResolvedTrial& trial, const EvalOptions& options,
-                     const fs::path& checkpoint, uint64_t seed) {
+                     const std::string& phase, const fs::path& checkpoint,
+                     uint64_t seed) {
   auto absolute = [](const fs::path& p) {
     std::error_code ec;
     const fs::path a = fs::absolute(p, ec);
@@ -143,6 +153,7 @@ std::string EvalToml(const ResolvedTrial& trial, const EvalOptions& options,
   out += fmt::format("trial = {}\n", Quoted(absolute(options.trial_dir)));
   out += fmt::format("checkpoint = {}\n", Quoted(absolute(checkpoint)));
   out += fmt::format("episodes = {}\n", options.episodes);
+  out += fmt::format("phase = {}\n", Quoted(phase));
   out += fmt::format(
       "seed = {}  # episode k resets with DeriveSeed(seed, \"eval.episode\", "
       "k)\n",
@@ -194,6 +205,19 @@ EvalSummary RunEval(const Registry& registry, const EvalOptions& options) {
   const int threads =
       static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   TrialObjects objects(registry, trial, threads);
+  size_t phase = 0;
+  if (!options.phase.empty()) {
+    std::vector<std::string> names;
+    for (const ResolvedPhase& p : trial.phases) names.push_back(p.name);
+    const auto it = std::find(names.begin(), names.end(), options.phase);
+    if (it == names.end()) {
+      throw UsageError(fmt::format(
+          "--phase {}: the trial has no such phase\n  hint: its phases: {}",
+          options.phase, fmt::join(names, ", ")));
+    }
+    phase = static_cast<size_t>(it - names.begin());
+  }
+  objects.SetPhase(phase);
   const fs::path checkpoint =
       options.checkpoint.empty() ? trial_dir : options.checkpoint;
   if (!fs::is_directory(checkpoint, ec)) {
@@ -220,7 +244,8 @@ EvalSummary RunEval(const Registry& registry, const EvalOptions& options) {
   // First, like the runner's experiment.toml: it marks the folder as an eval
   // folder, which --overwrite may replace even after a failed eval.
   WriteFileAtomic(out / "eval.toml",
-                  EvalToml(trial, options, checkpoint, seed));
+                  EvalToml(trial, options, trial.phases[phase].name,
+                           checkpoint, seed));
 
   TraceCsv trace(out / "trace.csv", objects.env().spec(),
                  objects.observation_spec(), trial.agent.plugin);

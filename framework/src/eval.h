@@ -18,7 +18,9 @@
 // the pose of trajectories.csv's row with step t), `action` is a_t, `reward`
 // r_{t+1} (what the step earned), q_<action name> the agent's
 // ActionValues() right after it chose a_t, and obs_<element name> the
-// encoded observation o_t it chose from. The q columns are left out when
+// encoded observation o_t it chose from. Each episode ends with one more row,
+// step n, holding its final pose with action -1, reward 0 and the q and obs
+// fields empty. The q columns are left out when
 // the agent returns no action values at the first step; names come from the
 // environment's action names and the encoder chain's output elements,
 // repeats made unique with a suffix ("_2", "_3", ...). Floats are written
@@ -41,6 +43,7 @@ struct EvalOptions {
   std::filesystem::path trial_dir;  // holds resolved.toml
   std::vector<std::string> sets;    // --set KEY=VALUE, as for `navlab run`
   int64_t episodes = 100;
+  std::string phase;  // the [[phase]] whose environment runs; "": the first
   std::filesystem::path
       checkpoint;                // the folder the agent loads; "" -> trial_dir
   std::filesystem::path output;  // "" -> trial_dir/eval

@@ -17,9 +17,30 @@ std::vector<ParamSpec> MazeParams() {
       FloatArrayParam("platform_position", {})
           .Unit("pool units")
           .Lengths({0, 2})
-          .Doc("Fixed platform centre [x, y]; empty = random per trial "
-               "(angle ~ U(0, 2pi), distance ~ U(platform_min_distance, "
-               "platform_max_distance)) from the trial's env seed."),
+          .Doc("Fixed platform centre [x, y]; empty = platform_polar, or "
+               "random per trial (angle ~ U(0, 2pi), distance ~ "
+               "U(platform_min_distance, platform_max_distance)) from "
+               "platform_seed."),
+      FloatArrayParam("platform_polar", {})
+          .Lengths({0, 2})
+          .Doc("Fixed platform centre in polar form [angle (rad, "
+               "counter-clockwise from +x), distance from the centre (pool "
+               "units)]; exclusive with platform_position. The landmark arc "
+               "of circular_mwm starts at angle 0."),
+      IntParam("platform_seed", d.platform_seed)
+          .Range(-1, 9.0e15)
+          .Doc("Random platform: the seed of its draw; -1 = the trial's env "
+               "seed (one platform per trial seed, as the paper). A fixed "
+               "value lets trials with different seeds share a platform."),
+      FloatParam("platform_rotation", d.platform_rotation)
+          .Unit("rad")
+          .Range(-kTwoPi, kTwoPi)
+          .Doc("Rotates the platform (fixed or drawn) about the arena "
+               "centre, counter-clockwise: pi moves it to the opposite "
+               "quadrant (a reversal phase)."),
+      BoolParam("platform_present", d.platform_present)
+          .Doc("false removes the platform (a probe trial): nothing ends the "
+               "episode but the step limit; its site is still reported."),
       FloatParam("platform_min_distance", d.platform_min_distance)
           .Unit("pool units")
           .Min(0.0)
@@ -59,18 +80,24 @@ std::vector<ParamSpec> MazeParams() {
       FloatParam("reward_step", d.reward_step)
           .Doc("Reward of every other step."),
       StringParam("start", "boundary")
-          .Choices({"boundary", "angles", "random"})
-          .Doc("Start pose: boundary = random angle near the wall facing the "
-               "centre; angles = one of start_angles, likewise; random = "
-               "uniform position and heading."),
+          .Choices({"boundary", "angles", "sequence", "random"})
+          .Doc("Start pose: boundary = random angle near the wall; angles = "
+               "one of start_angles drawn at random (default N, E, S, W "
+               "release points); sequence = start_angles in order, cycling "
+               "(a fixed release sequence, restarting with each phase); "
+               "random = uniform position and heading."),
+      StringParam("start_facing", "centre")
+          .Choices({"centre", "wall"})
+          .Doc("boundary/angles/sequence start: face the centre or the "
+               "wall."),
       FloatParam("start_radius_fraction", d.start_radius_fraction)
           .Range(0.0, 1.0)
           .Doc("boundary/angles start: fraction of the distance from the "
                "centre to the wall, along the start angle (must be < 1)."),
       FloatArrayParam("start_angles", d.start_angles)
           .Unit("rad")
-          .Doc("angles start: the start angles (from the centre) drawn from "
-               "uniformly; default N, E, S, W."),
+          .Doc("angles/sequence start: the start angles (from the centre); "
+               "default N, E, S, W."),
       FloatParam("start_margin", d.start_margin)
           .Unit("pool units")
           .Min(0.0)
@@ -108,6 +135,26 @@ MazeConfig ReadMazeConfig(const ParamSet& p) {
   } else if (!position.empty()) {
     throw p.Invalid("platform_position", "must be [] or [x, y]");
   }
+  const std::vector<double> polar = p.GetFloatArray("platform_polar");
+  if (polar.size() == 2) {
+    if (c.platform_fixed) {
+      throw p.Invalid("platform_polar", "is set together with platform_position",
+                      "give the fixed platform one way: platform_position = "
+                      "[x, y] or platform_polar = [angle, distance]");
+    }
+    if (polar[1] < 0.0) {
+      throw p.Invalid("platform_polar", "has a negative distance",
+                      "[angle in rad, distance >= 0 from the centre]");
+    }
+    c.platform_fixed = true;
+    c.platform_x = polar[1] * std::cos(polar[0]);
+    c.platform_y = polar[1] * std::sin(polar[0]);
+  } else if (!polar.empty()) {
+    throw p.Invalid("platform_polar", "must be [] or [angle, distance]");
+  }
+  c.platform_seed = p.GetInt("platform_seed");
+  c.platform_rotation = p.GetFloat("platform_rotation");
+  c.platform_present = p.GetBool("platform_present");
   c.platform_min_distance = p.GetFloat("platform_min_distance");
   c.platform_max_distance = p.GetFloat("platform_max_distance");
   if (!c.platform_fixed && c.platform_min_distance > c.platform_max_distance) {
@@ -128,19 +175,25 @@ MazeConfig ReadMazeConfig(const ParamSet& p) {
     c.start = StartMode::kBoundary;
   } else if (start == "angles") {
     c.start = StartMode::kAngles;
+  } else if (start == "sequence") {
+    c.start = StartMode::kSequence;
   } else if (start == "random") {
     c.start = StartMode::kRandom;
   } else {
-    throw p.Invalid("start", "must be \"boundary\", \"angles\" or \"random\"");
+    throw p.Invalid("start", "must be \"boundary\", \"angles\", "
+                             "\"sequence\" or \"random\"");
   }
+  c.start_facing = p.GetString("start_facing") == "wall" ? StartFacing::kWall
+                                                          : StartFacing::kCentre;
   c.start_radius_fraction = p.GetFloat("start_radius_fraction");
   if (c.start != StartMode::kRandom && !(c.start_radius_fraction < 1.0)) {
     throw p.Invalid("start_radius_fraction",
                     "must be < 1: the agent would start on the wall");
   }
   c.start_angles = p.GetFloatArray("start_angles");
-  if (c.start == StartMode::kAngles && c.start_angles.empty()) {
-    throw p.Invalid("start_angles", "is empty but start = \"angles\"",
+  if ((c.start == StartMode::kAngles || c.start == StartMode::kSequence) &&
+      c.start_angles.empty()) {
+    throw p.Invalid("start_angles", fmt::format("is empty but start = \"{}\"", start),
                     "give at least one angle, e.g. [1.5708, 0.0]");
   }
   c.start_margin = p.GetFloat("start_margin");
@@ -170,11 +223,16 @@ void CheckMazeConfig(const MazeConfig& config, const ArenaFacts& facts,
                      const ParamSet& params) {
   const double r = config.platform_radius;
   if (config.platform_fixed && !facts.platform_inside) {
+    const auto [x, y] = PlatformCentre(config, 0);
+    const char* key = config.platform_rotation != 0.0 ? "platform_rotation"
+                      : params.GetFloatArray("platform_polar").empty()
+                          ? "platform_position"
+                          : "platform_polar";
     throw params.Invalid(
-        "platform_position",
-        fmt::format("the platform at [{}, {}] with radius {} does not lie "
-                    "inside the arena",
-                    config.platform_x, config.platform_y, r),
+        key,
+        fmt::format("puts the platform at [{}, {}] with radius {}, which does "
+                    "not lie inside the arena",
+                    x, y, r),
         "the whole platform disc must be strictly inside the wall; leave "
         "platform_position = [] for a random platform");
   }
@@ -198,6 +256,29 @@ void CheckMazeConfig(const MazeConfig& config, const ArenaFacts& facts,
       config.wall_margin >= facts.inscribed_radius) {
     throw params.Invalid("wall_margin", "is larger than the arena");
   }
+}
+
+std::pair<double, double> PlatformCentre(const MazeConfig& config,
+                                         uint64_t trial_env_seed) {
+  double x = config.platform_x, y = config.platform_y;
+  if (!config.platform_fixed) {
+    // Per-trial draw: never the episode's seed.
+    Rng rng(config.platform_seed >= 0
+                ? DeriveSeed(static_cast<uint64_t>(config.platform_seed),
+                             "platform")
+                : trial_env_seed);
+    const double angle = rng.Uniform(0.0, kTwoPi);
+    const double distance = rng.Uniform(config.platform_min_distance,
+                                        config.platform_max_distance);
+    x = distance * std::cos(angle);
+    y = distance * std::sin(angle);
+  }
+  if (config.platform_rotation != 0.0) {
+    const double c = std::cos(config.platform_rotation);
+    const double s = std::sin(config.platform_rotation);
+    return {c * x - s * y, s * x + c * y};
+  }
+  return {x, y};
 }
 
 void ThrowBadStep(const std::string& env, int action) {

@@ -54,7 +54,37 @@ std::string ResolvedTomlTables(const ResolvedTrial& trial) {
   AppendComponent(out, "[env]", trial.env);
   for (const auto& e : trial.encoders) AppendComponent(out, "[[encoder]]", e);
   AppendComponent(out, "[agent]", trial.agent);
+  for (const PhaseConfig& p : t.phases) {
+    out += fmt::format("\n[[phase]]\nname = {}\nepisodes = {}\n", Quoted(p.name),
+                       p.episodes);
+    if (!p.learn) out += "learn = false\n";
+    if (p.greedy) out += "greedy = true\n";
+    if (p.trajectory_every >= 0) {
+      out += fmt::format("trajectory_every = {}\n", p.trajectory_every);
+    }
+    for (const auto& [key, value] : p.env) {
+      out += fmt::format("env.{} = {}\n", key, FormatValue(value.value));
+    }
+    for (const auto& [key, value] : p.agent) {
+      out += fmt::format("agent.{} = {}\n", key, FormatValue(value.value));
+    }
+  }
   return out;
+}
+
+std::string ArenaToml(const EnvSpec& spec, const measures::Disc& platform) {
+  const ArenaGeometry& a = spec.arena;
+  return fmt::format(
+      "\n# Written by navlab for analysis and `navlab export`; ignored when "
+      "this\n# file is loaded. radius: of the pool, or half the side of a "
+      "square.\n"
+      "[arena]\nshape = {}\ncentre = {}\nradius = {}\nstep_length = {}\n"
+      "platform = {}\nplatform_radius = {}\n",
+      Quoted(ShapeName(a.shape)),
+      FormatValue(std::vector<double>{a.centre_x, a.centre_y}),
+      FormatValue(a.radius), FormatValue(spec.step_length),
+      FormatValue(std::vector<double>{platform.x, platform.y}),
+      FormatValue(platform.radius));
 }
 
 std::string CsvField(const std::string& s) {
@@ -66,17 +96,25 @@ std::string CsvField(const std::string& s) {
 
 std::string EpisodesCsvHeader(const std::vector<std::string>& metric_names) {
   std::string out =
-      "episode,steps,return,success,terminated,truncated,collisions,"
-      "path_length";
+      "episode,phase,steps,return,success,terminated,truncated,collisions,"
+      "path_length,platform_x,platform_y,platform_radius,platform_present";
+  for (const auto& name : measures::MeasureColumns()) out += "," + name;
   for (const auto& name : metric_names) out += "," + name;
   return out + "\n";
 }
 
 std::string EpisodesCsvRow(const EpisodeStats& s) {
-  std::string out = fmt::format("{},{},{},{},{},{},{},{}", s.episode, s.steps,
-                                s.episode_return, s.success ? 1 : 0,
-                                s.terminated ? 1 : 0, s.truncated ? 1 : 0,
-                                s.collisions, s.path_length);
+  std::string out = fmt::format(
+      "{},{},{},{},{},{},{},{},{},{},{},{},{}", s.episode, CsvField(s.phase),
+      s.steps, s.episode_return, s.success ? 1 : 0, s.terminated ? 1 : 0,
+      s.truncated ? 1 : 0, s.collisions, s.path_length, s.platform.x,
+      s.platform.y, s.platform.radius, s.platform.present ? 1 : 0);
+  if (s.has_measures) {
+    measures::AppendMeasureCsv(s.measures, out);
+  } else {
+    // no platform: every measure is missing
+    for (size_t i = 0; i < measures::MeasureColumns().size(); ++i) out += ",NaN";
+  }
   for (double v : s.agent_metrics) out += fmt::format(",{}", v);
   return out + "\n";
 }

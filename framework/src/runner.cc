@@ -1,6 +1,7 @@
 #include "runner.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -33,6 +34,74 @@ ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial) {
     out.encoders.push_back(resolve(e, PluginKind::kEncoder));
   }
   out.agent = resolve(trial.agent, PluginKind::kAgent);
+
+  if (trial.phases.empty()) {
+    ResolvedPhase main;
+    main.name = "main";
+    main.episodes = trial.experiment.episodes;
+    main.trajectory_every = trial.experiment.trajectory_every;
+    main.env = out.env.params;
+    main.agent = out.agent.params;
+    out.phases.push_back(std::move(main));
+    return out;
+  }
+  const std::vector<ParamSpec>& agent_specs =
+      registry.Get(trial.agent.plugin, PluginKind::kAgent).descriptor->params;
+  int64_t first = 0;
+  for (size_t k = 0; k < trial.phases.size(); ++k) {
+    const PhaseConfig& p = trial.phases[k];
+    ResolvedPhase phase;
+    phase.name = p.name;
+    phase.episodes = p.episodes;
+    phase.first_episode = first;
+    phase.learn = p.learn;
+    phase.greedy = p.greedy;
+    phase.trajectory_every = p.trajectory_every >= 0
+                                 ? p.trajectory_every
+                                 : trial.experiment.trajectory_every;
+    first += p.episodes;
+    auto merged = [](const ComponentConfig& c,
+                     const std::map<std::string, UserValue>& overrides) {
+      std::map<std::string, UserValue> params = c.params;
+      for (const auto& [key, value] : overrides) params[key] = value;
+      return params;
+    };
+    phase.env = ResolvePluginParams(registry, trial.env.plugin, PluginKind::kEnv,
+                                    merged(trial.env, p.env),
+                                    trial.env.plugin_where);
+    phase.agent = ResolvePluginParams(registry, trial.agent.plugin,
+                                      PluginKind::kAgent,
+                                      merged(trial.agent, p.agent),
+                                      trial.agent.plugin_where);
+    // Only per-phase agent parameters may change: the others shape what
+    // was learned (the network, the replay) and cannot change mid-trial.
+    std::vector<std::string> per_phase;
+    for (const ParamSpec& spec : agent_specs) {
+      if (spec.per_phase) per_phase.push_back(spec.name);
+    }
+    for (const auto& [key, value] : p.agent) {
+      const auto spec = std::find_if(
+          agent_specs.begin(), agent_specs.end(),
+          [&key](const ParamSpec& s) { return s.name == key; });
+      if (spec != agent_specs.end() && !spec->per_phase &&
+          phase.agent.Get(key) != out.agent.params.Get(key)) {
+        const std::string full = fmt::format("phase.{}.agent.{}", k, key);
+        throw ConfigError(
+            value.where, full,
+            fmt::format("`{}`: agent `{}`'s parameter `{}` cannot change "
+                        "between phases",
+                        full, trial.agent.plugin, key),
+            per_phase.empty()
+                ? fmt::format("`{}` has no per-phase parameters; compare "
+                              "settings with [[variant]]",
+                              trial.agent.plugin)
+                : fmt::format("per-phase parameters of `{}`: {}",
+                              trial.agent.plugin,
+                              fmt::join(per_phase, ", ")));
+      }
+    }
+    out.phases.push_back(std::move(phase));
+  }
   return out;
 }
 
@@ -41,9 +110,47 @@ ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial) {
 TrialObjects::TrialObjects(const Registry& registry, const ResolvedTrial& trial,
                            int agent_threads) {
   const uint64_t seed = trial.config.seed;
-  env_ = registry.MakeEnv(trial.env.plugin, trial.env.params,
-                          EnvContext{DeriveSeed(seed, "env")});
+  const EnvContext env_context{DeriveSeed(seed, "env")};
+  for (size_t k = 0; k < trial.phases.size(); ++k) {
+    const ResolvedPhase& phase = trial.phases[k];
+    envs_.push_back(
+        registry.MakeEnv(trial.env.plugin, phase.env, env_context));
+    phase_names_.push_back(phase.name);
+    const EnvSpec& first = envs_.front()->spec();
+    const EnvSpec& spec = envs_.back()->spec();
+    if (spec.num_actions != first.num_actions ||
+        spec.observation.size() != first.observation.size()) {
+      const SourceLocation where = k < trial.config.phases.size()
+                                       ? trial.config.phases[k].where
+                                       : SourceLocation{};
+      throw ConfigError(
+          where, fmt::format("phase.{}.env", k),
+          fmt::format("phase \"{}\" gives `{}` {} observation values and {} "
+                      "actions, but the first phase {} and {}",
+                      phase.name, trial.env.plugin, spec.observation.size(),
+                      spec.num_actions, first.observation.size(),
+                      first.num_actions),
+          "a phase may change the task, not the agent's inputs or actions "
+          "(e.g. not num_sight_lines)");
+    }
+  }
+  {
+    // The acquisition platform, from a throwaway instance so that the
+    // phases' own environments see no extra Reset.
+    std::shared_ptr<Environment> probe = registry.MakeEnv(
+        trial.env.plugin, trial.phases.front().env, env_context);
+    StepResult r;
+    probe->Reset(0, r);
+    reference_ = {r.info.platform_x, r.info.platform_y,
+                  r.info.platform_radius, r.info.platform_present};
+  }
+  env_ = envs_.front();
   const EnvSpec& env_spec = env_->spec();
+  const size_t max_poses =
+      static_cast<size_t>(std::max(0, env_spec.max_episode_steps)) + 1;
+  scratch_.x.reserve(max_poses);
+  scratch_.y.reserve(max_poses);
+  scratch_.heading.reserve(max_poses);
   observation_spec_ = &env_spec.observation;
   for (const auto& e : trial.encoders) {
     EncoderContext context{*observation_spec_, &env_spec};
@@ -59,6 +166,28 @@ TrialObjects::TrialObjects(const Registry& registry, const ResolvedTrial& trial,
   context.num_threads = agent_threads;
   agent_ = registry.MakeAgent(trial.agent.plugin, trial.agent.params, context);
   metric_names_ = agent_->MetricNames();
+}
+
+void TrialObjects::SetPhase(size_t index) {
+  if (index >= envs_.size()) {
+    throw Error(fmt::format("phase {} does not exist ({} phases)", index,
+                            envs_.size()));
+  }
+  phase_ = index;
+  env_ = envs_[index];
+}
+
+void BeginPhase(TrialObjects& objects, const ResolvedTrial& trial, size_t index,
+                const ResolvedPhase* previous) {
+  objects.SetPhase(index);
+  const ResolvedPhase& phase = trial.phases[index];
+  Agent& agent = objects.agent();
+  if (previous && previous->agent.values() != phase.agent.values()) {
+    agent.Reconfigure(phase.agent);
+  }
+  agent.SetMode(phase.greedy  ? Agent::Mode::kEval
+                : phase.learn ? Agent::Mode::kTrain
+                              : Agent::Mode::kFrozen);
 }
 
 void TrialObjects::ResetEncoders() {
@@ -88,9 +217,25 @@ EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
   encoded[0].resize(obs_size);
   encoded[1].resize(obs_size);
 
+  auto& xs = objects.scratch().x;
+  auto& ys = objects.scratch().y;
+  auto& headings = objects.scratch().heading;
+  xs.clear();
+  ys.clear();
+  headings.clear();
+
   EpisodeStats stats;
   stats.episode = episode;
+  stats.phase = objects.phase_name();
   env.Reset(seed, results[0]);
+  {
+    const StepInfo& i = results[0].info;
+    stats.platform = {i.platform_x, i.platform_y, i.platform_radius,
+                      i.platform_present};
+    xs.push_back(i.x);
+    ys.push_back(i.y);
+    headings.push_back(i.heading);
+  }
   objects.ResetEncoders();
   {
     auto e = objects.Encode(results[0].observation, -1);
@@ -121,6 +266,9 @@ EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
     stats.collisions += next.info.collided ? 1 : 0;
     stats.path_length += std::hypot(next.info.x - now.info.x,
                                     next.info.y - now.info.y);
+    xs.push_back(next.info.x);
+    ys.push_back(next.info.y);
+    headings.push_back(next.info.heading);
     if (trajectory) {
       trajectory->push_back({stats.steps, next.info.x, next.info.y,
                              next.info.heading, action, next.reward});
@@ -153,6 +301,17 @@ EpisodeStats RunEpisode(TrialObjects& objects, int episode, uint64_t seed,
     }
   }
   agent.EndEpisode();
+  // An environment with no platform (radius 0) has nothing to measure.
+  stats.has_measures = stats.platform.radius > 0.0;
+  if (stats.has_measures) {
+    measures::EpisodeContext context;
+    context.arena = env.spec().arena;
+    context.platform = stats.platform;
+    context.reference = objects.reference_platform();
+    context.step_length = env.spec().step_length;
+    context.success = stats.success;
+    stats.measures = measures::Measure({xs, ys, headings}, context);
+  }
   stats.agent_metrics.resize(objects.metric_names().size());
   agent.Metrics(stats.agent_metrics);
   return stats;
@@ -198,13 +357,15 @@ void SaveCheckpoint(const Agent& agent, const fs::path& dir, int64_t n) {
 void RunTrial(const Registry& registry, const ResolvedTrial& trial,
               const fs::path& dir, int agent_threads, RunProgress& progress) {
   TrialObjects objects(registry, trial, agent_threads);
-  WriteFileAtomic(dir / "resolved.toml", ResolvedToml(trial));
+  WriteFileAtomic(dir / "resolved.toml",
+                  ResolvedToml(trial) + ArenaToml(objects.env().spec(),
+                                                  objects.reference_platform()));
   const int64_t checkpoint_every = trial.config.experiment.checkpoint_every;
 
   std::string episodes_csv = EpisodesCsvHeader(objects.metric_names());
-  const int64_t every = trial.config.experiment.trajectory_every;
   std::unique_ptr<AtomicFileWriter> trajectories;
-  if (every > 0) {
+  if (std::any_of(trial.phases.begin(), trial.phases.end(),
+                  [](const ResolvedPhase& p) { return p.trajectory_every > 0; })) {
     trajectories = std::make_unique<AtomicFileWriter>(dir / "trajectories.csv");
     trajectories->Write("episode,step,x,y,heading,action,reward\n");
   }
@@ -213,8 +374,17 @@ void RunTrial(const Registry& registry, const ResolvedTrial& trial,
   int recent_successes = 0;
   auto last_flush = std::chrono::steady_clock::now();
   const int episodes = static_cast<int>(trial.config.experiment.episodes);
+  size_t phase = 0;
+  BeginPhase(objects, trial, 0, nullptr);
   for (int k = 0; k < episodes; ++k) {
-    const bool record = every > 0 && k % every == 0;
+    while (phase + 1 < trial.phases.size() &&
+           k >= trial.phases[phase + 1].first_episode) {
+      ++phase;
+      BeginPhase(objects, trial, phase, &trial.phases[phase - 1]);
+    }
+    const ResolvedPhase& current = trial.phases[phase];
+    const int64_t every = current.trajectory_every;
+    const bool record = every > 0 && (k - current.first_episode) % every == 0;
     const EpisodeStats stats =
         RunEpisode(objects, k, DeriveSeed(trial.config.seed, "env.episode",
                                           static_cast<uint64_t>(k)),

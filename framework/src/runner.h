@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "config.h"
+#include "navlab/measures.h"
 #include "navlab/plugin.h"
 #include "registry.h"
 
@@ -32,25 +33,51 @@ struct ResolvedComponent {
   ParamSet params;
 };
 
+// One protocol phase with the env and agent parameters resolved.
+struct ResolvedPhase {
+  std::string name;  // "main" for the single phase of a file without [[phase]]
+  int64_t episodes = 0;
+  int64_t first_episode = 0;  // the trial's episode counter at its start
+  bool learn = true;
+  bool greedy = false;
+  int64_t trajectory_every = 0;  // every k-th episode of the phase; 0: none
+  ParamSet env;    // [env] with the phase's overrides
+  ParamSet agent;  // [agent] with the phase's overrides
+};
+
 struct ResolvedTrial {
   TrialConfig config;
   ResolvedComponent env;
   std::vector<ResolvedComponent> encoders;
   ResolvedComponent agent;
+  std::vector<ResolvedPhase> phases;  // at least one, in order
 };
 
-// Checks every plugin name and parameter of `trial`; throws ConfigError at
-// the offending value's location.
+// Checks every plugin name and parameter of `trial`, phases included (an
+// agent parameter a phase changes must be declared PerPhase()); throws
+// ConfigError at the offending value's location.
 NAVLAB_API ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial);
 
 // The live objects of one trial. The encoder chain's buffers are owned here
 // so that encoding does not allocate.
 class NAVLAB_API TrialObjects {
  public:
-  // Creates env, encoders and agent with the trial's seed streams (see
-  // navlab/random.h). `agent_threads` is passed to the agent.
+  // Creates one environment per phase, the encoders and the agent with the
+  // trial's seed streams (see navlab/random.h); the first phase is current.
+  // Every phase's environment must have the first one's observation layout
+  // and actions (ConfigError at the phase otherwise). `agent_threads` is
+  // passed to the agent.
   TrialObjects(const Registry& registry, const ResolvedTrial& trial,
                int agent_threads = 1);
+
+  // Makes phase `index`'s environment the current one (the agent is left
+  // alone: see BeginPhase).
+  void SetPhase(size_t index);
+  size_t phase() const { return phase_; }
+  const std::string& phase_name() const { return phase_names_[phase_]; }
+  // The acquisition platform (the first phase's), the reference of the
+  // quadrant and crossing measures.
+  const measures::Disc& reference_platform() const { return reference_; }
 
   Environment& env() { return *env_; }
   Agent& agent() { return *agent_; }
@@ -72,11 +99,16 @@ class NAVLAB_API TrialObjects {
   struct Scratch {
     StepResult results[2];
     std::vector<float> encoded[2];
+    std::vector<double> x, y, heading;  // the episode's poses, for measures
   };
   Scratch& scratch() { return scratch_; }
 
  private:
   Scratch scratch_;
+  std::vector<std::shared_ptr<Environment>> envs_;  // one per phase
+  std::vector<std::string> phase_names_;
+  size_t phase_ = 0;
+  measures::Disc reference_;
   std::shared_ptr<Environment> env_;
   std::vector<std::shared_ptr<ObservationEncoder>> encoders_;
   std::vector<std::vector<float>> buffers_;
@@ -88,6 +120,7 @@ class NAVLAB_API TrialObjects {
 // What one episode produced (a row of episodes.csv).
 struct EpisodeStats {
   int episode = 0;
+  std::string phase;  // the phase's name
   int steps = 0;  // Step calls
   double episode_return = 0.0;
   bool success = false;  // ended on the platform
@@ -95,6 +128,9 @@ struct EpisodeStats {
   bool truncated = false;
   int collisions = 0;
   double path_length = 0.0;  // world units travelled
+  measures::Disc platform;   // this episode's platform (site when absent)
+  bool has_measures = false;  // the environment reports a platform
+  measures::EpisodeMeasures measures;
   std::vector<double> agent_metrics;
 };
 
@@ -127,6 +163,13 @@ NAVLAB_API EpisodeStats RunEpisode(TrialObjects& objects, int episode,
                                    uint64_t seed,
                                    std::vector<TrajectoryPoint>* trajectory,
                                    const StepCallback& on_step = {});
+
+// Starts phase `index` of `trial`: switches the environment, hands the agent
+// the phase's per-phase parameters when they changed since `previous` (null
+// for the first phase) and sets its mode (learn = false: kFrozen; greedy:
+// kEval; else kTrain).
+NAVLAB_API void BeginPhase(TrialObjects& objects, const ResolvedTrial& trial,
+                           size_t index, const ResolvedPhase* previous);
 
 struct RunOptions {
   std::filesystem::path output;  // the experiment's output folder
@@ -183,6 +226,12 @@ NAVLAB_API void PrepareOutputFolder(const std::filesystem::path& out,
 // [agent] tables.
 NAVLAB_API std::string ResolvedToml(const ResolvedTrial& trial);
 NAVLAB_API std::string ResolvedTomlTables(const ResolvedTrial& trial);
+
+// The [arena] table of resolved.toml, for analysis and the exports (the
+// loader ignores it): shape, centre, radius, step_length and the acquisition
+// platform.
+NAVLAB_API std::string ArenaToml(const EnvSpec& spec,
+                                 const measures::Disc& platform);
 
 // A CSV field, quoted (RFC 4180) when it holds a comma, quote or newline.
 NAVLAB_API std::string CsvField(const std::string& s);

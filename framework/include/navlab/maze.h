@@ -77,7 +77,12 @@ enum class StartMode {
   kBoundary,  // start_radius_fraction of the way to the wall, random angle
   kAngles,    // the same, at an angle drawn from start_angles
   kRandom,    // uniform position and heading
+  kSequence,  // the next of start_angles, in order, cycling (a lab's fixed
+              // release sequence); the count restarts with the instance
 };
+
+// Which way a boundary start (kBoundary, kAngles, kSequence) faces.
+enum class StartFacing { kCentre, kWall };
 
 // The agent's pose: position in world units and heading in (-pi, pi].
 struct Pose {
@@ -114,6 +119,8 @@ concept Arena = requires(const A& arena, double v) {
   { arena.inscribed_radius() } -> std::convertible_to<double>;
   // Number of colour ids (the largest id + 1).
   { arena.num_colors() } -> std::convertible_to<int>;
+  // The arena's shape, for the measures and the exports.
+  { arena.geometry() } -> std::same_as<ArenaGeometry>;
   // The arena's bounding box.
   { arena.bounds() } -> std::same_as<Box>;
 };
@@ -128,14 +135,19 @@ inline double WrapAngle(double angle) {
 // The resolved common parameters of a maze. The member defaults are the
 // parameter defaults (the paper's values).
 struct NAVLAB_API MazeConfig {
-  // The platform: random per trial in the band [min, max] around the centre,
-  // or fixed at (platform_x, platform_y).
+  // The platform: random per trial in the band [min, max] around the centre
+  // (drawn from platform_seed, or the trial's env seed when it is < 0), or
+  // fixed at (platform_x, platform_y); then rotated by platform_rotation
+  // about the centre. Absent (a probe trial): no escape, its site remains.
   double platform_radius = 0.75;
   bool platform_fixed = false;
   double platform_x = 0.0;
   double platform_y = 0.0;
   double platform_min_distance = 0.5;
   double platform_max_distance = 5.0;
+  int64_t platform_seed = -1;
+  double platform_rotation = 0.0;
+  bool platform_present = true;
   // Senses and moves.
   int num_sight_lines = 12;
   double field_of_view = 1.0;
@@ -148,6 +160,7 @@ struct NAVLAB_API MazeConfig {
   double reward_step = -0.0003;
   // Start pose.
   StartMode start = StartMode::kBoundary;
+  StartFacing start_facing = StartFacing::kCentre;
   double start_radius_fraction = 0.99;
   std::vector<double> start_angles = {kPi / 2, 0.0, -kPi / 2, kPi};
   double start_margin = 0.1;
@@ -176,6 +189,12 @@ NAVLAB_API ObservationSpec MakeObservationSpec(int num_sight_lines,
                                                double max_distance,
                                                int num_colors);
 
+// The platform's centre under `config`: fixed, or drawn from
+// `config.platform_seed` (or `trial_env_seed` when that is < 0), then rotated
+// by `config.platform_rotation` about the arena centre.
+NAVLAB_API std::pair<double, double> PlatformCentre(const MazeConfig& config,
+                                                    uint64_t trial_env_seed);
+
 // What the arena-dependent checks need to know about an arena.
 struct ArenaFacts {
   bool platform_inside = true;  // a fixed platform's disc is inside
@@ -194,9 +213,11 @@ template <Arena A>
 void CheckMazeConfig(const A& arena, const MazeConfig& config,
                      const ParamSet& params) {
   ArenaFacts facts;
-  facts.platform_inside = !config.platform_fixed ||
-                          arena.Inside(config.platform_x, config.platform_y,
-                                       config.platform_radius);
+  if (config.platform_fixed) {
+    // a fixed platform never depends on the seed
+    const auto [x, y] = PlatformCentre(config, 0);
+    facts.platform_inside = arena.Inside(x, y, config.platform_radius);
+  }
   facts.room_for_start = arena.Inside(0.0, 0.0, config.start_margin);
   facts.inscribed_radius = arena.inscribed_radius();
   CheckMazeConfig(config, facts, params);
@@ -230,6 +251,8 @@ class MazeEnv : public Environment {
     spec_.x_max = box.x_max;
     spec_.y_min = box.y_min;
     spec_.y_max = box.y_max;
+    spec_.arena = arena_.geometry();
+    spec_.step_length = config_.step_size;
     spec_.params = params;
 
     // Sight-line offsets, once: each ray is then the heading's (cos, sin)
@@ -246,18 +269,10 @@ class MazeEnv : public Environment {
       ray_sin_[i] = std::sin(offset);
     }
 
-    if (config_.platform_fixed) {
-      platform_x_ = config_.platform_x;
-      platform_y_ = config_.platform_y;
-    } else {
-      // Per-trial draw: the factory's seed only, never the episode's.
-      Rng rng(context.seed);
-      const double angle = rng.Uniform(0.0, kTwoPi);
-      const double distance = rng.Uniform(config_.platform_min_distance,
-                                          config_.platform_max_distance);
-      platform_x_ = distance * std::cos(angle);
-      platform_y_ = distance * std::sin(angle);
-    }
+    const auto [px, py] = PlatformCentre(config_, context.seed);
+    platform_x_ = px;
+    platform_y_ = py;
+    platform_present_ = config_.platform_present;
     platform_r2_ = config_.platform_radius * config_.platform_radius;
   }
 
@@ -275,10 +290,19 @@ class MazeEnv : public Environment {
         pose = FacingCentre(config_.start_angles[k]);
         break;
       }
+      case StartMode::kSequence:
+        pose = FacingCentre(
+            config_.start_angles[resets_ % config_.start_angles.size()]);
+        break;
       case StartMode::kRandom:
         pose = RandomPose(rng);
         break;
     }
+    if (config_.start_facing == StartFacing::kWall &&
+        config_.start != StartMode::kRandom) {
+      pose.heading = WrapAngle(pose.heading + kPi);
+    }
+    ++resets_;
     SetPose(pose);
     steps_ = 0;
     done_ = false;
@@ -413,6 +437,7 @@ class MazeEnv : public Environment {
   }
 
   bool OnPlatform() const {
+    if (!platform_present_) return false;
     const double dx = x_ - platform_x_, dy = y_ - platform_y_;
     return dx * dx + dy * dy < platform_r2_;
   }
@@ -480,7 +505,7 @@ class MazeEnv : public Environment {
     info.heading = heading_;
     info.collided = collided;
     info.on_platform = OnPlatform();
-    info.platform_present = true;
+    info.platform_present = platform_present_;
     info.platform_x = platform_x_;
     info.platform_y = platform_y_;
     info.platform_radius = config_.platform_radius;
@@ -492,6 +517,8 @@ class MazeEnv : public Environment {
   bool paper_code_ = true;
   std::vector<double> ray_cos_, ray_sin_;  // per sight line
   double platform_x_ = 0.0, platform_y_ = 0.0, platform_r2_ = 0.0;
+  bool platform_present_ = true;
+  uint64_t resets_ = 0;  // Reset calls, for StartMode::kSequence
   // The pose, with the heading's cos and sin cached for the rays.
   double x_ = 0.0, y_ = 0.0, heading_ = 0.0, cos_ = 1.0, sin_ = 0.0;
   int steps_ = 0;

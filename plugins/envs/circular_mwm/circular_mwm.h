@@ -57,6 +57,7 @@ class CircleArena {
   double max_sight_distance() const { return 2.0 * radius_; }
   double inscribed_radius() const { return radius_; }
   int num_colors() const { return num_colors_; }
+  ArenaGeometry geometry() const { return {ArenaGeometry::Shape::kCircle, 0.0, 0.0, radius_}; }
   maze::Box bounds() const { return {-radius_, radius_, -radius_, radius_}; }
 
   double radius() const { return radius_; }

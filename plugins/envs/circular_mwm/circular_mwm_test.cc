@@ -439,6 +439,84 @@ TEST(CircularMwmTest, FixedPlatform) {
   EXPECT_DOUBLE_EQ(env.platform_y(), 4.0);
 }
 
+TEST(CircularMwmTest, PolarPlatformAndRotation) {
+  const CircularMwm polar =
+      MakeEnv({{"platform_polar", std::vector<double>{kPi / 2, 3.0}}});
+  EXPECT_NEAR(polar.platform_x(), 0.0, kTol);
+  EXPECT_NEAR(polar.platform_y(), 3.0, kTol);
+  // a reversal: pi about the centre, the opposite quadrant
+  const CircularMwm reversed =
+      MakeEnv({{"platform_polar", std::vector<double>{kPi / 2, 3.0}},
+               {"platform_rotation", kPi}});
+  EXPECT_NEAR(reversed.platform_x(), 0.0, kTol);
+  EXPECT_NEAR(reversed.platform_y(), -3.0, kTol);
+  // a random platform rotates too, and keeps its distance
+  const CircularMwm drawn = MakeEnv({}, 5);
+  const CircularMwm turned = MakeEnv({{"platform_rotation", kPi / 2}}, 5);
+  EXPECT_NEAR(turned.platform_x(), -drawn.platform_y(), kTol);
+  EXPECT_NEAR(turned.platform_y(), drawn.platform_x(), kTol);
+}
+
+TEST(CircularMwmTest, PlatformSeedSharesAPlatformAcrossTrialSeeds) {
+  const CircularMwm a = MakeEnv({{"platform_seed", int64_t{3}}}, 1);
+  const CircularMwm b = MakeEnv({{"platform_seed", int64_t{3}}}, 2);
+  const CircularMwm c = MakeEnv({{"platform_seed", int64_t{4}}}, 1);
+  EXPECT_EQ(a.platform_x(), b.platform_x());
+  EXPECT_EQ(a.platform_y(), b.platform_y());
+  EXPECT_NE(a.platform_x(), c.platform_x());
+  // -1 keeps the paper's draw from the trial's env seed
+  EXPECT_EQ(MakeEnv({{"platform_seed", int64_t{-1}}}, 1).platform_x(),
+            MakeEnv({}, 1).platform_x());
+}
+
+TEST(CircularMwmTest, AbsentPlatformNeverEndsTheEpisode) {
+  // Standing on the platform's site: with it present the first step
+  // escapes, with it absent the episode runs to the step limit.
+  for (const bool present : {true, false}) {
+    CircularMwm env =
+        MakeEnv({{"platform_position", std::vector<double>{0.0, 0.0}},
+                 {"platform_present", present},
+                 {"max_steps", int64_t{20}}});
+    StepResult out;
+    env.Reset(0, out);
+    EXPECT_EQ(out.info.platform_present, present);
+    env.SetPose({0.0, 0.0, 0.0});
+    int steps = 0;
+    do {
+      env.Step(maze::kStay, out);
+      ++steps;
+    } while (!out.done());
+    EXPECT_EQ(steps, present ? 1 : 20);
+    EXPECT_EQ(out.info.on_platform, present);
+    EXPECT_EQ(out.info.platform_x, 0.0);  // the site is still reported
+  }
+}
+
+TEST(CircularMwmTest, SequenceStartCyclesAndCanFaceTheWall) {
+  CircularMwm env =
+      MakeEnv({{"start", std::string("sequence")},
+               {"start_angles", std::vector<double>{0.0, kPi / 2, kPi}},
+               {"start_facing", std::string("wall")}});
+  StepResult out;
+  const double expected[] = {0.0, kPi / 2, kPi, 0.0};
+  for (int k = 0; k < 4; ++k) {
+    env.Reset(static_cast<uint64_t>(100 + k), out);  // the seed plays no part
+    EXPECT_NEAR(out.info.x, 9.9 * std::cos(expected[k]), 1e-9) << k;
+    EXPECT_NEAR(out.info.y, 9.9 * std::sin(expected[k]), 1e-9) << k;
+    // facing the wall: the heading points away from the centre
+    EXPECT_NEAR(std::cos(out.info.heading), std::cos(expected[k]), 1e-9) << k;
+    EXPECT_NEAR(std::sin(out.info.heading), std::sin(expected[k]), 1e-9) << k;
+  }
+}
+
+TEST(CircularMwmTest, ArenaGeometryIsInTheSpec) {
+  const CircularMwm env = MakeEnv({{"radius", 7.0}, {"step_size", 0.5},
+                                   {"platform_max_distance", 3.0}});
+  EXPECT_EQ(env.spec().arena.shape, ArenaGeometry::Shape::kCircle);
+  EXPECT_EQ(env.spec().arena.radius, 7.0);
+  EXPECT_EQ(env.spec().step_length, 0.5);
+}
+
 TEST(CircularMwmTest, BadParametersAreConfigErrors) {
   auto make = [](std::map<std::string, ParamValue> values) {
     return MakeEnv(values);
@@ -461,6 +539,16 @@ TEST(CircularMwmTest, BadParametersAreConfigErrors) {
                ConfigError);
   EXPECT_THROW(make({{"dynamics", std::string("paper")}}), ConfigError);
   EXPECT_THROW(make({{"platform_raduis", 1.0}}), ConfigError);
+  EXPECT_THROW(make({{"platform_polar", std::vector<double>{0.0, 9.5}}}),
+               ConfigError);
+  EXPECT_THROW(make({{"platform_polar", std::vector<double>{0.0, -1.0}}}),
+               ConfigError);
+  EXPECT_THROW(make({{"platform_polar", std::vector<double>{0.0, 1.0}},
+                     {"platform_position", std::vector<double>{1, 0}}}),
+               ConfigError);
+  EXPECT_THROW(make({{"start", std::string("sequence")},
+                     {"start_angles", std::vector<double>{}}}),
+               ConfigError);
   EXPECT_THROW(make({{"radius", -1.0}}), ConfigError);
   try {
     make({{"platform_position", std::vector<double>{20, 0}}});

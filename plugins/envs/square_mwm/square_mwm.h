@@ -70,6 +70,7 @@ class SquareArena {
   double max_sight_distance() const { return side_ * std::sqrt(2.0); }
   double inscribed_radius() const { return half_; }
   int num_colors() const { return num_colors_; }
+  ArenaGeometry geometry() const { return {ArenaGeometry::Shape::kSquare, 0.0, 0.0, half_}; }
   maze::Box bounds() const { return {-half_, half_, -half_, half_}; }
 
   double side() const { return side_; }

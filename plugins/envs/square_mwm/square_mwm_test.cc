@@ -343,6 +343,21 @@ TEST(SquareMwmTest, BadParametersAreConfigErrors) {
   EXPECT_THROW(make({{"poster_wall", std::string("up")}}), ConfigError);
   EXPECT_THROW(make({{"side", 10.0}}), ConfigError);  // band exceeds arena
   EXPECT_NO_THROW(make({{"side", 10.0}, {"platform_max_distance", 3.0}}));
+  // a corner platform turned by 45 degrees would leave the square
+  EXPECT_NO_THROW(make({{"platform_position", std::vector<double>{8, 8}}}));
+  try {
+    make({{"platform_position", std::vector<double>{8, 8}},
+          {"platform_rotation", 0.7853981633974483}});
+    ADD_FAILURE() << "the rotated platform was accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_EQ(e.key(), "platform_rotation");
+  }
+}
+
+TEST(SquareMwmTest, ArenaGeometryIsInTheSpec) {
+  const SquareMwm env = MakeEnv({{"side", 12.0}, {"platform_max_distance", 3.0}});
+  EXPECT_EQ(env.spec().arena.shape, ArenaGeometry::Shape::kSquare);
+  EXPECT_EQ(env.spec().arena.radius, 6.0);
 }
 
 TEST(SquareMwmTest, DescriptorMakesTheEnvironment) {
