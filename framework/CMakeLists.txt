@@ -6,6 +6,7 @@ add_library(navlab_framework SHARED
   src/safetensors.cc
   src/params.cc
   src/maze.cc
+  src/measures.cc
   src/plugin.cc
   src/registry.cc
   src/config.cc
