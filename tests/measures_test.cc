@@ -380,11 +380,12 @@ Track RandomEpisode(Rng& rng, int steps = 500) {
 TEST(Stuck, RandomAgentsAreNearlyNeverStuck) {
   Rng rng(DeriveSeed(2026, "measures_test.random"));
   const int episodes = 2000;
-  int stuck = 0, pinned = 0;
+  int stuck = 0, pinned = 0, thigmotaxis = 0;
   for (int e = 0; e < episodes; ++e) {
     const Track t = RandomEpisode(rng);
     const EpisodeMeasures m = Measure(t.path(), Pool());
     if (m.stuck != Stuck::kNo) ++stuck;
+    if (m.strategy == Strategy::kThigmotaxis) ++thigmotaxis;
     // the rule's first half alone (no move over the last 50 poses) is met
     // by many: the random agent often sits against the wall
     bool still = true;
@@ -396,6 +397,8 @@ TEST(Stuck, RandomAgentsAreNearlyNeverStuck) {
   }
   EXPECT_LE(stuck, episodes / 200) << "pinned: " << pinned;
   EXPECT_GE(pinned, episodes / 20);  // the test does probe the hard case
+  // and, spending its time at the wall, it swims in thigmotaxis
+  EXPECT_GE(thigmotaxis, episodes * 9 / 10);
 }
 
 TEST(Stuck, TurningBackAndForthInPlace) {

@@ -67,6 +67,10 @@ double AngleBetween(double ux, double uy, double vx, double vy) {
   return std::atan2(ux * vy - uy * vx, ux * vx + uy * vy);
 }
 
+// sqrt rather than std::hypot: several per pose, and the coordinates are
+// far from overflow.
+double Norm(double dx, double dy) { return std::sqrt(dx * dx + dy * dy); }
+
 struct Geometry {
   const ArenaGeometry& arena;
   bool has_scale;  // radius > 0
@@ -79,12 +83,12 @@ struct Geometry {
     if (arena.shape == ArenaGeometry::Shape::kSquare) {
       return std::max(std::abs(dx), std::abs(dy));
     }
-    return std::hypot(dx, dy);
+    return Norm(dx, dy);
   }
 };
 
 double Distance(double x, double y, const Disc& d) {
-  return std::hypot(x - d.x, y - d.y);
+  return Norm(x - d.x, y - d.y);
 }
 
 // Quadrant of a pose: 0 target (|angle to the reference's polar angle| <=
@@ -120,7 +124,7 @@ Stuck ClassifyStuck(const Path& path, const EpisodeContext& c,
   const double ly = path.y[last];
   const double still = step * kStillSlack;
   for (size_t t = first; t < last; ++t) {
-    if (std::hypot(path.x[t] - lx, path.y[t] - ly) > still) return Stuck::kNo;
+    if (Norm(path.x[t] - lx, path.y[t] - ly) > still) return Stuck::kNo;
   }
   // the heading, unwrapped over the window
   double h = 0.0, h_min = 0.0, h_max = 0.0, turned = 0.0;
@@ -265,7 +269,7 @@ EpisodeMeasures Measure(const Path& path, const EpisodeContext& c) {
   // start -> platform, for the corridor, the heading error and alpha
   const double gx = goal.x - x0;
   const double gy = goal.y - y0;
-  const double d0 = std::hypot(gx, gy);
+  const double d0 = Norm(gx, gy);
   const double corridor_length = d0 + goal.radius;
   const double tan_corridor = std::tan(kCorridorHalfAngle);
   // the reference's polar position, for quadrants and the annulus
@@ -301,7 +305,8 @@ EpisodeMeasures Measure(const Path& path, const EpisodeContext& c) {
       entered = true;
       m.latency = static_cast<int>(t);
     }
-    sum_ref += Distance(x, y, ref);
+    const double d_ref = Distance(x, y, ref);
+    sum_ref += d_ref;
     sum_x += x;
     sum_y += y;
     x_min = std::min(x_min, x);
@@ -310,7 +315,7 @@ EpisodeMeasures Measure(const Path& path, const EpisodeContext& c) {
     y_max = std::max(y_max, y);
 
     // reference disc and annulus entries
-    const bool in_ref = Distance(x, y, ref) < ref.radius;
+    const bool in_ref = d_ref < ref.radius;
     if (t > 0 && in_ref && !was_in_ref) ++m.platform_crossings;
     was_in_ref = in_ref;
     const double radial = g.Radial(x, y);
@@ -345,7 +350,7 @@ EpisodeMeasures Measure(const Path& path, const EpisodeContext& c) {
         ++corridor;
       }
       if (std::isnan(m.initial_heading_error) && g.has_scale &&
-          std::hypot(vx, vy) >= heading_distance) {
+          Norm(vx, vy) >= heading_distance) {
         m.initial_heading_error = std::abs(AngleBetween(gx, gy, vx, vy));
       }
     }
@@ -354,7 +359,7 @@ EpisodeMeasures Measure(const Path& path, const EpisodeContext& c) {
     const double py = path.y[t - 1];
     const double sx = x - px;
     const double sy = y - py;
-    const double step = std::hypot(sx, sy);
+    const double step = Norm(sx, sy);
     m.path_length += step;
     max_step = std::max(max_step, step);
     const double tx = goal.x - px;
@@ -389,7 +394,7 @@ EpisodeMeasures Measure(const Path& path, const EpisodeContext& c) {
     const double cy = sum_y / n_samples;
     double sum_centroid = 0.0;
     for (size_t t = 0; t < n_poses; ++t) {
-      sum_centroid += std::hypot(path.x[t] - cx, path.y[t] - cy);
+      sum_centroid += Norm(path.x[t] - cx, path.y[t] - cy);
     }
     f.d_centroid = sum_centroid / n_samples / big_r;
     f.d_goal = m.mean_distance_to_platform / big_r;

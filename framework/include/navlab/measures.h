@@ -57,38 +57,56 @@ enum class Strategy {
   kScanning,      // sweeping the centre
   kThigmotaxis,   // along the wall
   kRandom,        // random search (covers the pool)
-  kPerseverance,  // focal search at the old site after a reversal
-  kUnclassified,
+  kPerseverance,  // focal search at the reference after a reversal
+  kUnclassified,  // none of the above, no swim, or no arena scale
 };
 
 // "direct", "focal", "directed", "chaining", "scanning", "thigmotaxis",
 // "random", "perseverance", "unclassified".
 NAVLAB_API const char* StrategyName(Strategy strategy);
 
-// How an episode got stuck (the paper's "rotating back and forth"), if it
-// did.
+// How a failed episode got stuck (the paper's "rotating back and forth"),
+// if it did: at its end it stopped moving and holds or spins its heading
+// (the rule of docs/measures.md).
 enum class Stuck {
   kNo,
-  kTurning,  // turning in place away from the wall
-  kWall,     // pressing against the wall
+  kTurning,  // stuck, but not pressing against the wall
+  kWall,     // stuck in the wall zone, heading into the wall
 };
 
 // "no", "turning", "wall".
 NAVLAB_API const char* StuckName(Stuck stuck);
 
-// The measures of one episode. Shares are fractions of the samples (poses,
-// start included) in [0, 1]; distances are world units; angles radians.
+// The measures of one episode (exact definitions: docs/measures.md). Shares
+// are fractions in [0, 1] of the n + 1 poses (start included) unless stated;
+// distances are world units; angles radians. NaN marks a measure that is
+// undefined for this episode (e.g. the wall zone of an arena of unknown
+// shape).
 struct NAVLAB_API EpisodeMeasures {
-  int latency = 0;  // steps until inside the platform, or all steps
+  // Steps until the first pose strictly inside the platform disc (0 if the
+  // start is inside); n if the platform is absent or never reached.
+  int latency = 0;
+  // Sum of the n segment lengths.
   double path_length = 0.0;
-  double mean_distance_to_platform = 0.0;  // Gallagher proximity
+  // Gallagher proximity: mean distance of the poses to the platform centre.
+  double mean_distance_to_platform = 0.0;
+  // Sum of the poses' distances to the platform centre minus the same sum
+  // for the ideal straight swim (world units x samples).
   double cumulative_search_error = 0.0;
+  // Poses within +-45 deg (polar angle about the arena centre) of the
+  // reference, resp. of the opposite direction.
   double target_quadrant_share = 0.0;
   double opposite_quadrant_share = 0.0;
-  int platform_crossings = 0;  // entries into the reference disc
+  // Entries into the reference disc, present or not.
+  int platform_crossings = 0;
+  // Entries into the ring through the reference, as wide as the reference.
   int annulus_crossings = 0;
-  double wall_zone_share = 0.0;  // r >= 0.8 R (thigmotaxis)
-  double corridor_share = 0.0;   // inside +-20 deg from start to platform
+  // Poses with radial distance >= 0.8 R (thigmotaxis).
+  double wall_zone_share = 0.0;
+  // Poses after the start inside the +-20 deg corridor from the start to the
+  // platform (a share of the n poses after the start).
+  double corridor_share = 0.0;
+  // Angle in [0, pi] between the first swim direction and the platform.
   double initial_heading_error = 0.0;
   Stuck stuck = Stuck::kNo;
   Strategy strategy = Strategy::kUnclassified;
@@ -102,8 +120,8 @@ struct NAVLAB_API Path {
   std::span<const double> heading;
 };
 
-// Computes every measure. Does not allocate. Throws std::invalid_argument
-// when the spans differ in length or are empty.
+// Computes every measure in O(n). Does not allocate. Throws
+// std::invalid_argument when the spans differ in length or are empty.
 NAVLAB_API EpisodeMeasures Measure(const Path& path,
                                    const EpisodeContext& context);
 
@@ -112,8 +130,9 @@ NAVLAB_API EpisodeMeasures Measure(const Path& path,
 // repeated).
 NAVLAB_API const std::vector<std::string>& MeasureColumns();
 
-// Appends ",v1,v2,..." for MeasureColumns() to `row` (floats with the
-// shortest text that reads back to the same double).
+// Appends ",v1,v2,..." for MeasureColumns() to `row`: floats with the
+// shortest text that reads back to the same double, NaN as "NaN" (pandas and
+// R read it), enums by name (StuckName, StrategyName).
 NAVLAB_API void AppendMeasureCsv(const EpisodeMeasures& m, std::string& row);
 
 }  // namespace navlab::measures
