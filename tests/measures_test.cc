@@ -343,6 +343,35 @@ TEST(Measures, RejectsEmptyAndMismatchedSpans) {
   EXPECT_TRUE(std::isnan(m.corridor_share));
 }
 
+TEST(Measures, ScriptedSwimmerWithThePapersKinematicsIsDirect) {
+  // turn (0.2 rad) until facing the platform within 0.1 rad, then swim (1
+  // unit); from four starts at the wall, facing the centre
+  const EpisodeContext c = Pool(3.0, 2.0);
+  for (double a : {0.0, kPi / 2, kPi, -kPi / 2}) {
+    Track t;
+    t.Add(9.9 * std::cos(a), 9.9 * std::sin(a), maze::WrapAngle(a + kPi));
+    while (t.steps() < 500 &&
+           std::hypot(t.x.back() - 3.0, t.y.back() - 2.0) >= 0.75) {
+      const double error = maze::WrapAngle(
+          std::atan2(2.0 - t.y.back(), 3.0 - t.x.back()) - t.h.back());
+      if (std::abs(error) > 0.1) {
+        t.Turn(error > 0 ? 0.2 : -0.2);
+      } else {
+        t.Forward();
+      }
+    }
+    EpisodeContext done = c;
+    done.success = true;
+    const EpisodeMeasures m = Measure(t.path(), done);
+    SCOPED_TRACE(a);
+    EXPECT_EQ(m.latency, t.steps());
+    EXPECT_EQ(m.strategy, Strategy::kDirect);
+    EXPECT_LE(m.initial_heading_error, 0.1);
+    EXPECT_GT(m.corridor_share, 0.5);
+    EXPECT_EQ(m.stuck, Stuck::kNo);
+  }
+}
+
 // --- stuck ---------------------------------------------------------------
 
 // A random-action episode with the paper's kinematics: circular pool R = 10,
