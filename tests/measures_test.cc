@@ -142,6 +142,30 @@ TEST(Measures, InitialHeadingError) {
   EXPECT_NEAR(Measure(away.path(), Pool()).initial_heading_error, kPi, 1e-12);
 }
 
+TEST(Measures, InsideMeansStrictlyInside) {
+  // the platform at (3.75, 0): x = 3 is on its edge, x = 3.5 inside
+  Track t;
+  t.Add(2.0, 0.0, 0.0);
+  t.Forward();
+  t.Forward(0.5);
+  const EpisodeMeasures m = Measure(t.path(), Pool(3.75, 0.0));
+  EXPECT_EQ(m.latency, 2);
+  EXPECT_EQ(m.platform_crossings, 1);
+  // starting inside is no entry; leaving and coming back is one
+  Track back;
+  back.Add(3.5, 0.0, kPi);
+  back.Forward();
+  back.Forward();
+  back.Turn(kPi);
+  back.Forward();
+  back.Forward();
+  EpisodeContext c = Pool(3.5, 0.0);
+  c.platform.present = false;
+  const EpisodeMeasures b = Measure(back.path(), c);
+  EXPECT_EQ(b.platform_crossings, 1);
+  EXPECT_EQ(b.latency, back.steps());
+}
+
 TEST(Measures, CircleAlongTheWall) {
   const Track t = Circle(0.0, 0.0, 9.0, 200);
   const EpisodeMeasures m = Measure(t.path(), Pool());
