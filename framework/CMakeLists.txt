@@ -12,6 +12,7 @@ add_library(navlab_framework SHARED
   src/runner.cc
   src/output.cc
   src/eval.cc
+  src/track_export.cc
   src/cli.cc
   src/bench.cc
   src/rl/replay.cc

@@ -17,6 +17,7 @@
 #include "navlab/random.h"
 #include "registry.h"
 #include "runner.h"
+#include "track_export.h"
 
 namespace navlab {
 
@@ -39,6 +40,9 @@ commands:
   eval TRIAL_DIR [--episodes N] [--checkpoint DIR] [--output DIR] [--seed S]
        [--set KEY=VALUE]... [--overwrite]
                      run a trained trial's agent greedily; write a per-step trace
+  export RUN_DIR --format rtrack|pathfinder [--out DIR] [--overwrite]
+         [--trials-per-day N] [--seconds-per-step S]
+                     write a run's tracks for Rtrack or Pathfinder
   replay ENV [--set KEY=VALUE]... [--seed N] --actions 3,3,1,... | --actions @FILE
                      step an environment through actions, print a CSV trace
   bench [--only env|train|act] [--filter TEXT] [--lengths 5,45,75] [--json FILE]
@@ -122,6 +126,27 @@ where x, y, heading are the pose the action was chosen in (before the step),
 reward what the step earned, q_* the agent's action values (omitted for
 agents without them) and obs_* the encoded observation it saw. Prints a
 summary line. See docs/experiments.md.
+)";
+
+constexpr const char* kExportHelp = R"(usage: navlab export RUN_DIR --format rtrack|pathfinder [--out DIR] [--overwrite] [--trials-per-day N] [--seconds-per-step S]
+
+Writes the tracks of the recorded episodes of a `navlab run` output folder in
+the layout that a water-maze analysis tool reads:
+  rtrack      experiment.csv (Rtrack's read_experiment), arenas/*.txt,
+              tracks/*.tab (format raw.tab)
+  pathfinder  index.csv, tracks/arena_<n>/{settings.txt, *.csv} (ezTrack
+              layout; one folder per arena and goal)
+and missing_tracks.csv, the episodes without a track (not recorded with
+experiment.trajectory_every, or an unfinished trial), which are reported.
+  --out DIR             output folder (default RUN_DIR/export_<format>)
+  --overwrite           replace an existing export folder (one holding
+                        navlab_export.toml)
+  --trials-per-day N    episodes per day (default 4): episode k of a trial,
+                        counted over all its phases, is day k/N+1, trial
+                        k%N+1 of that day
+  --seconds-per-step S  the time of one step (default 1): a pose's time is
+                        step * S seconds
+See docs/experiments.md, "Export to Rtrack and Pathfinder".
 )";
 
 constexpr const char* kReplayHelp = R"(usage: navlab replay ENV [--set KEY=VALUE]... [--seed N] --actions LIST | --actions @FILE
@@ -555,6 +580,54 @@ int CmdReplay(const Registry& registry, ArgReader& args, std::ostream& out,
   return 0;
 }
 
+// --- export -------------------------------------------------------------------------
+
+int CmdExport(ArgReader& args, std::ostream& out) {
+  ExportOptions options;
+  std::optional<ExportFormat> format;
+  while (!args.Done()) {
+    if (auto f = args.Option("--format")) {
+      format = ParseExportFormat(*f);
+      if (!format) {
+        throw UsageError(fmt::format(
+            "--format must be rtrack or pathfinder, got \"{}\"", *f));
+      }
+    } else if (auto o = args.Option("--out")) {
+      options.output = *o;
+    } else if (auto n = args.Option("--trials-per-day")) {
+      const int64_t v = ParseInt(*n, "--trials-per-day");
+      if (v < 1 || v > 1'000'000) {
+        throw UsageError("--trials-per-day must be in [1, 1000000]");
+      }
+      options.trials_per_day = static_cast<int>(v);
+    } else if (auto s = args.Option("--seconds-per-step")) {
+      double v = 0.0;
+      const char* end = s->data() + s->size();
+      auto [ptr, ec] = std::from_chars(s->data(), end, v);
+      if (ec != std::errc() || ptr != end || !(v > 0 && v <= 1e6)) {
+        throw UsageError(fmt::format(
+            "--seconds-per-step must be a number in (0, 1e6], got \"{}\"", *s));
+      }
+      options.seconds_per_step = v;
+    } else if (args.Flag("--overwrite")) {
+      options.overwrite = true;
+    } else if (options.run_dir.empty() && args.Peek().rfind("-", 0) != 0) {
+      options.run_dir = args.Next();
+    } else {
+      UnknownArgument("export", args.Peek());
+    }
+  }
+  if (options.run_dir.empty()) {
+    throw UsageError(
+        "export needs a run folder\n  hint: navlab export runs/quickstart "
+        "--format rtrack");
+  }
+  if (!format) throw UsageError("export needs --format rtrack or --format pathfinder");
+  options.format = *format;
+  out << ExportReport(RunExport(options));
+  return 0;
+}
+
 // "a,b,c" -> {"a", "b", "c"}; "" -> {""}.
 std::vector<std::string> SplitCommas(const std::string& text) {
   std::vector<std::string> parts;
@@ -704,7 +777,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     const std::map<std::string, const char*> helps = {
         {"plugins", kPluginsHelp}, {"describe", kDescribeHelp},
         {"validate", kValidateHelp}, {"run", kRunHelp}, {"eval", kEvalHelp},
-        {"replay", kReplayHelp}, {"bench", kBenchHelp}};
+        {"replay", kReplayHelp}, {"bench", kBenchHelp},
+        {"export", kExportHelp}};
     auto help = helps.find(command);
     if (help == helps.end()) {
       std::vector<std::string> names;
@@ -740,6 +814,7 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     if (command == "run") return CmdRun(registry, command_args, out);
     if (command == "eval") return CmdEval(registry, command_args, out);
     if (command == "bench") return CmdBench(registry, command_args, out, err);
+    if (command == "export") return CmdExport(command_args, out);
     return CmdReplay(registry, command_args, out, err);
   } catch (const Error& e) {
     err << e.what() << "\n";
