@@ -14,8 +14,6 @@
 //   Pathfinder  saveFileAsExperiment("eztrack"): every *.csv under the opened
 //               folder is a track; columns FPS, Frame, X, Y found by name,
 //               time = Frame / FPS; the settings' "x,y" fields split at ",".
-#include "track_export.h"
-
 #include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -32,6 +30,7 @@
 
 #include "cli.h"
 #include "navlab/error.h"
+#include "track_export.h"
 
 namespace navlab {
 namespace {
@@ -39,7 +38,8 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
-// --- independent readers ---------------------------------------------------------
+// --- independent readers
+// ---------------------------------------------------------
 
 std::string Read(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
@@ -143,7 +143,8 @@ std::map<std::string, std::string> ReadRtrackArena(const fs::path& p) {
     if (line.empty()) continue;
     const size_t eq = line.find('=');
     EXPECT_NE(eq, std::string::npos) << line;
-    EXPECT_EQ(line.find('=', eq + 1), std::string::npos) << "one = per line: " << line;
+    EXPECT_EQ(line.find('=', eq + 1), std::string::npos)
+        << "one = per line: " << line;
     const std::string key = Trim(line.substr(0, eq));
     EXPECT_FALSE(out.count(key)) << "duplicate key " << key;
     out[key] = Trim(line.substr(eq + 1));
@@ -179,7 +180,8 @@ std::vector<Sample> ReadRawTab(const fs::path& p) {
     std::istringstream l(line);
     for (std::string x; std::getline(l, x, '\t');) f.push_back(x);
     EXPECT_EQ(f.size(), 3u) << line;
-    if (f.size() == 3) out.push_back({std::stod(f[0]), std::stod(f[1]), std::stod(f[2])});
+    if (f.size() == 3)
+      out.push_back({std::stod(f[0]), std::stod(f[1]), std::stod(f[2])});
   }
   return out;
 }
@@ -210,11 +212,13 @@ std::pair<double, double> SplitXY(const std::string& v) {
   return {std::stod(v.substr(0, comma)), std::stod(v.substr(comma + 1))};
 }
 
-// --- the run folder --------------------------------------------------------------
+// --- the run folder
+// --------------------------------------------------------------
 
 constexpr double kCx = 0.5, kCy = -0.25, kR = 10.0;
 constexpr Circle kP{1.5, -2.0, 0.75};  // acquisition platform
-constexpr Circle kQ{2 * kCx - kP.x, 2 * kCy - kP.y, kP.r};  // reversal: opposite
+constexpr Circle kQ{2 * kCx - kP.x, 2 * kCy - kP.y,
+                    kP.r};  // reversal: opposite
 constexpr int kEpisodes = 10;
 
 std::string Phase(int e) {
@@ -222,7 +226,9 @@ std::string Phase(int e) {
 }
 int Steps(int e) { return 4 + e % 3; }
 double PoseX(int e, int s) { return kCx + 7.123456789 * std::sin(0.7 * s + e); }
-double PoseY(int e, int s) { return kCy + 6.54321987 * std::cos(0.3 * s + 2 * e); }
+double PoseY(int e, int s) {
+  return kCy + 6.54321987 * std::cos(0.3 * s + 2 * e);
+}
 
 const std::vector<std::string> kTrials = {"dtqn/env.platform_seed=3/seed_0",
                                           "dtqn/env.platform_seed=3/seed_1"};
@@ -234,16 +240,19 @@ bool Recorded(int trial, int e) { return e % kEvery[trial] == 0 && e != 4; }
 class ExportTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("navlab_export_" +
-            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    dir_ =
+        fs::temp_directory_path() /
+        ("navlab_export_" +
+         std::string(
+             ::testing::UnitTest::GetInstance()->current_test_info()->name()));
     fs::remove_all(dir_);
     run_ = dir_ / "run";
     std::string trials =
         "trial,variant,env.platform_seed,env.label,seed,env,agent,path\n";
     for (size_t t = 0; t < kTrials.size(); ++t) {
-      trials += fmt::format("{},dtqn,3,\"x,y\",{},circular_mwm,dtqn,{}/episodes.csv\n",
-                            kTrials[t], t, kTrials[t]);
+      trials += fmt::format(
+          "{},dtqn,3,\"x,y\",{},circular_mwm,dtqn,{}/episodes.csv\n",
+          kTrials[t], t, kTrials[t]);
       WriteTrial(static_cast<int>(t));
     }
     Write(run_ / "trials.csv", trials);
@@ -327,7 +336,8 @@ std::string ExpectUsageError(const ExportOptions& o) {
   return "";
 }
 
-// --- Rtrack ----------------------------------------------------------------------
+// --- Rtrack
+// ----------------------------------------------------------------------
 
 TEST_F(ExportTest, RtrackFilesReadBackAsRtrackReadsThem) {
   const ExportSummary s = RunExport(Options(ExportFormat::kRtrack));
@@ -341,8 +351,9 @@ TEST_F(ExportTest, RtrackFilesReadBackAsRtrackReadsThem) {
   const Table exp = ReadTable(out / "experiment.csv");
   // read_experiment's csv / csv2 sniff: more than 4 columns is csv.
   EXPECT_GT(exp.header.size(), 4u);
-  const std::vector<std::string> required = {"_TrackID", "_TargetID", "_Day", "_Trial",
-                                             "_Arena", "_TrackFile", "_TrackFileFormat"};
+  const std::vector<std::string> required = {
+      "_TrackID",   "_TargetID",       "_Day", "_Trial", "_Arena",
+      "_TrackFile", "_TrackFileFormat"};
   for (const auto& c : required) {
     EXPECT_EQ(std::count(exp.header.begin(), exp.header.end(), c), 1) << c;
   }
@@ -414,7 +425,8 @@ TEST_F(ExportTest, RtrackFilesReadBackAsRtrackReadsThem) {
   // probe share one, the reversal has its own.
   EXPECT_EQ(s.arenas, 2);
   int files = 0;
-  for (const auto& f : fs::directory_iterator(out / "arenas")) files += f.is_regular_file();
+  for (const auto& f : fs::directory_iterator(out / "arenas"))
+    files += f.is_regular_file();
   EXPECT_EQ(files, 2);
 }
 
@@ -434,12 +446,16 @@ TEST_F(ExportTest, EpisodesWithoutATrackAreReportedAndListed) {
     }
   }
   EXPECT_EQ(expected, 5);
-  EXPECT_EQ(unexpected, (std::vector<std::string>{kTrials[0] + " 4", kTrials[1] + " 4"}));
-  const Table missing = ReadTable(run_ / "export_rtrack" / "missing_tracks.csv");
-  EXPECT_EQ(missing.header, (std::vector<std::string>{"trial", "episode", "reason"}));
+  EXPECT_EQ(unexpected,
+            (std::vector<std::string>{kTrials[0] + " 4", kTrials[1] + " 4"}));
+  const Table missing =
+      ReadTable(run_ / "export_rtrack" / "missing_tracks.csv");
+  EXPECT_EQ(missing.header,
+            (std::vector<std::string>{"trial", "episode", "reason"}));
   EXPECT_EQ(missing.rows.size(), s.missing.size());
   const std::string report = ExportReport(s);
-  EXPECT_THAT(report, HasSubstr(fmt::format("no track: trial {}, episode 4", kTrials[0])));
+  EXPECT_THAT(report, HasSubstr(fmt::format("no track: trial {}, episode 4",
+                                            kTrials[0])));
   EXPECT_THAT(report, HasSubstr("5 episode(s) not recorded"));
 }
 
@@ -451,14 +467,17 @@ TEST_F(ExportTest, IncompleteTrialsAreReportedAndTheRestExported) {
   EXPECT_EQ(s.tracks, 0);
   ASSERT_FALSE(s.missing.empty());
   EXPECT_THAT(ExportReport(s),
-              HasSubstr(fmt::format("trial {}, episodes 0-9: no trajectories.csv",
-                                    kTrials[0])));
+              HasSubstr(fmt::format(
+                  "trial {}, episodes 0-9: no trajectories.csv", kTrials[0])));
   EXPECT_THAT(ExportReport(s),
-              HasSubstr(fmt::format("trial {}, no episode: no episodes.csv", kTrials[1])));
-  EXPECT_EQ(ReadTable(run_ / "export_rtrack" / "experiment.csv").rows.size(), 0u);
+              HasSubstr(fmt::format("trial {}, no episode: no episodes.csv",
+                                    kTrials[1])));
+  EXPECT_EQ(ReadTable(run_ / "export_rtrack" / "experiment.csv").rows.size(),
+            0u);
 }
 
-// --- Pathfinder ------------------------------------------------------------------
+// --- Pathfinder
+// ------------------------------------------------------------------
 
 TEST_F(ExportTest, PathfinderFilesReadBackAsPathfinderReadsThem) {
   const ExportSummary s = RunExport(Options(ExportFormat::kPathfinder));
@@ -489,7 +508,8 @@ TEST_F(ExportTest, PathfinderFilesReadBackAsPathfinderReadsThem) {
               std::make_pair(want.x, want.y));
     EXPECT_EQ(std::stod(settings.at("Goal Diameter")), 2 * want.r);
     EXPECT_EQ(std::stod(settings.at("Maze Diameter")), 2 * kR);
-    EXPECT_EQ(SplitXY(settings.at("Maze Centre (x,y)")), std::make_pair(kCx, kCy));
+    EXPECT_EQ(SplitXY(settings.at("Maze Centre (x,y)")),
+              std::make_pair(kCx, kCy));
     EXPECT_EQ(row.at("goal_position"), settings.at("Goal Position (x,y)"));
 
     // ezTrack: columns by name, time = Frame / FPS.
@@ -497,13 +517,16 @@ TEST_F(ExportTest, PathfinderFilesReadBackAsPathfinderReadsThem) {
     ASSERT_EQ(rows.size(), static_cast<size_t>(Steps(e) + 2));
     const auto& h = rows[0];
     auto col = [&](const char* name) {
-      return static_cast<size_t>(std::find(h.begin(), h.end(), name) - h.begin());
+      return static_cast<size_t>(std::find(h.begin(), h.end(), name) -
+                                 h.begin());
     };
-    const size_t fps = col("FPS"), frame = col("Frame"), x = col("X"), y = col("Y");
+    const size_t fps = col("FPS"), frame = col("Frame"), x = col("X"),
+                 y = col("Y");
     ASSERT_LT(std::max({fps, frame, x, y}), h.size());
     for (size_t k = 1; k < rows.size(); ++k) {
       const int step = static_cast<int>(k - 1);
-      EXPECT_NEAR(std::stod(rows[k][frame]) / std::stod(rows[k][fps]), 0.5 * step, 1e-12);
+      EXPECT_NEAR(std::stod(rows[k][frame]) / std::stod(rows[k][fps]),
+                  0.5 * step, 1e-12);
       EXPECT_EQ(std::stod(rows[k][x]), PoseX(e, step));
       EXPECT_EQ(std::stod(rows[k][y]), PoseY(e, step));
     }
@@ -520,7 +543,8 @@ TEST_F(ExportTest, PathfinderFilesReadBackAsPathfinderReadsThem) {
   EXPECT_EQ(s.arenas, 2);
 }
 
-// --- refusals --------------------------------------------------------------------
+// --- refusals
+// --------------------------------------------------------------------
 
 TEST_F(ExportTest, NotARunFolderIsRefused) {
   ExportOptions o = Options(ExportFormat::kRtrack);
@@ -530,7 +554,8 @@ TEST_F(ExportTest, NotARunFolderIsRefused) {
   EXPECT_THAT(ExpectUsageError(o), HasSubstr("it is a trial folder"));
   fs::create_directories(dir_ / "empty");
   o.run_dir = dir_ / "empty";
-  EXPECT_THAT(ExpectUsageError(o), HasSubstr("not a `navlab run` output folder"));
+  EXPECT_THAT(ExpectUsageError(o),
+              HasSubstr("not a `navlab run` output folder"));
   EXPECT_FALSE(fs::exists(dir_ / "empty" / "export_rtrack"));
 }
 
@@ -546,7 +571,8 @@ TEST_F(ExportTest, AnOldRunWithoutArenaNamesTheFileAndTheKey) {
   std::string partial = Resolved(1, "circle", true);
   partial.replace(partial.find("radius = 10"), 11, "");
   Write(Trial(1) / "resolved.toml", partial);
-  EXPECT_EQ(ExpectConfigError(Options(ExportFormat::kPathfinder)).key(), "arena.radius");
+  EXPECT_EQ(ExpectConfigError(Options(ExportFormat::kPathfinder)).key(),
+            "arena.radius");
 }
 
 TEST_F(ExportTest, OldEpisodesCsvWithoutPlatformColumnsIsRefused) {
@@ -606,7 +632,8 @@ TEST_F(ExportTest, OverwriteReplacesOnlyAnExportFolder) {
   EXPECT_FALSE(fs::exists(o.output / "experiment.csv"));
 }
 
-// --- the command line ------------------------------------------------------------
+// --- the command line
+// ------------------------------------------------------------
 
 struct Result {
   int code;
@@ -620,16 +647,22 @@ Result Cli(std::vector<std::string> args) {
 }
 
 TEST_F(ExportTest, CommandLine) {
-  Result r = Cli({"export", run_.string(), "--format", "rtrack", "--trials-per-day", "3"});
+  Result r = Cli(
+      {"export", run_.string(), "--format", "rtrack", "--trials-per-day", "3"});
   EXPECT_EQ(r.code, 0) << r.err;
-  EXPECT_THAT(r.out, HasSubstr("export: 13 track(s) of 20 episode(s) in 2 trial(s)"));
-  EXPECT_THAT(r.out, HasSubstr("no track: trial " + kTrials[0] + ", episode 4"));
-  EXPECT_EQ(ReadTable(run_ / "export_rtrack" / "experiment.csv").rows[4].at("_Day"), "2");
+  EXPECT_THAT(r.out,
+              HasSubstr("export: 13 track(s) of 20 episode(s) in 2 trial(s)"));
+  EXPECT_THAT(r.out,
+              HasSubstr("no track: trial " + kTrials[0] + ", episode 4"));
+  EXPECT_EQ(
+      ReadTable(run_ / "export_rtrack" / "experiment.csv").rows[4].at("_Day"),
+      "2");
 
   r = Cli({"export", run_.string(), "--format", "excel"});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("--format must be rtrack or pathfinder"));
-  r = Cli({"export", run_.string(), "--format=pathfinder", "--seconds-per-step", "fast"});
+  r = Cli({"export", run_.string(), "--format=pathfinder", "--seconds-per-step",
+           "fast"});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("--seconds-per-step"));
   r = Cli({"export", run_.string()});
@@ -646,9 +679,10 @@ TEST_F(ExportTest, TheNavlabBinaryExports) {
   if (!fs::exists(navlab)) GTEST_SKIP() << navlab << " is not built";
   const fs::path log = dir_ / "log.txt";
   auto run = [&](const std::string& args) {
-    const int status = std::system(
-        fmt::format("'{}' export {} >'{}' 2>&1", navlab.string(), args, log.string())
-            .c_str());
+    const int status =
+        std::system(fmt::format("'{}' export {} >'{}' 2>&1", navlab.string(),
+                                args, log.string())
+                        .c_str());
     return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   };
   EXPECT_EQ(run(fmt::format("'{}' --format pathfinder --seconds-per-step 0.25",
@@ -656,8 +690,11 @@ TEST_F(ExportTest, TheNavlabBinaryExports) {
             0)
       << Read(log);
   EXPECT_THAT(Read(log), HasSubstr("13 track(s)"));
-  EXPECT_EQ(ReadTable(run_ / "export_pathfinder" / "index.csv").rows.size(), 13u);
-  EXPECT_EQ(run(fmt::format("'{}' --format pathfinder", (dir_ / "nothing").string())), 2);
+  EXPECT_EQ(ReadTable(run_ / "export_pathfinder" / "index.csv").rows.size(),
+            13u);
+  EXPECT_EQ(
+      run(fmt::format("'{}' --format pathfinder", (dir_ / "nothing").string())),
+      2);
   EXPECT_THAT(Read(log), HasSubstr("does not exist"));
 }
 

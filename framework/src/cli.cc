@@ -580,7 +580,7 @@ int CmdReplay(const Registry& registry, ArgReader& args, std::ostream& out,
   return 0;
 }
 
-// --- export -------------------------------------------------------------------------
+// --- export -----------------------------------------------------------------
 
 int CmdExport(ArgReader& args, std::ostream& out) {
   ExportOptions options;
@@ -622,7 +622,9 @@ int CmdExport(ArgReader& args, std::ostream& out) {
         "export needs a run folder\n  hint: navlab export runs/quickstart "
         "--format rtrack");
   }
-  if (!format) throw UsageError("export needs --format rtrack or --format pathfinder");
+  if (!format) {
+    throw UsageError("export needs --format rtrack or --format pathfinder");
+  }
   options.format = *format;
   out << ExportReport(RunExport(options));
   return 0;
@@ -775,10 +777,10 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
       return 2;
     }
     const std::map<std::string, const char*> helps = {
-        {"plugins", kPluginsHelp}, {"describe", kDescribeHelp},
-        {"validate", kValidateHelp}, {"run", kRunHelp}, {"eval", kEvalHelp},
-        {"replay", kReplayHelp}, {"bench", kBenchHelp},
-        {"export", kExportHelp}};
+        {"plugins", kPluginsHelp},   {"describe", kDescribeHelp},
+        {"validate", kValidateHelp}, {"run", kRunHelp},
+        {"eval", kEvalHelp},         {"replay", kReplayHelp},
+        {"bench", kBenchHelp},       {"export", kExportHelp}};
     auto help = helps.find(command);
     if (help == helps.end()) {
       std::vector<std::string> names;

@@ -27,7 +27,8 @@ constexpr const char* kOldRunHint =
     "runs written before `navlab export` existed lack it; rerun the "
     "experiment with this navlab: navlab run {}/experiment.toml --out DIR";
 
-// --- reading ------------------------------------------------------------------
+// --- reading
+// ------------------------------------------------------------------
 
 // RFC 4180 records, read one at a time so that a long trajectories.csv is
 // streamed. Quoted fields may hold commas, quotes ("") and line breaks.
@@ -120,7 +121,8 @@ class CsvColumns {
                       fmt::format("{} has no column `{}`", file_, name), hint_);
   }
   // Checks that a record has one field per column.
-  void Check(const CsvReader& reader, const std::vector<std::string>& fields) const {
+  void Check(const CsvReader& reader,
+             const std::vector<std::string>& fields) const {
     if (fields.size() != names_.size()) {
       throw ConfigError(reader.Where(), "",
                         fmt::format("{} fields, but the header has {}",
@@ -141,9 +143,9 @@ double ToDouble(const std::string& text, const CsvReader& reader,
   const char* end = text.data() + text.size();
   auto [ptr, ec] = std::from_chars(text.data(), end, v);
   if (ec != std::errc() || ptr != end || text.empty() || !std::isfinite(v)) {
-    throw ConfigError(reader.Where(), std::string(column),
-                      fmt::format("`{}` is \"{}\", not a finite number", column,
-                                  text));
+    throw ConfigError(
+        reader.Where(), std::string(column),
+        fmt::format("`{}` is \"{}\", not a finite number", column, text));
   }
   return v;
 }
@@ -154,8 +156,9 @@ int64_t ToInt(const std::string& text, const CsvReader& reader,
   const char* end = text.data() + text.size();
   auto [ptr, ec] = std::from_chars(text.data(), end, v);
   if (ec != std::errc() || ptr != end || text.empty()) {
-    throw ConfigError(reader.Where(), std::string(column),
-                      fmt::format("`{}` is \"{}\", not an integer", column, text));
+    throw ConfigError(
+        reader.Where(), std::string(column),
+        fmt::format("`{}` is \"{}\", not an integer", column, text));
   }
   return v;
 }
@@ -204,15 +207,15 @@ TrialsCsv ReadTrialsCsv(const fs::path& file) {
     TrialRow row{f[trial], f[variant], f[seed], f[env], f[agent], f[path], {}};
     for (size_t i = variant + 1; i < seed; ++i) row.sweep.push_back(f[i]);
     const fs::path p(row.path);
-    const bool escapes = std::any_of(p.begin(), p.end(), [](const fs::path& part) {
-      return part == "..";
-    });
+    const bool escapes = std::any_of(
+        p.begin(), p.end(), [](const fs::path& part) { return part == ".."; });
     if (row.id.empty() || p.is_absolute() || escapes ||
         p.filename() != "episodes.csv") {
-      throw ConfigError(reader.Where(), "path",
-                        fmt::format("trial \"{}\" has path \"{}\"; expected "
-                                    "<trial id>/episodes.csv inside the run folder",
-                                    row.id, row.path));
+      throw ConfigError(
+          reader.Where(), "path",
+          fmt::format("trial \"{}\" has path \"{}\"; expected "
+                      "<trial id>/episodes.csv inside the run folder",
+                      row.id, row.path));
     }
     if (!ids.insert(row.id).second) {
       throw ConfigError(reader.Where(), "trial",
@@ -242,8 +245,7 @@ ArenaInfo ReadArena(const fs::path& file, const fs::path& run_dir) {
   try {
     table = toml::parse_file(file.string());
   } catch (const toml::parse_error& e) {
-    throw ConfigError(Loc(e.source(), file), "",
-                      std::string(e.description()));
+    throw ConfigError(Loc(e.source(), file), "", std::string(e.description()));
   }
   const std::string hint = fmt::format(kOldRunHint, run_dir.string());
   const toml::table* arena = table["arena"].as_table();
@@ -258,10 +260,10 @@ ArenaInfo ReadArena(const fs::path& file, const fs::path& run_dir) {
   auto node = [&](const char* key) -> const toml::node& {
     const toml::node* n = arena->get(key);
     if (!n) {
-      throw ConfigError(arena_where, std::string("arena.") + key,
-                        fmt::format("[arena] in {} has no key `{}`",
-                                    file.string(), key),
-                        hint);
+      throw ConfigError(
+          arena_where, std::string("arena.") + key,
+          fmt::format("[arena] in {} has no key `{}`", file.string(), key),
+          hint);
     }
     return *n;
   };
@@ -317,7 +319,8 @@ struct Episode {
   int64_t index = 0;  // position in episodes.csv, from 0
 };
 
-std::vector<Episode> ReadEpisodes(const fs::path& file, const fs::path& run_dir) {
+std::vector<Episode> ReadEpisodes(const fs::path& file,
+                                  const fs::path& run_dir) {
   CsvReader reader(file);
   const CsvColumns columns(reader, fmt::format(kOldRunHint, run_dir.string()));
   const size_t episode = columns.Require("episode");
@@ -354,7 +357,8 @@ std::vector<Episode> ReadEpisodes(const fs::path& file, const fs::path& run_dir)
   return out;
 }
 
-// --- what is written ----------------------------------------------------------
+// --- what is written
+// ----------------------------------------------------------
 
 // An arena with its goal and, after a reversal, its old goal: one Rtrack
 // arena file or one Pathfinder settings folder.
@@ -370,7 +374,8 @@ std::string ArenaKey(const ArenaSet& a) {
   std::string key = fmt::format("{} {} {}|{} {} {}", a.pool.x, a.pool.y,
                                 a.pool.r, a.goal.x, a.goal.y, a.goal.r);
   if (a.old_goal) {
-    key += fmt::format("|{} {} {}", a.old_goal->x, a.old_goal->y, a.old_goal->r);
+    key +=
+        fmt::format("|{} {} {}", a.old_goal->x, a.old_goal->y, a.old_goal->r);
   }
   return key;
 }
@@ -396,7 +401,9 @@ std::string RtrackArena(const ArenaSet& a) {
   return out;
 }
 
-std::string XY(double x, double y) { return fmt::format("{},{}", Num(x), Num(y)); }
+std::string XY(double x, double y) {
+  return fmt::format("{},{}", Num(x), Num(y));
+}
 
 // The values Pathfinder's main window takes (its "x,y" fields are split at
 // the comma; diameters in the units of the tracks).
@@ -443,7 +450,8 @@ std::string FactorName(const std::string& key, std::set<std::string>& used) {
     name = "X" + name;
   }
   std::string unique = name;
-  for (int i = 2; used.count(unique); ++i) unique = fmt::format("{}_{}", name, i);
+  for (int i = 2; used.count(unique); ++i)
+    unique = fmt::format("{}_{}", name, i);
   used.insert(unique);
   return unique;
 }
@@ -484,14 +492,15 @@ class Exporter {
  private:
   void Check() {
     if (o_.trials_per_day < 1 || o_.trials_per_day > 1'000'000) {
-      throw UsageError(fmt::format(
-          "--trials-per-day must be in [1, 1000000], got {}", o_.trials_per_day));
+      throw UsageError(
+          fmt::format("--trials-per-day must be in [1, 1000000], got {}",
+                      o_.trials_per_day));
     }
     if (!std::isfinite(o_.seconds_per_step) || o_.seconds_per_step <= 0 ||
         o_.seconds_per_step > 1e6) {
-      throw UsageError(fmt::format(
-          "--seconds-per-step must be a number in (0, 1e6], got {}",
-          o_.seconds_per_step));
+      throw UsageError(
+          fmt::format("--seconds-per-step must be a number in (0, 1e6], got {}",
+                      o_.seconds_per_step));
     }
     std::error_code ec;
     const fs::path& run = o_.run_dir;
@@ -500,7 +509,8 @@ class Exporter {
           "run folder {} {}\n  hint: name the folder `navlab run` wrote "
           "(the one holding trials.csv), e.g. navlab export runs/quickstart "
           "--format rtrack",
-          run.string(), fs::exists(run, ec) ? "is not a folder" : "does not exist"));
+          run.string(),
+          fs::exists(run, ec) ? "is not a folder" : "does not exist"));
     }
     if (!fs::is_regular_file(run / "trials.csv", ec)) {
       const bool trial = fs::exists(run / "resolved.toml", ec);
@@ -601,15 +611,17 @@ class Exporter {
                      std::string* name) const {
     const Episode& e = plan.episodes[episode];
     const bool rtrack = o_.format == ExportFormat::kRtrack;
-    *name = fmt::format("{}_e{:06}.{}", plan.stem, e.episode, rtrack ? "tab" : "csv");
+    *name = fmt::format("{}_e{:06}.{}", plan.stem, e.episode,
+                        rtrack ? "tab" : "csv");
     if (rtrack) return fs::path("tracks") / *name;
     return fs::path("tracks") / arenas_[plan.arena_of[episode]].name / *name;
   }
 
   void Write() {
-    out_ = o_.output.empty()
-               ? o_.run_dir / fmt::format("export_{}", ExportFormatName(o_.format))
-               : o_.output;
+    out_ =
+        o_.output.empty()
+            ? o_.run_dir / fmt::format("export_{}", ExportFormatName(o_.format))
+            : o_.output;
     summary_.output = out_;
     OutputFolderPolicy policy;
     policy.marker = kMarker;
@@ -659,7 +671,8 @@ class Exporter {
     std::error_code ec;
     if (fs::is_regular_file(file, ec)) {
       CsvReader reader(file);
-      const CsvColumns columns(reader, "trajectories.csv is written by `navlab run`");
+      const CsvColumns columns(reader,
+                               "trajectories.csv is written by `navlab run`");
       const size_t episode = columns.Require("episode");
       const size_t step = columns.Require("step");
       const size_t x = columns.Require("x");
@@ -715,10 +728,10 @@ class Exporter {
     for (const Episode& e : plan.episodes) {
       if (done.count(e.episode)) continue;
       if (every && (*every == 0 || e.episode % *every != 0)) {
-        gaps.emplace_back(e.episode,
-                          fmt::format("not recorded (experiment.trajectory_every "
-                                      "= {})",
-                                      *every));
+        gaps.emplace_back(
+            e.episode, fmt::format("not recorded (experiment.trajectory_every "
+                                   "= {})",
+                                   *every));
       } else if (!have_file) {
         gaps.emplace_back(e.episode,
                           "no trajectories.csv: the trial did not finish, or "
@@ -764,14 +777,16 @@ class Exporter {
     ++summary_.tracks;
   }
 
-  int64_t Day(const Episode& e) const { return e.index / o_.trials_per_day + 1; }
+  int64_t Day(const Episode& e) const {
+    return e.index / o_.trials_per_day + 1;
+  }
   int64_t TrialOfDay(const Episode& e) const {
     return e.index % o_.trials_per_day + 1;
   }
 
   std::string RtrackExperiment() {
-    std::set<std::string> used = {"variant", "seed", "env", "agent", "phase",
-                                  "episode"};
+    std::set<std::string> used = {"variant", "seed",  "env",
+                                  "agent",   "phase", "episode"};
     factor_names_.clear();
     for (const std::string& k : trials_.sweep_keys) {
       factor_names_.push_back(FactorName(k, used));
@@ -787,12 +802,12 @@ class Exporter {
       const Episode& e = plan.episodes[x.episode];
       std::string name;
       const fs::path rel = TrackPath(plan, x.episode, &name);
-      out += fmt::format("{},{},{},{},{},{},raw.tab,{}",
-                         CsvField(fs::path(name).stem().string()),
-                         CsvField(row.id), Day(e), TrialOfDay(e),
-                         CsvField("arenas/" + arenas_[plan.arena_of[x.episode]].name +
-                                  ".txt"),
-                         CsvField(rel.generic_string()), CsvField(row.variant));
+      out += fmt::format(
+          "{},{},{},{},{},{},raw.tab,{}",
+          CsvField(fs::path(name).stem().string()), CsvField(row.id), Day(e),
+          TrialOfDay(e),
+          CsvField("arenas/" + arenas_[plan.arena_of[x.episode]].name + ".txt"),
+          CsvField(rel.generic_string()), CsvField(row.variant));
       for (const std::string& v : row.sweep) out += "," + CsvField(v);
       out += fmt::format(",{},{},{},{},{}\n", CsvField(row.seed),
                          CsvField(row.env), CsvField(row.agent),
@@ -830,11 +845,14 @@ class Exporter {
   }
 
   std::string Marker(bool complete) const {
-    auto quoted = [](const std::string& s) { return FormatValue(ParamValue(s)); };
+    auto quoted = [](const std::string& s) {
+      return FormatValue(ParamValue(s));
+    };
     std::error_code ec;
     const fs::path run = fs::absolute(o_.run_dir, ec);
     std::string out = fmt::format(
-        "# Written by `navlab export`: this folder holds an export of a navlab\n"
+        "# Written by `navlab export`: this folder holds an export of a "
+        "navlab\n"
         "# run; `navlab export --overwrite` may replace it, nothing else.\n"
         "format = {}\n"
         "run = {}\n"
@@ -846,10 +864,12 @@ class Exporter {
         FormatValue(ParamValue(o_.seconds_per_step)), o_.trials_per_day,
         complete ? "true" : "false");
     if (!complete) return out;
-    out += fmt::format("tracks = {}\nepisodes_without_track = {}\narenas = {}\n",
-                       summary_.tracks, summary_.missing.size(), summary_.arenas);
+    out +=
+        fmt::format("tracks = {}\nepisodes_without_track = {}\narenas = {}\n",
+                    summary_.tracks, summary_.missing.size(), summary_.arenas);
     if (o_.format == ExportFormat::kRtrack && !trials_.sweep_keys.empty()) {
-      out += "\n# experiment.csv's factor column of each sweep key\n[columns]\n";
+      out +=
+          "\n# experiment.csv's factor column of each sweep key\n[columns]\n";
       for (size_t i = 0; i < trials_.sweep_keys.size(); ++i) {
         out += fmt::format("{} = {}\n", quoted(trials_.sweep_keys[i]),
                            quoted(factor_names_[i]));
@@ -908,15 +928,18 @@ std::string ExportReport(const ExportSummary& s) {
     std::string which = "no episode";
     if (m.episode) {
       const int64_t last = *s.missing[j - 1].episode;
-      which = last == *m.episode ? fmt::format("episode {}", last)
-                                 : fmt::format("episodes {}-{}", *m.episode, last);
+      which = last == *m.episode
+                  ? fmt::format("episode {}", last)
+                  : fmt::format("episodes {}-{}", *m.episode, last);
     }
-    out += fmt::format("  no track: trial {}, {}: {}\n", m.trial, which, m.reason);
+    out +=
+        fmt::format("  no track: trial {}, {}: {}\n", m.trial, which, m.reason);
     i = j;
   }
   if (expected > 0) {
-    out += fmt::format("  {} episode(s) not recorded (experiment.trajectory_every)\n",
-                       expected);
+    out += fmt::format(
+        "  {} episode(s) not recorded (experiment.trajectory_every)\n",
+        expected);
   }
   if (!s.missing.empty()) {
     out += "  missing_tracks.csv lists every episode without a track\n";

@@ -62,7 +62,7 @@ struct ExportSummary {
   int64_t trials = 0;    // trials listed in trials.csv
   int64_t episodes = 0;  // episodes listed in the trials' episodes.csv
   int64_t tracks = 0;    // track files written
-  int64_t arenas = 0;    // arena files (Rtrack) or settings folders (Pathfinder)
+  int64_t arenas = 0;  // arena files (Rtrack) or settings folders (Pathfinder)
   // Episodes (or whole trials) without a track, and why, in trials.csv
   // order.
   std::vector<MissingTrack> missing;
