@@ -38,8 +38,7 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
-// --- independent readers
-// ---------------------------------------------------------
+// --- independent readers -----------------------------------------------------
 
 std::string Read(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
@@ -212,8 +211,7 @@ std::pair<double, double> SplitXY(const std::string& v) {
   return {std::stod(v.substr(0, comma)), std::stod(v.substr(comma + 1))};
 }
 
-// --- the run folder
-// --------------------------------------------------------------
+// --- the run folder ----------------------------------------------------------
 
 constexpr double kCx = 0.5, kCy = -0.25, kR = 10.0;
 constexpr Circle kP{1.5, -2.0, 0.75};  // acquisition platform
@@ -336,8 +334,7 @@ std::string ExpectUsageError(const ExportOptions& o) {
   return "";
 }
 
-// --- Rtrack
-// ----------------------------------------------------------------------
+// --- Rtrack ------------------------------------------------------------------
 
 TEST_F(ExportTest, RtrackFilesReadBackAsRtrackReadsThem) {
   const ExportSummary s = RunExport(Options(ExportFormat::kRtrack));
@@ -476,8 +473,7 @@ TEST_F(ExportTest, IncompleteTrialsAreReportedAndTheRestExported) {
             0u);
 }
 
-// --- Pathfinder
-// ------------------------------------------------------------------
+// --- Pathfinder --------------------------------------------------------------
 
 TEST_F(ExportTest, PathfinderFilesReadBackAsPathfinderReadsThem) {
   const ExportSummary s = RunExport(Options(ExportFormat::kPathfinder));
@@ -543,8 +539,7 @@ TEST_F(ExportTest, PathfinderFilesReadBackAsPathfinderReadsThem) {
   EXPECT_EQ(s.arenas, 2);
 }
 
-// --- refusals
-// --------------------------------------------------------------------
+// --- refusals ----------------------------------------------------------------
 
 TEST_F(ExportTest, NotARunFolderIsRefused) {
   ExportOptions o = Options(ExportFormat::kRtrack);
@@ -632,8 +627,7 @@ TEST_F(ExportTest, OverwriteReplacesOnlyAnExportFolder) {
   EXPECT_FALSE(fs::exists(o.output / "experiment.csv"));
 }
 
-// --- the command line
-// ------------------------------------------------------------
+// --- the command line --------------------------------------------------------
 
 struct Result {
   int code;

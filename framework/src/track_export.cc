@@ -24,11 +24,10 @@ namespace {
 
 constexpr const char* kMarker = "navlab_export.toml";
 constexpr const char* kOldRunHint =
-    "runs written before `navlab export` existed lack it; rerun the "
-    "experiment with this navlab: navlab run {}/experiment.toml --out DIR";
+    "runs of a navlab that did not yet write it lack it; rerun the "
+    "experiment with a current navlab: navlab run {}/experiment.toml --out DIR";
 
-// --- reading
-// ------------------------------------------------------------------
+// --- reading -----------------------------------------------------------------
 
 // RFC 4180 records, read one at a time so that a long trajectories.csv is
 // streamed. Quoted fields may hold commas, quotes ("") and line breaks.
@@ -250,20 +249,16 @@ ArenaInfo ReadArena(const fs::path& file, const fs::path& run_dir) {
   const std::string hint = fmt::format(kOldRunHint, run_dir.string());
   const toml::table* arena = table["arena"].as_table();
   if (!arena) {
-    throw ConfigError({file.string(), 0, 0}, "arena",
-                      fmt::format("{} has no [arena] table (the arena "
-                                  "geometry the export needs)",
-                                  file.string()),
-                      hint);
+    throw ConfigError(
+        {file.string(), 0, 0}, "arena",
+        "no [arena] table, the arena geometry that the export needs", hint);
   }
   const SourceLocation arena_where = Loc(arena->source(), file);
   auto node = [&](const char* key) -> const toml::node& {
     const toml::node* n = arena->get(key);
     if (!n) {
-      throw ConfigError(
-          arena_where, std::string("arena.") + key,
-          fmt::format("[arena] in {} has no key `{}`", file.string(), key),
-          hint);
+      throw ConfigError(arena_where, std::string("arena.") + key,
+                        fmt::format("[arena] has no key `{}`", key), hint);
     }
     return *n;
   };
@@ -357,8 +352,7 @@ std::vector<Episode> ReadEpisodes(const fs::path& file,
   return out;
 }
 
-// --- what is written
-// ----------------------------------------------------------
+// --- what is written ---------------------------------------------------------
 
 // An arena with its goal and, after a reversal, its old goal: one Rtrack
 // arena file or one Pathfinder settings folder.
