@@ -467,8 +467,7 @@ TEST_F(ExportTest, IncompleteTrialsAreReportedAndTheRestExported) {
               HasSubstr(fmt::format(
                   "trial {}, episodes 0-9: no trajectories.csv", kTrials[0])));
   EXPECT_THAT(ExportReport(s),
-              HasSubstr(fmt::format("trial {}, no episode: no episodes.csv",
-                                    kTrials[1])));
+              HasSubstr(fmt::format("trial {}: no episodes.csv", kTrials[1])));
   EXPECT_EQ(ReadTable(run_ / "export_rtrack" / "experiment.csv").rows.size(),
             0u);
 }

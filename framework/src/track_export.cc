@@ -919,15 +919,15 @@ std::string ExportReport(const ExportSummary& s) {
            *s.missing[j].episode == *s.missing[j - 1].episode + 1) {
       ++j;
     }
-    std::string which = "no episode";
+    std::string which;
     if (m.episode) {
       const int64_t last = *s.missing[j - 1].episode;
       which = last == *m.episode
-                  ? fmt::format("episode {}", last)
-                  : fmt::format("episodes {}-{}", *m.episode, last);
+                  ? fmt::format(", episode {}", last)
+                  : fmt::format(", episodes {}-{}", *m.episode, last);
     }
     out +=
-        fmt::format("  no track: trial {}, {}: {}\n", m.trial, which, m.reason);
+        fmt::format("  no track: trial {}{}: {}\n", m.trial, which, m.reason);
     i = j;
   }
   if (expected > 0) {
