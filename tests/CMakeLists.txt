@@ -101,3 +101,12 @@ endif()
 # scripts/analyze.py (standard library only; matplotlib is optional).
 add_test(NAME analyze_script
          COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/scripts/analyze_test.py)
+
+# scripts/compare.py (standard library and numpy): only where NAVLAB_PYTHON
+# imports numpy (the check above).
+if(navlab_numpy_status EQUAL 0)
+  add_test(NAME compare_script
+           COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/scripts/compare_test.py)
+else()
+  message(STATUS "${NAVLAB_PYTHON} cannot import numpy: compare_script is not registered")
+endif()
