@@ -627,6 +627,14 @@ def analyse(args):
         for t, reason in run.incomplete:
             warnings.append(f"incomplete trial left out: {t['trial']} ({reason})")
 
+    all_phases = {phase_of(r) for _, rows in run.complete for r in rows}
+    for p in windows:
+        if p not in all_phases:
+            msg = (f"WARNING: --phase-window {p}=...: no episode has phase `{p}` (phases: "
+                   + ", ".join(sorted(all_phases)) + ")")
+            out.append(f"- **{msg}**")
+            out.append("")
+            warnings.append(msg)
     strata = list(OrderedDict.fromkeys(run.stratum(t) for t, _ in run.complete))
     if not strata:
         out.append("No complete trial: nothing to compare.")
@@ -668,7 +676,11 @@ def analyse_phase(run, trials, phase, windows, present, args, out, warnings, pre
     for t, rows in trials:
         prow = [r for r in rows if phase_of(r) == phase]
         if prow:
-            prow.sort(key=lambda r: to_float(r.get("episode")))
+            def order(item):
+                k, r = item
+                e = to_float(r.get("episode"))
+                return (e if not math.isnan(e) else math.inf, k)
+            prow = [r for _, r in sorted(enumerate(prow), key=order)]
             per_trial.append((t, prow))
     seen_strategies = set()
     for _, prow in per_trial:

@@ -358,6 +358,8 @@ class CommandLine(unittest.TestCase):
         self.assertNotIn("fewer than", r.stdout)
         r = run_compare(run, "--last", "200")
         self.assertIn("24 trial(s) have fewer than 200 episodes in this phase", r.stdout)
+        r = run_compare(run, "--phase-window", "prob=all")
+        self.assertIn("WARNING: --phase-window prob=...: no episode has phase `prob`", r.stderr)
 
     def test_resolved_toml_phase_without_learning(self):
         resolved = ('[experiment]\nname = "x"\nepisodes = 30\n'
