@@ -3,7 +3,7 @@
 
     /usr/bin/python3 scripts/compare.py RUN [--platform-key KEY] [--last N]
         [--phase-window PHASE=N ...] [--out FILE.md] [--bootstrap B]
-        [--seed S] [--permutations M]
+        [--seed S] [--permutations M] [--tests M1,M2,...]
 
 Reads RUN/trials.csv and every trial's RUN/<trial>/episodes.csv; prints
 Markdown tables (and writes them to --out FILE.md). Needs the standard library
@@ -33,6 +33,9 @@ Value of a trial, per phase (the `phase` column; `main` if there is none)
   resolved.toml has a [[phase]] table with its name and `learn = false`, or,
   without that, when its name is probe*, eval*, or test*.
   --phase-window PHASE=N overrides both (N = 0 or `all`: every episode).
+  --tests M1,M2,... tests (and Holm-corrects over) only the measures named,
+  declared before the run (e.g. success,latency,target_quadrant_share); the
+  per-arm table still lists every measure.
   Means skip NaN. Measures: success, latency, path_length,
   mean_distance_to_platform, cumulative_search_error, target_quadrant_share,
   opposite_quadrant_share, platform_crossings, annulus_crossings,
@@ -757,14 +760,15 @@ def analyse_phase(run, trials, phase, windows, present, args, out, warnings, pre
         out.append("")
         return
 
-    # ---- pairs
+    # ---- pairs: every measure, or the pre-registered ones (--tests)
+    tested = [m for m in names if not args.tests or m in args.tests]
     tests = []  # dicts
     pair_info = []
     for i, a in enumerate(arms):
         for b in arms[i + 1:]:
             shared = [p for p in plats[a] if p in set(plats[b])]
             pair_info.append((a, b, shared))
-            for m in names:
+            for m in tested:
                 va, vb = value[a][m], value[b][m]
                 rec = dict(a=a, b=b, measure=m, paired=bool(shared))
                 if shared:
@@ -873,12 +877,22 @@ def main(argv=None):
                     help="bootstrap resamples of platforms (default 10000)")
     ap.add_argument("--seed", type=int, default=0, metavar="S",
                     help="seed of the bootstrap and Monte Carlo draws (default 0)")
+    ap.add_argument("--tests", default=None, metavar="M1,M2,...",
+                    help="test (and Holm-correct over) only these measures, e.g. "
+                    "success,latency,target_quadrant_share; the per-arm table keeps all")
     ap.add_argument("--permutations", type=int, default=100000, metavar="M",
                     help="random sign patterns / relabellings when exact enumeration is "
                     "too large (default 100000)")
     args = ap.parse_args(argv)
     if args.last < 1:
         ap.error("--last must be >= 1")
+    if args.tests is not None:
+        args.tests = [m.strip() for m in args.tests.split(",") if m.strip()]
+        known = set(MEASURES) | {"stuck_share"} | {"strategy_" + s for s in STRATEGIES}
+        unknown = [m for m in args.tests if m not in known]
+        if unknown or not args.tests:
+            ap.error("--tests: unknown measure(s) " + ", ".join(unknown)
+                     + "; known: " + ", ".join(sorted(known)))
     if args.bootstrap < 1 or args.permutations < 1:
         ap.error("--bootstrap and --permutations must be >= 1")
     try:

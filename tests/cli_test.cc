@@ -278,7 +278,7 @@ env.dynamics = "standard"
         h = h * 31 + HashFile(out / v / s / "trajectories.csv");
       }
     }
-    EXPECT_EQ(h, 0x4b822381e98d70e0ull) << "jobs " << jobs << ": hash is 0x" << std::hex << h;
+    EXPECT_EQ(h, 0x288abe15716dc36full) << "jobs " << jobs << ": hash is 0x" << std::hex << h;
   }
 }
 

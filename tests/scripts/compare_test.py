@@ -101,6 +101,11 @@ def arm_cell(text, measure, arm_index, phase=None):
     raise AssertionError(f"no per-arm row {measure}")
 
 
+def arm_cell_row_names(text):
+    section = text.split("Per arm", 1)[1].split("Pairs", 1)[0]
+    return [cells(line)[0] for line in section.splitlines() if line.startswith("| ")]
+
+
 def two_arms(platforms, latency_a, latency_b, seeds=(0, 1), n=20, **extra):
     trials = []
     for p in platforms:
@@ -267,6 +272,25 @@ class CommandLine(unittest.TestCase):
         self.assertEqual(float(path["holm"]), 14 * 2 / 256)
         self.assertEqual(float(lat["holm"]), 13 * 4 / 256)
         self.assertEqual(pair_row(r.stdout, "A", "B", "success")["holm"], "1")
+
+    def test_tests_restricts_the_tests_and_holm(self):
+        # the same data as above with two pre-registered measures: Holm over 2
+        diffs = [4, 3, 2, -1, 5, 6, 7, 8]
+        trials = []
+        for p in range(8):
+            trials.append(dict(arm="A", platform=p, seed=0,
+                               rows=episodes(3, latency=20 + diffs[p], path_length=51.0)))
+            trials.append(dict(arm="B", platform=p, seed=0, rows=episodes(3, latency=20)))
+        r = run_compare(write_run(self.root, trials), "--tests", "latency,path_length")
+        self.assertEqual(float(pair_row(r.stdout, "A", "B", "path_length")["holm"]), 2 * 2 / 256)
+        self.assertEqual(float(pair_row(r.stdout, "A", "B", "latency")["holm"]), 4 / 256)
+        with self.assertRaises(AssertionError):
+            pair_row(r.stdout, "A", "B", "success")
+        self.assertIn("success", arm_cell_row_names(r.stdout))
+        bad = subprocess.run([sys.executable, SCRIPT, self.root, "--tests", "latncy"],
+                             capture_output=True, text=True)
+        self.assertEqual(bad.returncode, 2)
+        self.assertIn("latncy", bad.stderr)
 
     def test_incomplete_trials_are_reported_and_left_out(self):
         trials = two_arms(range(6), lambda p, s: 30, lambda p, s: 40)
