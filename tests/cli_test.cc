@@ -615,6 +615,20 @@ preset = "tiny"
       EXPECT_THAT(r.err, HasSubstr(e)) << c.phases;
     }
   }
+  // a base file's count gives way to the phases of the file that extends it
+  Write("base.toml", R"([experiment]
+name = "base"
+episodes = 500
+[env]
+plugin = "circular_mwm"
+[agent]
+plugin = "random"
+)");
+  const Result child = Cli(
+      {"validate", Write("child.toml", "extends = \"base.toml\"\n[[phase]]\n"
+                                       "name = \"a\"\nepisodes = 7\n").string()});
+  EXPECT_EQ(child.code, 0) << child.err;
+  EXPECT_THAT(child.out, HasSubstr("7 episodes each"));
   // experiment.episodes must agree with the phases
   const Result r = Cli({"validate",
                         Write("bad.toml", head + "[[phase]]\nname = \"a\"\n"

@@ -880,9 +880,11 @@ ComponentConfig ExtractComponent(const Node& table, const std::string& key,
 }
 
 // The [[phase]] list; `episodes` is [experiment].episodes as the file (or
-// --set) gave it, null when it was left at its default.
-std::vector<PhaseConfig> ExtractPhases(const Node& list,
-                                       const Node* episodes) {
+// --set) gave it, null when it was left at its default; `file` the file named
+// on the command line. A count from a base file (extends) gives way to the
+// phases; one from the file itself or --set must equal their sum.
+std::vector<PhaseConfig> ExtractPhases(const Node& list, const Node* episodes,
+                                       const SourceLocation& file) {
   const char* example =
       "[[phase]] name = \"acquisition\" episodes = 3000 (one [[phase]] per "
       "phase, in order)";
@@ -990,7 +992,9 @@ std::vector<PhaseConfig> ExtractPhases(const Node& list,
     throw ConfigError(list.where, "phase", "`phase` is an empty array",
                       "leave [[phase]] out for a single phase, or add one");
   }
-  if (episodes && episodes->kind == Node::Kind::kInt && episodes->i != total) {
+  const bool own = episodes && (episodes->where.file == file.file ||
+                                episodes->where.file.rfind("--set", 0) == 0);
+  if (own && episodes->kind == Node::Kind::kInt && episodes->i != total) {
     throw ConfigError(
         episodes->where, "experiment.episodes",
         fmt::format("`experiment.episodes` = {} but the phases add up to {}",
@@ -1025,7 +1029,8 @@ Parts Extract(const Node& doc, const SourceLocation& file,
     out.phases = ExtractPhases(
         *phases, experiment && experiment->IsTable()
                      ? Find(*experiment, "episodes")
-                     : nullptr);
+                     : nullptr,
+        file);
     out.settings.episodes = 0;
     for (const PhaseConfig& p : out.phases) out.settings.episodes += p.episodes;
   }

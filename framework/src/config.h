@@ -43,7 +43,8 @@
 //    a label over 200 characters is cut and suffixed with a hash.
 //  * [[phase]]: name, episodes (required), learn, greedy, trajectory_every,
 //    env.<param>, agent.<param>; names unique and folder-safe. With phases,
-//    experiment.episodes, if given, must equal their sum. A variant may
+//    experiment.episodes is their sum: given by the file itself or --set it
+//    must equal it; from a base file it gives way. A variant may
 //    replace the phases; --set phase.<i>.<key> changes one.
 //  * [arena] (written by navlab into resolved.toml for analysis) is ignored.
 //  * At most 1,000,000 trials.
