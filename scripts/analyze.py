@@ -29,11 +29,13 @@ Writes into --out (default RUN_DIR/analysis of the first RUN_DIR):
 Smoothing: ema_t = s * ema_{t-1} + (1 - s) * x_t, debiased by 1 - s^t as
 TensorBoard's smoothing slider does (the paper's curves are TensorBoard's).
 
-A greedy episode is *stuck* when it fails (no platform within the step limit)
-and, over its last 100 steps, every position lies within 1.0 pool unit (one
-forward step) of their mean: the agent turns in place instead of swimming.
-Among stuck episodes, *oscillating* ones alternate left and right turns at
-least 10 times in those steps (the paper's "rotating back and forth").
+*stuck* and *turning*: the `stuck` column of the evaluation's episodes.csv
+(docs/measures.md: a failed episode whose last 50 poses stay within one step
+and either hold the heading or spin; `turning` in place, or pressing against
+the `wall`); stuck = not `no`, turning = `turning`. Evaluations written before
+that column existed fall back to the older rule on trace.csv: a failed
+episode whose last 100 positions lie within 1.0 pool unit of their mean
+(stuck), with at least 10 left/right turn reversals (turning).
 
 Needs only the standard library; matplotlib for the figure.
 """
@@ -191,7 +193,10 @@ def evaluation(groups, eval_name="eval"):
                 continue
             eps = read_csv(os.path.join(d, "episodes.csv"))
             flags = {}
-            if os.path.exists(os.path.join(d, "trace.csv")):
+            if eps and "stuck" in eps[0]:
+                flags = {int(r["episode"]): (r["stuck"] != "no", r["stuck"] == "turning")
+                         for r in eps}
+            elif os.path.exists(os.path.join(d, "trace.csv")):
                 flags = stuck_flags(read_csv(os.path.join(d, "trace.csv")))
             n = len(eps)
             succ = [int(r["success"]) for r in eps]
@@ -296,7 +301,7 @@ def main():
                 "stuck_share", "oscillating_share"]
         suffix = "" if args.eval == "eval" else "_" + args.eval
         write_csv(os.path.join(out, f"eval{suffix}.csv"), keys, [[r[k] for k in keys] for r in per_trial])
-        lines = ["| group | seeds | success rate | steps (successful) | steps (all) | stuck | oscillating |",
+        lines = ["| group | seeds | success rate | steps (successful) | steps (all) | stuck | turning |",
                  "| --- | --- | --- | --- | --- | --- | --- |"]
         for g, m in per_group.items():
             f = lambda k, p=2: f"{m[k][0]:.{p}f} ± {m[k][1]:.{p}f}" if k in m else "–"
