@@ -80,6 +80,10 @@ function(navlab_add_plugin name)
     add_executable(${name}_test ${ARG_TEST} $<TARGET_OBJECTS:${lib}_objects>)
     navlab_target_options(${name}_test)
     target_include_directories(${name}_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+    # for the tests that check the README against the declared parameters
+    # (tests/testing/readme_check.h)
+    target_compile_definitions(${name}_test PRIVATE
+      NAVLAB_PLUGIN_README="${CMAKE_CURRENT_SOURCE_DIR}/README.md")
     target_link_libraries(${name}_test PRIVATE navlab::framework navlab::internal
                           navlab_testing GTest::gtest GTest::gmock GTest::gtest_main)
     gtest_discover_tests(${name}_test DISCOVERY_TIMEOUT 60)

@@ -291,9 +291,21 @@ TEST_P(EveryAgent, RunsEpisodesDeterministically) {
   EXPECT_EQ(once, run(2));
 }
 
+bool Declares(const std::string& plugin, const std::string& param) {
+  for (const ParamSpec& p : TheRegistry().Find(plugin)->descriptor->params) {
+    if (p.name == param) return true;
+  }
+  return false;
+}
+
 TEST_P(EveryAgent, SaveAndLoadRoundTrip) {
   const auto& [agent_name, env_name] = GetParam();
-  const ResolvedTrial trial = ResolveTrial(TheRegistry(), MakeTrial(agent_name, env_name));
+  TrialConfig config = MakeTrial(agent_name, env_name);
+  // greedy means no dropout masks, which the two agents would draw apart
+  if (Declares(agent_name, "eval_dropout")) {
+    config.agent.params["eval_dropout"] = UserValue{false, {}};
+  }
+  const ResolvedTrial trial = ResolveTrial(TheRegistry(), config);
   TrialObjects objects(TheRegistry(), trial);
   RunEpisode(objects, 0, 0, nullptr);
   const auto dir = std::filesystem::temp_directory_path() /
@@ -317,6 +329,54 @@ TEST_P(EveryAgent, SaveAndLoadRoundTrip) {
   if (objects.agent().ActionValues().empty()) return;
   EXPECT_EQ(saved, greedy(fresh));
 }
+
+// --- every DQN agent (those declaring the shared training parameters) -----------
+
+class EveryDqnAgent : public ::testing::TestWithParam<std::string> {};
+
+// An agent is judged in the dropout mode it acted in: eval_dropout follows
+// dropout_acting by default and under every preset.
+TEST_P(EveryDqnAgent, IsEvaluatedWithTheDropoutItActsWith) {
+  const PluginDescriptor& d = *TheRegistry().Find(GetParam())->descriptor;
+  std::vector<std::string> presets = {"none"};
+  for (const Preset& p : d.presets) presets.push_back(p.name);
+  for (const std::string& preset : presets) {
+    const ParamSet p =
+        ResolveParams(d.name, d.params, d.presets, {{"preset", UserValue{preset, {}}}});
+    EXPECT_EQ(p.GetBool("eval_dropout"), p.GetBool("dropout_acting")) << preset;
+  }
+}
+
+// Episodic replay never trains on a window that crosses an episode start,
+// so an acting window that does (the context kept across episodes) is
+// refused before a trial runs.
+TEST_P(EveryDqnAgent, RefusesActingWindowsThatNoTrainingWindowMatches) {
+  TrialConfig t = MakeTrial(GetParam(), Names(PluginKind::kEnv).front());
+  t.agent.params["replay"] = UserValue{std::string("episodic"), {}};
+  t.agent.params["clear_context_on_reset"] = UserValue{false, {"f.toml", 9, 1}};
+  try {
+    const ResolvedTrial trial = ResolveTrial(TheRegistry(), t);
+    TrialObjects objects(TheRegistry(), trial);
+    FAIL() << "accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("clear_context_on_reset"), std::string::npos)
+        << e.what();
+    EXPECT_NE(std::string(e.what()).find("f.toml:9:1"), std::string::npos) << e.what();
+  }
+  t.agent.params["clear_context_on_reset"] = UserValue{true, {}};
+  const ResolvedTrial trial = ResolveTrial(TheRegistry(), t);
+  EXPECT_NO_THROW(TrialObjects(TheRegistry(), trial));
+}
+
+INSTANTIATE_TEST_SUITE_P(All, EveryDqnAgent, ::testing::ValuesIn([] {
+                           std::vector<std::string> out;
+                           for (const auto& n : Names(PluginKind::kAgent)) {
+                             if (Declares(n, "dropout_acting") && Declares(n, "replay")) {
+                               out.push_back(n);
+                             }
+                           }
+                           return out;
+                         }()));
 
 INSTANTIATE_TEST_SUITE_P(
     All, EveryAgent,

@@ -63,10 +63,12 @@ Lists the plugins found in the plugin folders: name, kind and summary.
                to load with the reason
 )";
 
-constexpr const char* kDescribeHelp = R"(usage: navlab describe NAME
+constexpr const char* kDescribeHelp = R"(usage: navlab describe NAME [--markdown]
 
 Prints plugin NAME's summary, its parameters (type, default, unit, allowed
-range or values, one-line doc) and its presets.
+range or values, whether it may change between protocol phases, one-line
+doc) and its presets.
+  --markdown   only the parameter table, as the plugin READMEs show it
 )";
 
 constexpr const char* kValidateHelp = R"(usage: navlab validate FILE [--set KEY=VALUE]...
@@ -288,16 +290,26 @@ std::string DescribePlugin(const PluginDescriptor& d) {
       wu = std::max(wu, p.unit.size());
       wr = std::max(wr, p.RangeString().size());
     }
-    out += fmt::format("  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {}\n", "name",
+    // a plugin with per-phase parameters gets a column marking them
+    const bool phased = std::any_of(d.params.begin(), d.params.end(),
+                                    [](const ParamSpec& p) { return p.per_phase; });
+    const std::string phase_head = phased ? "per-phase  " : "";
+    out += fmt::format("  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {}{}\n", "name",
                        wn, "type", wt, "default", wd, "unit", wu, "range", wr,
-                       "description");
+                       phase_head, "description");
     for (const auto& p : d.params) {
-      out += fmt::format("  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {}\n",
+      const std::string phase =
+          phased ? fmt::format("{:<{}}", p.per_phase ? "yes" : "-", phase_head.size()) : "";
+      out += fmt::format("  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {:<{}}  {}{}\n",
                          p.name, wn, ParamTypeName(p.type), wt,
                          FormatValue(p.default_value), wd,
                          p.unit.empty() ? "-" : p.unit, wu,
                          p.RangeString().empty() ? "-" : p.RangeString(), wr,
-                         p.doc);
+                         phase, p.doc);
+    }
+    if (phased) {
+      out += "\n  per-phase: may change between the protocol phases of a trial "
+             "([[phase]] agent.NAME = ...)\n";
     }
   }
   if (!d.presets.empty()) {
@@ -312,12 +324,44 @@ std::string DescribePlugin(const PluginDescriptor& d) {
   return out;
 }
 
+std::vector<std::string> ParamTableMarkdown(const std::vector<ParamSpec>& params) {
+  auto cell = [](std::string s) {
+    if (s.empty()) return std::string("-");
+    for (size_t i = 0; (i = s.find('|', i)) != std::string::npos; i += 2) s.insert(i, "\\");
+    return s;
+  };
+  const bool phased = std::any_of(params.begin(), params.end(),
+                                  [](const ParamSpec& p) { return p.per_phase; });
+  std::vector<std::string> lines;
+  lines.push_back(phased ? "| name | type | default | unit | range | per-phase | description |"
+                         : "| name | type | default | unit | range | description |");
+  lines.push_back(phased ? "| --- | --- | --- | --- | --- | --- | --- |"
+                         : "| --- | --- | --- | --- | --- | --- |");
+  for (const ParamSpec& p : params) {
+    std::string row = fmt::format("| `{}` | {} | `{}` | {} | {} | ", p.name,
+                                  ParamTypeName(p.type), FormatValue(p.default_value),
+                                  cell(p.unit), cell(p.RangeString()));
+    if (phased) row += p.per_phase ? "yes | " : "- | ";
+    lines.push_back(row + p.doc + " |");
+  }
+  return lines;
+}
+
 namespace {
 
 int CmdDescribe(const Registry& registry, ArgReader& args, std::ostream& out) {
-  if (args.Done()) throw UsageError("describe needs a plugin name\n  hint: navlab plugins");
-  const std::string name = args.Next();
-  if (!args.Done()) UnknownArgument("describe", args.Peek());
+  std::string name;
+  bool markdown = false;
+  while (!args.Done()) {
+    if (args.Flag("--markdown")) {
+      markdown = true;
+    } else if (name.empty() && args.Peek().rfind("-", 0) != 0) {
+      name = args.Next();
+    } else {
+      UnknownArgument("describe", args.Peek());
+    }
+  }
+  if (name.empty()) throw UsageError("describe needs a plugin name\n  hint: navlab plugins");
   const LoadedPlugin* plugin = registry.Find(name);
   if (!plugin) {
     std::vector<std::string> names;
@@ -327,7 +371,13 @@ int CmdDescribe(const Registry& registry, ArgReader& args, std::ostream& out) {
                       near.empty() ? "`navlab plugins` lists them"
                                    : fmt::format("did you mean `{}`?", near));
   }
-  out << DescribePlugin(*plugin->descriptor);
+  if (markdown) {
+    for (const std::string& line : ParamTableMarkdown(plugin->descriptor->params)) {
+      out << line << "\n";
+    }
+  } else {
+    out << DescribePlugin(*plugin->descriptor);
+  }
   return 0;
 }
 

@@ -19,6 +19,11 @@ NAVLAB_API int RunCli(const std::vector<std::string>& args, std::ostream& out,
 // What `navlab describe` prints for a plugin.
 NAVLAB_API std::string DescribePlugin(const PluginDescriptor& descriptor);
 
+// The lines of the Markdown parameter table of a plugin README (header,
+// separator, one row per parameter, a per-phase column when any parameter
+// is per-phase): what `navlab describe NAME --markdown` prints.
+NAVLAB_API std::vector<std::string> ParamTableMarkdown(const std::vector<ParamSpec>& params);
+
 }  // namespace navlab
 
 #endif  // NAVLAB_SRC_CLI_H_

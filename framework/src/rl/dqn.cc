@@ -77,6 +77,20 @@ DqnConfig DqnConfig::FromParams(const ParamSet& p) {
   c.eval_epsilon = p.GetFloat("eval_epsilon");
   c.eval_dropout = p.GetBool("eval_dropout");
   c.precision = *nn::ParseGemmPrecision(p.GetString("precision"));
+  if (c.replay == ReplayMode::kEpisodic && !c.clear_context_on_reset) {
+    // the acting window would run over episode starts, and no training
+    // window does: the positions after a start would act on inputs never
+    // trained on. Name the key the user set.
+    const char* key = !p.Where("clear_context_on_reset").Known() && p.Where("replay").Known()
+                          ? "replay"
+                          : "clear_context_on_reset";
+    throw p.Invalid(key,
+                    "replay = \"episodic\" with clear_context_on_reset = false: acting "
+                    "windows would cross episode starts, which no episodic training "
+                    "window does",
+                    "set clear_context_on_reset = true, or replay = \"flat\" (whose "
+                    "windows cross episode ends as the acting window does)");
+  }
   if (c.replay_capacity < c.context_length + c.burn_in) {
     throw p.Invalid("replay_capacity", "is smaller than one training window",
                     fmt::format("make it at least context_length + burn_in = {}",
@@ -86,6 +100,21 @@ DqnConfig DqnConfig::FromParams(const ParamSet& p) {
     throw p.Invalid("batch_size", "times the window length exceeds 5e7 rows",
                     "use a smaller batch_size or context_length");
   }
+  return c;
+}
+
+DqnConfig DqnConfig::WithPerPhaseFrom(const DqnConfig& o) const {
+  DqnConfig c = *this;
+  c.epsilon_schedule = o.epsilon_schedule;
+  c.epsilon_start = o.epsilon_start;
+  c.epsilon_end = o.epsilon_end;
+  c.epsilon_decay = o.epsilon_decay;
+  c.eval_epsilon = o.eval_epsilon;
+  c.eval_dropout = o.eval_dropout;
+  c.dropout_acting = o.dropout_acting;
+  c.lr = o.lr;
+  c.train_every = o.train_every;
+  c.target_update_every = o.target_update_every;
   return c;
 }
 
@@ -105,15 +134,16 @@ std::vector<ParamSpec> DqnParams() {
       "when acting."));
   s.push_back(IntParam("batch_size", 64).Range(1, 65536).Doc(
       "Windows per training batch."));
-  s.push_back(FloatParam("lr", 1e-4).Range(0.0, 1.0).Doc("Adam learning rate."));
+  s.push_back(FloatParam("lr", 1e-4).Range(0.0, 1.0).PerPhase().Doc("Adam learning rate."));
   s.push_back(FloatParam("adam_eps", 1e-8).Range(0.0, 1.0).Doc(
       "Adam's epsilon (PyTorch's default)."));
   s.push_back(FloatParam("gamma", 0.99).Range(0.0, 1.0).Doc("Discount factor."));
-  s.push_back(IntParam("train_every", 21).Range(1, 1'000'000).Unit("env steps").Doc(
+  s.push_back(IntParam("train_every", 21).Range(1, 1'000'000).Unit("env steps").PerPhase().Doc(
       "One Adam step every this many environment steps (the paper's code: 21)."));
   s.push_back(IntParam("target_update_every", 10001)
                   .Range(1, 1'000'000'000)
                   .Unit("env steps")
+                  .PerPhase()
                   .Doc("The online network is copied into the target network "
                        "every this many environment steps."));
   s.push_back(IntParam("min_replay", 1000).Range(0, 100'000'000).Unit("transitions").Doc(
@@ -130,13 +160,14 @@ std::vector<ParamSpec> DqnParams() {
                        "padded and masked (DTQN)."));
   s.push_back(StringParam("epsilon_schedule", "exponential")
                   .Choices({"exponential", "linear"})
+                  .PerPhase()
                   .Doc("exponential: end + (start - end) exp(-t / decay) (paper "
                        "code); linear: start to end over decay steps (paper text)."));
-  s.push_back(FloatParam("epsilon_start", 0.95).Range(0.0, 1.0).Doc(
+  s.push_back(FloatParam("epsilon_start", 0.95).Range(0.0, 1.0).PerPhase().Doc(
       "Exploration rate at the first counted step."));
-  s.push_back(FloatParam("epsilon_end", 0.05).Range(0.0, 1.0).Doc(
+  s.push_back(FloatParam("epsilon_end", 0.05).Range(0.0, 1.0).PerPhase().Doc(
       "Exploration rate it decays to."));
-  s.push_back(FloatParam("epsilon_decay", 10000).Min(1.0).Unit("env steps").Doc(
+  s.push_back(FloatParam("epsilon_decay", 10000).Min(1.0).Unit("env steps").PerPhase().Doc(
       "Time constant (exponential) or duration (linear) of the decay."));
   s.push_back(BoolParam("double_dqn", false).Doc(
       "Double DQN targets: the online network picks the next action, the "
@@ -150,25 +181,29 @@ std::vector<ParamSpec> DqnParams() {
                        "positions."));
   s.push_back(FloatParam("max_grad_norm", 0.0).Min(0.0).Doc(
       "Clip the global gradient norm to this value; 0 disables clipping."));
-  s.push_back(BoolParam("dropout_acting", true).Doc(
-      "Dropout stays on when acting in training (the paper code never calls "
-      "eval()); evaluation mode follows eval_dropout instead."));
+  s.push_back(BoolParam("dropout_acting", true).PerPhase().Doc(
+      "Dropout stays on when acting in training and frozen mode (the paper "
+      "code never calls eval()); evaluation mode follows eval_dropout "
+      "instead."));
   s.push_back(BoolParam("dropout_target", true).Doc(
       "Dropout is on in the target network's forward pass (paper code)."));
   s.push_back(BoolParam("clear_context_on_reset", false).Doc(
       "Empty the acting window (and recurrent state) at each episode start; "
-      "the paper code keeps the last L observations across episodes."));
+      "the paper code keeps the last L observations across episodes. Must "
+      "be true with replay = \"episodic\", whose windows never cross "
+      "episode starts."));
   s.push_back(BoolParam("bootstrap_truncated", true).Doc(
       "A time-limit truncation bootstraps from the next observation; false "
       "treats it as terminal. (The paper code's maze reports time-outs as "
       "terminated, so this only matters for truncating environments.)"));
-  s.push_back(FloatParam("eval_epsilon", 0.0).Range(0.0, 1.0).Doc(
+  s.push_back(FloatParam("eval_epsilon", 0.0).Range(0.0, 1.0).PerPhase().Doc(
       "Exploration rate in evaluation mode (navlab eval); 0 is greedy. A "
       "small value (0.05, as in Atari evaluations) breaks the loops a "
       "deterministic policy can fall into."));
-  s.push_back(BoolParam("eval_dropout", false).Doc(
-      "Dropout on in evaluation mode, as a network never put in eval mode "
-      "(the paper code) acts."));
+  s.push_back(BoolParam("eval_dropout", true).PerPhase().Doc(
+      "Dropout on in evaluation mode. The default and every preset give it "
+      "dropout_acting's value, so an agent is judged in the dropout mode it "
+      "acted in while training; set it apart to evaluate otherwise."));
   s.push_back(StringParam("precision", "fp32")
                   .Choices({"fp32", "bf16"})
                   .Doc("Matrix products of the network, in acting and training: fp32, or "
@@ -200,6 +235,7 @@ std::map<std::string, ParamValue> PaperCodeTraining() {
       {"max_grad_norm", 0.0},
       {"dropout_acting", true},
       {"dropout_target", true},
+      {"eval_dropout", true},
       {"clear_context_on_reset", false},
       {"bootstrap_truncated", false},
       {"precision", std::string("fp32")},
@@ -220,6 +256,7 @@ std::map<std::string, ParamValue> DtqnTraining() {
       {"max_grad_norm", 1.0},
       {"dropout_acting", false},
       {"dropout_target", false},
+      {"eval_dropout", false},
       {"clear_context_on_reset", true},
       {"bootstrap_truncated", true},
   };
@@ -269,7 +306,7 @@ DqnAgent::DqnAgent(std::string plugin, const DqnConfig& config,
   optimizer_.reset(new Optimizer{nn::Adam<float>(
       online_params_, {.lr = config_.lr, .eps = config_.adam_eps,
                        .max_grad_norm = config_.max_grad_norm})});
-  window_.setZero(config_.context_length, obs_dim_);
+  window_.setZero(config_.window_length(), obs_dim_);
   q_.assign(static_cast<size_t>(num_actions_), 0.0f);
   if (context.num_threads >= 2) helper_ = std::make_unique<nn::HelperThread>();
 }
@@ -284,8 +321,35 @@ void DqnAgent::BeginEpisode(int episode) {
     window_size_ = 0;
     online_->ResetActingState();
   }
-  replay_.EndEpisode();
+  if (mode_ == Mode::kTrain) replay_.EndEpisode();
 }
+
+void DqnAgent::SetMode(Mode mode) {
+  if (mode == mode_) return;
+  if (mode_ == Mode::kTrain) {
+    train_window_ = window_;
+    train_window_size_ = window_size_;
+  } else if (mode == Mode::kTrain) {
+    window_ = train_window_;
+    window_size_ = train_window_size_;
+  }
+  mode_ = mode;
+}
+
+void DqnAgent::Reconfigure(const ParamSet& params) {
+  const DqnConfig next = DqnConfig::FromParams(params);
+  if (!(config_.WithPerPhaseFrom(next) == next)) {
+    throw Error(fmt::format(
+        "{}: Reconfigure got a new value of a training parameter that is not per-phase "
+        "(only the epsilon schedule, eval_epsilon, eval_dropout, dropout_acting, lr, "
+        "train_every and target_update_every may change between phases)",
+        plugin_));
+  }
+  config_ = next;
+  optimizer_->adam.set_lr(config_.lr);
+}
+
+double DqnAgent::learning_rate() const { return optimizer_->adam.options().lr; }
 
 int DqnAgent::Greedy() const {
   int best = 0;
@@ -298,8 +362,9 @@ int DqnAgent::Greedy() const {
 int DqnAgent::Act(std::span<const float> observation, const StepInfo& info) {
   (void)info;
   const nn::ScopedGemmPrecision precision(config_.precision);
+  context_started_ = window_size_ == 0;
   // slide the window: drop the oldest row when full
-  const int L = config_.context_length;
+  const int L = config_.window_length();
   if (window_size_ == L) {
     for (int i = 1; i < L; ++i) window_.row(i - 1) = window_.row(i);
     --window_size_;
@@ -331,11 +396,11 @@ int DqnAgent::Act(std::span<const float> observation, const StepInfo& info) {
 }
 
 void DqnAgent::Observe(const Transition& transition) {
-  if (mode_ == Mode::kEval) return;
-  replay_.Add(transition);
+  if (mode_ != Mode::kTrain) return;
+  replay_.Add(transition, context_started_);
   if (!step_counted_) return;
   if (steps_since_train_ >= config_.train_every &&
-      replay_.CanSample(config_.replay, config_.context_length + config_.burn_in)) {
+      replay_.CanSample(config_.replay, config_.window_length())) {
     episode_loss_sum_ += TrainStep();
     ++episode_updates_;
     steps_since_train_ = 0;
@@ -349,12 +414,14 @@ void DqnAgent::Observe(const Transition& transition) {
   ++steps_;
 }
 
-void DqnAgent::EndEpisode() { replay_.EndEpisode(); }
+void DqnAgent::EndEpisode() {
+  if (mode_ == Mode::kTrain) replay_.EndEpisode();
+}
 
 double DqnAgent::TrainStep() {
   const nn::ScopedGemmPrecision precision(config_.precision);
   const int B = config_.batch_size;
-  const int L = config_.context_length + config_.burn_in;
+  const int L = config_.window_length();
   const int A = num_actions_;
   const Eigen::Index n = static_cast<Eigen::Index>(B) * L;
   replay_.Sample(config_.replay, B, L, config_.bootstrap_truncated, replay_rng_, batch_);
@@ -415,7 +482,12 @@ double DqnAgent::TrainStep() {
   double valid = 0.0;
   for (Eigen::Index i = 0; i < n; ++i) {
     const size_t k = static_cast<size_t>(i);
-    const bool counted = batch_.mask[k] > 0.0f && (i % L) >= config_.burn_in;
+    // burn-in warms up a state that lacks the history before the window;
+    // a window whose first step was acted on from an empty context lacks
+    // none, and its first positions are states the agent acts on
+    const bool counted =
+        batch_.mask[k] > 0.0f &&
+        ((i % L) >= config_.burn_in || batch_.starts_context[static_cast<size_t>(i / L)] != 0);
     weight_[k] = counted ? 1.0f : 0.0f;
     valid += counted ? 1.0 : 0.0;
     float next = 0.0f;
@@ -455,7 +527,7 @@ double DqnAgent::TrainStep() {
 
 void DqnAgent::TargetForward(Rng& rng) {
   target_->Forward(batch_.next_obs, config_.batch_size,
-                   config_.context_length + config_.burn_in, config_.dropout_target, rng,
+                   config_.window_length(), config_.dropout_target, rng,
                    q_next_);
 }
 

@@ -17,6 +17,7 @@ void SequenceBatch::Resize(int b, int l, int obs_dim) {
   reward.resize(n);
   bootstrap.resize(n);
   mask.resize(n);
+  starts_context.resize(static_cast<size_t>(b));
 }
 
 ReplayBuffer::ReplayBuffer(int capacity, int obs_dim)
@@ -31,9 +32,10 @@ ReplayBuffer::ReplayBuffer(int capacity, int obs_dim)
   action_.resize(n);
   terminated_.resize(n);
   truncated_.resize(n);
+  starts_context_.resize(n);
 }
 
-void ReplayBuffer::Add(const Transition& t) {
+void ReplayBuffer::Add(const Transition& t, bool starts_context) {
   if (static_cast<int>(t.observation.size()) != obs_dim_ ||
       static_cast<int>(t.next_observation.size()) != obs_dim_) {
     throw Error("replay buffer: observation size differs from the buffer's");
@@ -47,6 +49,7 @@ void ReplayBuffer::Add(const Transition& t) {
   action_[static_cast<size_t>(slot)] = t.action;
   terminated_[static_cast<size_t>(slot)] = t.terminated ? 1 : 0;
   truncated_[static_cast<size_t>(slot)] = t.truncated ? 1 : 0;
+  starts_context_[static_cast<size_t>(slot)] = starts_context ? 1 : 0;
 
   if (!episode_open_) {
     episodes_.push_back({total_, 0});
@@ -110,6 +113,7 @@ void ReplayBuffer::Sample(ReplayMode mode, int batch, int length,
       for (int t = 0; t < length; ++t) {
         CopyRow(oldest + offset + t, base + t, bootstrap_truncated, out);
       }
+      out.starts_context[static_cast<size_t>(b)] = starts_context_[static_cast<size_t>(Slot(oldest + offset))];
       continue;
     }
     const Episode& e = episodes_[rng.UniformInt(episodes_.size())];
@@ -118,6 +122,7 @@ void ReplayBuffer::Sample(ReplayMode mode, int batch, int length,
         e.first + static_cast<int64_t>(rng.UniformInt(static_cast<uint64_t>(span + 1)));
     const int n = static_cast<int>(std::min<int64_t>(length, e.length));
     for (int t = 0; t < n; ++t) CopyRow(start + t, base + t, bootstrap_truncated, out);
+    out.starts_context[static_cast<size_t>(b)] = starts_context_[static_cast<size_t>(Slot(start))];
     for (int t = n; t < length; ++t) {
       const int row = base + t;
       out.obs.row(row).setZero();

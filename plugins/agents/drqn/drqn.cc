@@ -45,14 +45,18 @@ std::vector<ParamSpec> Params() {
   s.push_back(IntParam("hidden", 128).Range(1, 4096).Doc("Recurrent state width H."));
   s.push_back(IntParam("embed", 128).Range(1, 4096).Doc(
       "Width of the ReLU embedding before the cell."));
-  s.push_back(StringParam("acting", "carried").Choices({"carried", "window"}).Doc(
-      "carried: the state is carried from step to step (reset with the "
-      "context, see clear_context_on_reset); window: recomputed from zero over "
-      "the last context_length observations at each step, as in training."));
+  s.push_back(StringParam("acting", "window").Choices({"window", "carried"}).Doc(
+      "window: the state is recomputed from zero over the acting window (the "
+      "last burn_in + context_length observations) at each step, as a "
+      "training window computes it; carried: one cell step per action from "
+      "the previous step's state (reset only with the context), a state over "
+      "whole episodes or the whole trial that no training window has, so "
+      "acting does not match training."));
   s.push_back(IntParam("burn_in", 0).Range(0, 4096).Unit("steps").Doc(
       "Steps at the start of each training window that only warm up the "
-      "state and are left out of the loss; windows are burn_in + "
-      "context_length long."));
+      "state and are left out of the loss (unless the window starts where "
+      "the agent acted from an empty context); training and acting windows "
+      "are burn_in + context_length long."));
   s.push_back(FloatParam("init_std", 0.02).Range(0.0, 1.0).Doc(
       "Standard deviation of the normal initialisation of the embedding and "
       "head weights (biases 0); the cell uses U(-1/sqrt(H), 1/sqrt(H))."));
@@ -66,8 +70,8 @@ std::vector<Preset> Presets() {
   paper.doc =
       "dtqn's paper-code training settings exactly (flat replay, a train "
       "step every 21 env steps, target copy every 10,001, exponential "
-      "epsilon, summed MSE, context and state kept across episodes, "
-      "time-outs terminal) with a GRU network.";
+      "epsilon, summed MSE, context kept across episodes, time-outs "
+      "terminal) with a GRU network acting on windows as it trains.";
   paper.values = rl::PaperCodeTraining();
   Preset dtqn;
   dtqn.name = "dtqn";

@@ -13,9 +13,10 @@
 
 namespace navlab::drqn {
 
-// Training windows start from a zero state. Acting either carries the state
-// from step to step (`carried`: one cell step per action) or recomputes it
-// over the acting window from zero (`window`, as training sees it).
+// Training windows start from a zero state. Acting recomputes the state from
+// zero over the acting window (`window`, as training computes it: the
+// default) or carries it from step to step (`carried`: one cell step per
+// action, a state no training window has).
 class DrqnNetwork : public rl::QNetwork {
  public:
   DrqnNetwork(const ModelConfig& config, bool carried);

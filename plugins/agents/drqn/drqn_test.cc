@@ -14,6 +14,7 @@
 #include "testing/allocation_counter.h"
 #include "testing/gemm_backend_guard.h"
 #include "testing/gradient_check.h"
+#include "testing/readme_check.h"
 
 namespace navlab::drqn {
 namespace {
@@ -291,6 +292,128 @@ TEST(DrqnParamsTest, SharesTheTrainingPresetsWithDtqn) {
   EXPECT_EQ(p.GetInt("train_every"), 21);
   EXPECT_EQ(p.GetString("replay"), "flat");
   EXPECT_FALSE(p.GetBool("clear_context_on_reset"));
+}
+
+// The acting rule (navlab/rl/dqn.h): with acting = "window" the Q-values
+// the agent acts on are, bit for bit, those of a training-style pass over
+// the window the replay builds, across episode ends, for every replay mode
+// and context rule the agent accepts, with and without burn-in (the acting
+// window is then burn_in + context_length long).
+struct ActingCase {
+  std::string replay;
+  bool clear;
+  int64_t burn_in;
+};
+
+class DrqnActingTest : public ::testing::TestWithParam<ActingCase> {};
+
+std::map<std::string, UserValue> ActingUser(const ActingCase& c, const std::string& acting) {
+  return {{"acting", {acting, {}}},
+          {"replay", {c.replay, {}}},
+          {"clear_context_on_reset", {c.clear, {}}},
+          {"burn_in", {c.burn_in, {}}},
+          {"epsilon_start", {0.2, {}}},
+          {"epsilon_end", {0.2, {}}}};
+}
+
+TEST_P(DrqnActingTest, ActsOnTheQValuesOfATrainingWindow) {
+  const EnvSpec env = Spec();
+  auto agent = MakeAgent(env, ActingUser(GetParam(), "window"));
+  auto& dqn = dynamic_cast<rl::DqnAgent&>(*agent);
+  EXPECT_EQ(dqn.config().window_length(), 8 + GetParam().burn_in);
+  const test_support::ActingVsTraining r =
+      test_support::CompareActingWithTraining(dqn, 300, 13, 0.0);
+  EXPECT_GT(dqn.updates(), 50);
+  EXPECT_GT(r.compared, 150);
+  EXPECT_EQ(r.differing, 0) << "worst " << r.worst;
+  EXPECT_LT(r.worst_whole_window, 1e-5);
+}
+
+// The check fails for carried acting, the documented mismatch: its state
+// runs over whole episodes (or the whole trial).
+TEST_P(DrqnActingTest, CarriedActingDiffersFromTraining) {
+  const EnvSpec env = Spec();
+  auto agent = MakeAgent(env, ActingUser(GetParam(), "carried"));
+  const test_support::ActingVsTraining r = test_support::CompareActingWithTraining(
+      dynamic_cast<rl::DqnAgent&>(*agent), 300, 13, 1e-4);
+  EXPECT_GT(r.differing, r.compared / 4) << "worst " << r.worst;
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Rules, DrqnActingTest,
+    ::testing::Values(ActingCase{"flat", false, 0}, ActingCase{"flat", true, 0},
+                      ActingCase{"episodic", true, 0}, ActingCase{"flat", false, 2},
+                      ActingCase{"flat", true, 2}, ActingCase{"episodic", true, 2}),
+    [](const auto& test) {
+      return test.param.replay + (test.param.clear ? "_cleared" : "_kept") + "_burn_in_" +
+             std::to_string(test.param.burn_in);
+    });
+
+// Episodic windows never cross an episode start; an acting window kept
+// across episodes does: refused, naming the parameter.
+TEST(DrqnParamsTest, EpisodicReplayWithAKeptContextIsRefused) {
+  const PluginDescriptor d = Describe();
+  const ParamSet p = ResolveParams(
+      d.name, d.params, d.presets,
+      {{"preset", {std::string("dtqn"), {}}},
+       {"clear_context_on_reset", {false, {"x.toml", 3, 1}}}});
+  try {
+    rl::DqnConfig::FromParams(p);
+    FAIL() << "accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("drqn.clear_context_on_reset"), std::string::npos)
+        << e.what();
+    EXPECT_NE(std::string(e.what()).find("x.toml:3:1"), std::string::npos) << e.what();
+    EXPECT_FALSE(e.hint().empty());
+  }
+}
+
+TEST(DrqnParamsTest, ActsOnWindowsAndIsEvaluatedAsItActsUnderEveryPreset) {
+  const PluginDescriptor d = Describe();
+  for (const char* preset : {"none", "paper-code", "dtqn", "tiny"}) {
+    const ParamSet p =
+        ResolveParams(d.name, d.params, d.presets, {{"preset", {std::string(preset), {}}}});
+    EXPECT_EQ(p.GetString("acting"), "window") << preset;
+    EXPECT_EQ(p.GetBool("eval_dropout"), p.GetBool("dropout_acting")) << preset;
+  }
+}
+
+TEST(DrqnAgentTest, FrozenModeActsAsTrainingAndChangesNothing) {
+  const EnvSpec env = Spec();
+  const std::map<std::string, UserValue> user = {
+      {"epsilon_start", {0.3, {}}}, {"epsilon_end", {0.3, {}}}, {"train_every", {int64_t{25}, {}}}};
+  auto a = MakeAgent(env, user), b = MakeAgent(env, user);
+  EXPECT_GT(test_support::CheckFrozenMode(dynamic_cast<rl::DqnAgent&>(*a),
+                                          dynamic_cast<rl::DqnAgent&>(*b), 100, 60),
+            0);
+}
+
+TEST(DrqnAgentTest, ReconfigureTakesPerPhaseValuesAndKeepsWhatWasLearned) {
+  const EnvSpec env = Spec();
+  auto agent = MakeAgent(env, {});
+  const PluginDescriptor d = Describe();
+  auto resolve = [&](std::map<std::string, UserValue> user) {
+    user.insert({"hidden", {int64_t{16}, {}}});
+    user.insert({"embed", {int64_t{16}, {}}});
+    user.insert({"context_length", {int64_t{8}, {}}});
+    user.insert({"batch_size", {int64_t{4}, {}}});
+    user.insert({"min_replay", {int64_t{20}, {}}});
+    user.insert({"clear_context_on_reset", {true, {}}});
+    return ResolveParams(d.name, d.params, d.presets, user);
+  };
+  const ParamSet zero_lr = resolve({{"lr", {0.0, {}}},
+                                    {"train_every", {int64_t{3}, {}}},
+                                    {"epsilon_start", {0.5, {}}}});
+  const ParamSet other = resolve({{"lr", {1e-3, {}}},
+                                  {"train_every", {int64_t{2}, {}}},
+                                  {"gamma", {0.5, {}}}});
+  test_support::CheckReconfigure(dynamic_cast<rl::DqnAgent&>(*agent), zero_lr, other, 100);
+}
+
+// The README's parameter table and preset listing are what `navlab
+// describe drqn` prints, row for row.
+TEST(DrqnParamsTest, ReadmeListsEveryParameterAndPreset) {
+  test_support::ExpectReadmeDescribes(NAVLAB_PLUGIN_README, Describe());
 }
 
 }  // namespace

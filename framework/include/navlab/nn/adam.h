@@ -34,6 +34,9 @@ class Adam {
   }
 
   const AdamOptions& options() const { return options_; }
+  // A new learning rate for the following steps; the moments and the step
+  // count carry on.
+  void set_lr(double lr) { options_.lr = lr; }
   long steps() const { return t_; }
 
   // The global L2 norm of the gradients.

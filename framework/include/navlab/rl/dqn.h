@@ -14,6 +14,15 @@
 // Until the replay holds more than `min_replay` transitions the agent acts
 // uniformly at random and these steps count neither for epsilon nor for the
 // training and target counters (the paper code's pre-fill).
+//
+// The agent acts on the kind of input it is trained on: the acting window
+// holds the last context_length + burn_in observations, as long as a
+// training window, and it is cleared at episode starts exactly when the
+// replay's windows stay inside episodes (DqnConfig::FromParams refuses
+// replay = "episodic" with clear_context_on_reset = false). So the Q-values
+// an agent acts on are those of a position of a window the replay builds,
+// from the same (zero) initial state; a network that carries state between
+// Act calls (drqn's acting = "carried") is the documented exception.
 #ifndef NAVLAB_RL_DQN_H_
 #define NAVLAB_RL_DQN_H_
 
@@ -110,13 +119,23 @@ struct NAVLAB_API DqnConfig {
   bool bootstrap_truncated = true;
   // evaluation mode (navlab eval): exploration rate and dropout
   double eval_epsilon = 0.0;
-  bool eval_dropout = false;
+  bool eval_dropout = true;
   // precision of the networks' matrix products (acting and training)
   nn::GemmPrecision precision = nn::GemmPrecision::kFp32;
 
+  // Reads the parameters and refuses combinations under which the agent
+  // would act on inputs no training window holds (ConfigError naming the
+  // parameter).
   static DqnConfig FromParams(const ParamSet& params);
   // Epsilon after `steps` counted environment steps.
   double Epsilon(int64_t steps) const;
+  // Observations in a training window, and so in the acting window.
+  int window_length() const { return context_length + burn_in; }
+  // This config with the per-phase fields (those DqnParams() marks
+  // PerPhase()) taken from `other`.
+  DqnConfig WithPerPhaseFrom(const DqnConfig& other) const;
+
+  bool operator==(const DqnConfig&) const = default;
 };
 
 // The training parameters (shared by every DQN agent plugin), with the
@@ -145,7 +164,18 @@ class NAVLAB_API DqnAgent : public Agent {
   int Act(std::span<const float> observation, const StepInfo& info) override;
   void Observe(const Transition& transition) override;
   void EndEpisode() override;
-  void SetMode(Mode mode) override { mode_ = mode; }
+  // kFrozen acts as kTrain does (the same epsilon, dropout and pre-fill
+  // rule) and changes nothing: no replay write, no update, no counter.
+  // Leaving kTrain keeps the training acting window
+  // aside and returning restores it, so the observations of evaluation or
+  // frozen episodes, which never enter the replay, never enter a training
+  // acting window either.
+  void SetMode(Mode mode) override;
+  // Takes the per-phase training parameters (DqnParams()' PerPhase() ones:
+  // schedules, exploration, dropout when acting, lr, train and target
+  // intervals) from `params`; networks, Adam's moments, replay and counters
+  // carry on. Throws if another training parameter differs.
+  void Reconfigure(const ParamSet& params) override;
   std::span<const float> ActionValues() const override;
   std::vector<std::string> MetricNames() const override;
   void Metrics(std::span<double> out) const override;
@@ -158,6 +188,7 @@ class NAVLAB_API DqnAgent : public Agent {
   int64_t env_steps() const { return steps_; }  // counted (post pre-fill)
   int64_t updates() const { return updates_; }
   double epsilon() const { return config_.Epsilon(steps_); }
+  double learning_rate() const;
   // One training step on a fresh batch; returns the loss. Exposed for the
   // benchmark and the tests.
   double TrainStep();
@@ -186,11 +217,15 @@ class NAVLAB_API DqnAgent : public Agent {
   Mode mode_ = Mode::kTrain;
 
   // acting
-  nn::Matrix<float> window_;  // [context_length, obs_dim], oldest first
+  nn::Matrix<float> window_;  // [window_length(), obs_dim], oldest first
   int window_size_ = 0;
+  // the training acting window while the agent is in another mode
+  nn::Matrix<float> train_window_;
+  int train_window_size_ = 0;
   std::vector<float> q_;
   bool q_valid_ = false;
   bool step_counted_ = false;  // the last Act was after the pre-fill
+  bool context_started_ = false;  // the last Act began with an empty window
 
   // counters, as the paper's code keeps them
   int64_t steps_ = 0;

@@ -36,6 +36,10 @@ struct NAVLAB_API SequenceBatch {
   std::vector<float> reward;     // [B*L]
   std::vector<float> bootstrap;  // [B*L] 1: the target uses o_{t+1}
   std::vector<float> mask;       // [B*L] 1: a real step, 0: padding
+  // [B] 1: the window's first observation was acted on from an empty
+  // context (Add's `starts_context`), so its first positions saw all the
+  // history the agent had when it acted on them
+  std::vector<uint8_t> starts_context;
 
   void Resize(int b, int l, int obs_dim);
 };
@@ -45,8 +49,10 @@ class NAVLAB_API ReplayBuffer {
   ReplayBuffer(int capacity, int obs_dim);
 
   // Appends a transition (copied), evicting the oldest when full. A
-  // terminated or truncated transition closes its episode.
-  void Add(const Transition& transition);
+  // terminated or truncated transition closes its episode. `starts_context`:
+  // the agent acted on its observation from an empty acting context (an
+  // episode start with the context cleared, or the first step of a trial).
+  void Add(const Transition& transition, bool starts_context = false);
   // Closes the current episode even if its last transition was neither
   // terminated nor truncated (the runner stopped it).
   void EndEpisode();
@@ -82,7 +88,7 @@ class NAVLAB_API ReplayBuffer {
   int64_t total_ = 0;  // transitions ever added; logical index of the next
   std::vector<float> obs_, next_obs_, reward_;
   std::vector<int> action_;
-  std::vector<uint8_t> terminated_, truncated_;
+  std::vector<uint8_t> terminated_, truncated_, starts_context_;
   std::deque<Episode> episodes_;
   bool episode_open_ = false;
 };
