@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "testing/maze_testing.h"
+#include "testing/readme_check.h"
 
 namespace navlab::circular_mwm {
 namespace {
@@ -676,4 +677,8 @@ TEST(CircularMwmTest, DescriptorMakesTheEnvironment) {
 }
 
 }  // namespace
+TEST(CircularMwmTest, ReadmeListsEveryParameter) {
+  test_support::ExpectReadmeDescribes(NAVLAB_PLUGIN_README, Describe());
+}
+
 }  // namespace navlab::circular_mwm

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "testing/maze_testing.h"
+#include "testing/readme_check.h"
 
 namespace navlab::square_mwm {
 namespace {
@@ -374,4 +375,8 @@ TEST(SquareMwmTest, DescriptorMakesTheEnvironment) {
 }
 
 }  // namespace
+TEST(SquareMwmTest, ReadmeListsEveryParameter) {
+  test_support::ExpectReadmeDescribes(NAVLAB_PLUGIN_README, Describe());
+}
+
 }  // namespace navlab::square_mwm
