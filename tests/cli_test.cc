@@ -120,6 +120,28 @@ TEST_F(CliTest, DescribeMatchesTheGoldenFile) {
   EXPECT_EQ(r.out, Read(golden));
 }
 
+// An agent with per-phase parameters: the per-phase column, and the Markdown
+// table the plugin READMEs hold.
+TEST_F(CliTest, DescribeOfAnAgentMarksPerPhaseParameters) {
+  // Regenerate with NAVLAB_UPDATE_GOLDEN=1 after a deliberate change.
+  const fs::path golden = fs::path(NAVLAB_TEST_DATA_DIR) / "golden" / "describe_drqn.txt";
+  const Result r = Cli({"describe", "drqn"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  if (std::getenv("NAVLAB_UPDATE_GOLDEN")) {
+    fs::create_directories(golden.parent_path());
+    std::ofstream(golden) << r.out;
+  }
+  EXPECT_EQ(r.out, Read(golden));
+  EXPECT_THAT(r.out, HasSubstr("per-phase"));
+  const Result md = Cli({"describe", "drqn", "--markdown"});
+  ASSERT_EQ(md.code, 0) << md.err;
+  EXPECT_THAT(md.out, HasSubstr("| `lr` | float | `0.0001` | - | [0, 1] | yes | Adam learning rate. |\n"));
+  EXPECT_THAT(md.out, HasSubstr("| `gamma` | float | `0.99` | - | [0, 1] | - | Discount factor. |\n"));
+  // a plugin without per-phase parameters has no such column
+  EXPECT_THAT(Cli({"describe", "random", "--markdown"}).out, Not(HasSubstr("per-phase")));
+  EXPECT_EQ(Cli({"describe", "drqn", "--markdwn"}).code, 2);
+}
+
 TEST_F(CliTest, DescribeUnknownPluginIsAnError) {
   const Result r = Cli({"describe", "circular_mvm"});
   EXPECT_EQ(r.code, 2);

@@ -441,5 +441,37 @@ TEST(ReplayTest, WrongSizesAreErrors) {
   EXPECT_EQ(RowId(batch, 0), 0);
 }
 
+// Add's starts_context flag comes back with every window whose first row is
+// that transition, in both modes and after the ring wrapped.
+TEST(ReplayTest, WindowsTellWhetherTheirFirstStepStartedAContext) {
+  for (const ReplayMode mode : {ReplayMode::kFlat, ReplayMode::kEpisodic}) {
+    ReplayBuffer buffer(40, kObsDim);
+    std::vector<float> o(kObsDim);
+    for (int id = 0; id < 100; ++id) {
+      o = {static_cast<float>(id), static_cast<float>(id) + 0.25f, -static_cast<float>(id)};
+      std::vector<float> next = {o[0] + 0.5f, o[1] + 0.5f, o[2] + 0.5f};
+      Transition t;
+      t.observation = o;
+      t.next_observation = next;
+      t.action = id % 4;
+      t.reward = id / 10.0;
+      t.terminated = id % 9 == 8;
+      buffer.Add(t, /*starts_context=*/id % 9 == 0);
+    }
+    Rng rng(4);
+    SequenceBatch batch;
+    int flagged = 0;
+    for (int k = 0; k < 20; ++k) {
+      buffer.Sample(mode, 16, 4, true, rng, batch);
+      for (int b = 0; b < 16; ++b) {
+        const int first = RowId(batch, b * 4);
+        EXPECT_EQ(batch.starts_context[static_cast<size_t>(b)] != 0, first % 9 == 0) << first;
+        flagged += batch.starts_context[static_cast<size_t>(b)];
+      }
+    }
+    EXPECT_GT(flagged, 0);
+  }
+}
+
 }  // namespace
 }  // namespace navlab::rl

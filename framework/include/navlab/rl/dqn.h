@@ -166,10 +166,9 @@ class NAVLAB_API DqnAgent : public Agent {
   void EndEpisode() override;
   // kFrozen acts as kTrain does (the same epsilon, dropout and pre-fill
   // rule) and changes nothing: no replay write, no update, no counter.
-  // Leaving kTrain keeps the training acting window
-  // aside and returning restores it, so the observations of evaluation or
-  // frozen episodes, which never enter the replay, never enter a training
-  // acting window either.
+  // Leaving kTrain sets the training acting window aside and returning
+  // restores it, so the observations of evaluation or frozen episodes,
+  // which never enter the replay, never enter a training window either.
   void SetMode(Mode mode) override;
   // Takes the per-phase training parameters (DqnParams()' PerPhase() ones:
   // schedules, exploration, dropout when acting, lr, train and target
