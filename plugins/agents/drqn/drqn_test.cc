@@ -349,6 +349,24 @@ INSTANTIATE_TEST_SUITE_P(
              std::to_string(test.param.burn_in);
     });
 
+// Burn-in leaves out of the loss only positions whose state lacks history:
+// in episodes of one step, each acted on from a cleared context, every
+// window is [the step, padding, ...] and its one real position is a state
+// the agent acts on, so it is trained (not burned in) and the network
+// learns. Were it burned in, no position would count and nothing would
+// change.
+TEST(DrqnAgentTest, BurnInSparesWindowsThatStartFromAnEmptyContext) {
+  const EnvSpec env = Spec();
+  auto agent = MakeAgent(env, {{"replay", {std::string("episodic"), {}}},
+                               {"context_length", {int64_t{1}, {}}},
+                               {"burn_in", {int64_t{2}, {}}}});
+  auto& dqn = dynamic_cast<rl::DqnAgent&>(*agent);
+  const std::vector<float> before = test_support::OnlineValues(dqn);
+  test_support::PlayFakeWorld(*agent, 100, {.rewarded_action = 1, .episode_length = 1});
+  EXPECT_GT(dqn.updates(), 20);
+  EXPECT_NE(test_support::OnlineValues(dqn), before);
+}
+
 // Episodic windows never cross an episode start; an acting window kept
 // across episodes does: refused, naming the parameter.
 TEST(DrqnParamsTest, EpisodicReplayWithAKeptContextIsRefused) {
@@ -386,6 +404,28 @@ TEST(DrqnAgentTest, FrozenModeActsAsTrainingAndChangesNothing) {
   EXPECT_GT(test_support::CheckFrozenMode(dynamic_cast<rl::DqnAgent&>(*a),
                                           dynamic_cast<rl::DqnAgent&>(*b), 100, 60),
             0);
+}
+
+// Observations of a frozen phase never enter the replay, so they must not
+// stay in the training acting window either: after the phase the agent acts
+// as its twin that had no such phase (context kept across episodes here).
+TEST(DrqnAgentTest, AFrozenPhaseLeavesTheTrainingWindowAsItWas) {
+  const EnvSpec env = Spec();
+  const std::map<std::string, UserValue> user = {{"clear_context_on_reset", {false, {}}},
+                                                 {"epsilon_start", {0.0, {}}},
+                                                 {"epsilon_end", {0.0, {}}}};
+  auto a = MakeAgent(env, user), b = MakeAgent(env, user);
+  Play(*a, 60);
+  Play(*b, 60);
+  a->SetMode(Agent::Mode::kFrozen);
+  test_support::PlayFakeWorld(*a, 13, {.seed = 9});
+  a->SetMode(Agent::Mode::kTrain);
+  const std::vector<float> obs = test_support::RandomInputs(1, 4).front();
+  a->Act(obs, StepInfo{});
+  b->Act(obs, StepInfo{});
+  ASSERT_FALSE(a->ActionValues().empty());
+  EXPECT_EQ(std::vector<float>(a->ActionValues().begin(), a->ActionValues().end()),
+            std::vector<float>(b->ActionValues().begin(), b->ActionValues().end()));
 }
 
 TEST(DrqnAgentTest, ReconfigureTakesPerPhaseValuesAndKeepsWhatWasLearned) {
