@@ -112,7 +112,7 @@ inline std::vector<float> GreedyQ(Agent& agent, const std::vector<std::vector<fl
 }
 
 // The Q-values a DQN agent acts on, against a training-style pass of its
-// online network. Plays `steps` steps of a fixed stream of observations in
+// online network. For an agent made for FakeEnvSpec(), plays `steps` steps of a fixed stream of observations in
 // episodes of `episode_length` steps (terminated), so the acting window
 // crosses episode ends unless the agent clears it. After every Act that
 // computed Q-values, and before the Observe that may train, runs

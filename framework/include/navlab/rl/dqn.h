@@ -17,12 +17,15 @@
 //
 // The agent acts on the kind of input it is trained on: the acting window
 // holds the last context_length + burn_in observations, as long as a
-// training window, and it is cleared at episode starts exactly when the
-// replay's windows stay inside episodes (DqnConfig::FromParams refuses
-// replay = "episodic" with clear_context_on_reset = false). So the Q-values
-// an agent acts on are those of a position of a window the replay builds,
-// from the same (zero) initial state; a network that carries state between
-// Act calls (drqn's acting = "carried") is the documented exception.
+// training window, and is cleared at episode starts with
+// clear_context_on_reset, which episodic replay (windows inside one
+// episode) requires (DqnConfig::FromParams refuses it otherwise; flat
+// replay crosses episode ends, so either setting matches). A window whose
+// first step was acted on from an empty context keeps its burn-in positions
+// in the loss. So the Q-values an agent acts on are those of a trained
+// position of a window the replay builds, from the same (zero) initial
+// state; a network that carries state between Act calls (drqn's
+// acting = "carried") is the documented exception.
 #ifndef NAVLAB_RL_DQN_H_
 #define NAVLAB_RL_DQN_H_
 
