@@ -34,8 +34,9 @@ Value of a trial, per phase (the `phase` column; `main` if there is none)
   without that, when its name is probe*, eval*, or test*.
   --phase-window PHASE=N overrides both (N = 0 or `all`: every episode).
   --tests M1,M2,... tests (and Holm-corrects over) only the measures named,
-  declared before the run (e.g. success,latency,target_quadrant_share); the
-  per-arm table still lists every measure.
+  declared before the run (e.g. success,latency,target_quadrant_share); an
+  entry PHASE:M names a measure of one phase only (probe:platform_crossings).
+  The per-arm table still lists every measure.
   Means skip NaN. Measures: success, latency, path_length,
   mean_distance_to_platform, cumulative_search_error, target_quadrant_share,
   opposite_quadrant_share, platform_crossings, annulus_crossings,
@@ -761,7 +762,8 @@ def analyse_phase(run, trials, phase, windows, present, args, out, warnings, pre
         return
 
     # ---- pairs: every measure, or the pre-registered ones (--tests)
-    tested = [m for m in names if not args.tests or m in args.tests]
+    tested = [m for m in names
+              if not args.tests or m in args.tests or f"{phase}:{m}" in args.tests]
     tests = []  # dicts
     pair_info = []
     for i, a in enumerate(arms):
@@ -879,7 +881,8 @@ def main(argv=None):
                     help="seed of the bootstrap and Monte Carlo draws (default 0)")
     ap.add_argument("--tests", default=None, metavar="M1,M2,...",
                     help="test (and Holm-correct over) only these measures, e.g. "
-                    "success,latency,target_quadrant_share; the per-arm table keeps all")
+                    "success,latency,probe:target_quadrant_share (PHASE:M: in that "
+                    "phase only); the per-arm table keeps all")
     ap.add_argument("--permutations", type=int, default=100000, metavar="M",
                     help="random sign patterns / relabellings when exact enumeration is "
                     "too large (default 100000)")
@@ -889,7 +892,7 @@ def main(argv=None):
     if args.tests is not None:
         args.tests = [m.strip() for m in args.tests.split(",") if m.strip()]
         known = set(MEASURES) | {"stuck_share"} | {"strategy_" + s for s in STRATEGIES}
-        unknown = [m for m in args.tests if m not in known]
+        unknown = [m for m in args.tests if m.rsplit(":", 1)[-1] not in known]
         if unknown or not args.tests:
             ap.error("--tests: unknown measure(s) " + ", ".join(unknown)
                      + "; known: " + ", ".join(sorted(known)))

@@ -287,6 +287,12 @@ class CommandLine(unittest.TestCase):
         with self.assertRaises(AssertionError):
             pair_row(r.stdout, "A", "B", "success")
         self.assertIn("success", arm_cell_row_names(r.stdout))
+        # PHASE:M names one phase's measure: another phase tests nothing
+        r = run_compare(write_run(self.root, trials, name="run2"),
+                        "--tests", "acquisition:latency,probe:path_length")
+        self.assertEqual(float(pair_row(r.stdout, "A", "B", "latency")["holm"]), 4 / 256)
+        with self.assertRaises(AssertionError):
+            pair_row(r.stdout, "A", "B", "path_length")
         bad = subprocess.run([sys.executable, SCRIPT, self.root, "--tests", "latncy"],
                              capture_output=True, text=True)
         self.assertEqual(bad.returncode, 2)
