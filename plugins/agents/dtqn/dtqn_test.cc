@@ -387,7 +387,6 @@ TEST(DtqnParamsTest, PresetsSetTheirValuesAndKeysOverrideThem) {
 // episode ends, for every replay mode and context rule the agent accepts.
 // Up to float rounding: the acting pass computes ForwardLast, the last position only
 // (a window other than the replay's differs by orders of magnitude more).
-// 0.0ERANCE.
 class DtqnActingTest
     : public ::testing::TestWithParam<std::pair<std::string, bool>> {};
 

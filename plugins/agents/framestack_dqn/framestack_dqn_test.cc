@@ -473,7 +473,6 @@ TEST(FramestackParamsTest, BadValuesAreRejected) {
 // episode ends, for every replay mode and context rule the agent accepts.
 // Up to float rounding: the acting pass computes the last `stack` rows only
 // (a window other than the replay's differs by orders of magnitude more).
-// 0.0ERANCE.
 class FramestackActingTest
     : public ::testing::TestWithParam<std::pair<std::string, bool>> {};
 
