@@ -55,6 +55,7 @@ std::vector<std::string> Split(const std::string& s, char sep) {
   std::string item;
   std::istringstream in(s);
   while (std::getline(in, item, sep)) out.push_back(item);
+  if (!s.empty() && s.back() == sep && sep != '\n') out.emplace_back();  // "a," is 2 fields
   return out;
 }
 
@@ -143,16 +144,24 @@ int SumSteps(const Csv& episodes) {
   return steps;
 }
 
-// trace.csv: within each episode the steps count 0, 1, ... and the row
-// count per episode is its `steps` in episodes.csv.
+// trace.csv: within each episode the steps count 0, 1, ..., n - 1, one row
+// per decision, then row n holds the final pose (action -1, no q or obs
+// values), n being its `steps` in episodes.csv.
 void ExpectTraceMatchesEpisodes(const Csv& trace, const Csv& episodes) {
-  ASSERT_EQ(static_cast<int>(trace.rows.size()), SumSteps(episodes));
+  ASSERT_EQ(static_cast<int>(trace.rows.size()),
+            SumSteps(episodes) + static_cast<int>(episodes.rows.size()));
   size_t row = 0;
   for (const auto& e : episodes.rows) {
     const int steps = std::stoi(e.at("steps"));
-    for (int t = 0; t < steps; ++t, ++row) {
+    for (int t = 0; t <= steps; ++t, ++row) {
       ASSERT_EQ(trace.rows[row].at("episode"), e.at("episode"));
       ASSERT_EQ(trace.rows[row].at("step"), std::to_string(t));
+      ASSERT_EQ(trace.rows[row].at("action") == "-1", t == steps) << row;
+    }
+    for (const auto& [name, value] : trace.rows[row - 1]) {
+      if (name.rfind("q_", 0) == 0 || name.rfind("obs_", 0) == 0) {
+        ASSERT_EQ(value, "") << name;
+      }
     }
   }
 }

@@ -14,7 +14,7 @@ for name in circular_mwm square_mwm sightlines_raw sightlines_normalized random 
   grep -q "^$name " <<<"$out" || { echo "installed navlab misses $name:"; echo "$out"; exit 1; }
 done
 "$prefix/bin/navlab" run "$source/experiments/quickstart.toml" \
-  --set experiment.episodes=2 --out "$prefix/run" >/dev/null
+  --set phase.0.episodes=2 --set phase.1.episodes=1 --out "$prefix/run" >/dev/null
 test -s "$prefix/run/dtqn/seed_2/episodes.csv"
 test -s "$prefix/run/dtqn/seed_2/model.safetensors"
 "$prefix/bin/navlab" eval "$prefix/run/dtqn/seed_2" --episodes 2 >/dev/null

@@ -999,8 +999,9 @@ std::vector<PhaseConfig> ExtractPhases(const Node& list, const Node* episodes,
         episodes->where, "experiment.episodes",
         fmt::format("`experiment.episodes` = {} but the phases add up to {}",
                     episodes->i, total),
-        "with [[phase]], each phase gives its episodes; remove "
-        "experiment.episodes or set it to their sum");
+        "with [[phase]], each phase gives its episodes (--set "
+        "phase.0.episodes=N changes the first); remove experiment.episodes or "
+        "set it to their sum");
   }
   if (total > 1'000'000'000) {
     throw ConfigError(list.where, "phase",
