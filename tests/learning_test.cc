@@ -37,20 +37,31 @@ std::string Read(const fs::path& p) {
   return s.str();
 }
 
-// episodes.csv columns: episode,steps,return,success,...
+// The fields of one CSV line (no quoted fields in these files).
+std::vector<std::string> Fields(const std::string& line) {
+  std::vector<std::string> out;
+  std::stringstream s(line);
+  std::string field;
+  while (std::getline(s, field, ',')) out.push_back(field);
+  return out;
+}
+
+// episodes.csv, read by column name: steps and success of every episode.
 Summary Summarise(const fs::path& csv) {
   std::ifstream in(csv);
   std::string line;
   std::getline(in, line);
+  const std::vector<std::string> header = Fields(line);
+  const auto column = [&header](const char* name) {
+    const auto it = std::find(header.begin(), header.end(), name);
+    EXPECT_NE(it, header.end()) << name;
+    return static_cast<size_t>(it - header.begin());
+  };
+  const size_t steps = column("steps"), success = column("success");
   std::vector<std::pair<int, int>> rows;
   while (std::getline(in, line)) {
-    std::stringstream s(line);
-    std::string episode, steps, ret, success;
-    std::getline(s, episode, ',');
-    std::getline(s, steps, ',');
-    std::getline(s, ret, ',');
-    std::getline(s, success, ',');
-    rows.emplace_back(std::stoi(steps), std::stoi(success));
+    const std::vector<std::string> f = Fields(line);
+    rows.emplace_back(std::stoi(f.at(steps)), std::stoi(f.at(success)));
   }
   Summary out;
   out.episodes = static_cast<int>(rows.size());
