@@ -15,8 +15,8 @@
 #include "navlab/params.h"
 #include "testing/agent_testing.h"
 #include "testing/allocation_counter.h"
+#include "testing/dqn_agent_tests.h"
 #include "testing/gradient_check.h"
-#include "testing/readme_check.h"
 
 namespace navlab::dtqn {
 namespace {
@@ -382,88 +382,11 @@ TEST(DtqnParamsTest, PresetsSetTheirValuesAndKeysOverrideThem) {
   EXPECT_THROW(ModelConfigFromParams(seven, 24, 4), ConfigError);
 }
 
-// The acting rule (navlab/rl/dqn.h): the Q-values the agent acts on are
-// those of a training-style pass over the window the replay builds, across
-// episode ends, for every replay mode and context rule the agent accepts.
-// Up to float rounding: the acting pass computes ForwardLast, the last position only
-// (a window other than the replay's differs by orders of magnitude more).
-class DtqnActingTest
-    : public ::testing::TestWithParam<std::pair<std::string, bool>> {};
-
-TEST_P(DtqnActingTest, ActsOnTheQValuesOfATrainingWindow) {
-  const EnvSpec env = Spec();
-  std::map<std::string, UserValue> user = SmallAgent();
-  user["replay"] = {GetParam().first, {}};
-  user["clear_context_on_reset"] = {GetParam().second, {}};
-  user["dropout_acting"] = {false, {}};
-  user["epsilon_start"] = {0.2, {}};
-  user["epsilon_end"] = {0.2, {}};
-  auto agent = MakeAgent(env, user);
-  auto& dqn = dynamic_cast<rl::DqnAgent&>(*agent);
-  const test_support::ActingVsTraining r =
-      test_support::CompareActingWithTraining(dqn, 300, 13, 1e-5);
-  EXPECT_GT(dqn.updates(), 50);
-  EXPECT_GT(r.compared, 150);
-  EXPECT_EQ(r.differing, 0) << "worst " << r.worst;
-  EXPECT_LT(r.worst_whole_window, 1e-5);
-}
-
-INSTANTIATE_TEST_SUITE_P(
-    Rules, DtqnActingTest,
-    ::testing::Values(std::pair<std::string, bool>{"flat", false},
-                      std::pair<std::string, bool>{"flat", true},
-                      std::pair<std::string, bool>{"episodic", true}),
-    [](const auto& test) {
-      return test.param.first + (test.param.second ? "_cleared" : "_kept");
-    });
-
-TEST(DtqnActingRule, EpisodicReplayWithAKeptContextIsRefused) {
-  std::map<std::string, UserValue> user = SmallAgent();
-  user["replay"] = {std::string("episodic"), {"x.toml", 2, 1}};
-  user["clear_context_on_reset"] = {false, {}};
-  try {
-    MakeAgent(Spec(), user);
-    FAIL() << "accepted";
-  } catch (const ConfigError& e) {
-    EXPECT_NE(std::string(e.what()).find("dtqn.replay"), std::string::npos) << e.what();
-    EXPECT_NE(std::string(e.what()).find("x.toml:2:1"), std::string::npos) << e.what();
-  }
-}
-
-// Frozen mode acts as training does, dropout included (on while acting
-// here), and changes nothing.
-TEST(DtqnActingRule, FrozenModeActsAsTrainingAndChangesNothing) {
-  const EnvSpec env = Spec();
-  std::map<std::string, UserValue> user = SmallAgent();
-  user["dropout_acting"] = {true, {}};
-  user["epsilon_start"] = {0.3, {}};
-  user["epsilon_end"] = {0.3, {}};
-  user["train_every"] = {int64_t{25}, {}};
-  auto a = MakeAgent(env, user), b = MakeAgent(env, user);
-  EXPECT_GT(test_support::CheckFrozenMode(dynamic_cast<rl::DqnAgent&>(*a),
-                                          dynamic_cast<rl::DqnAgent&>(*b), 100, 60),
-            0);
-}
-
-TEST(DtqnActingRule, ReconfigureTakesPerPhaseValuesAndKeepsWhatWasLearned) {
-  const EnvSpec env = Spec();
-  auto agent = MakeAgent(env);
-  const PluginDescriptor d = Describe();
-  std::map<std::string, UserValue> zero_lr = SmallAgent(), other = SmallAgent();
-  zero_lr["lr"] = {0.0, {}};
-  zero_lr["train_every"] = {int64_t{3}, {}};
-  zero_lr["epsilon_start"] = {0.5, {}};
-  other["batch_size"] = {int64_t{5}, {}};
-  test_support::CheckReconfigure(dynamic_cast<rl::DqnAgent&>(*agent),
-                                 ResolveParams(d.name, d.params, d.presets, zero_lr),
-                                 ResolveParams(d.name, d.params, d.presets, other), 100);
-}
-
-// The README's parameter table and preset listing are what `navlab
-// describe dtqn` prints, row for row.
-TEST(DtqnParamsTest, ReadmeListsEveryParameterAndPreset) {
-  test_support::ExpectReadmeDescribes(NAVLAB_PLUGIN_README, Describe());
-}
+// The acting rule, frozen mode, Reconfigure and the README
+// (tests/testing/dqn_agent_tests.h); the acting pass computes only what
+// acting needs, so it agrees with the full pass up to float rounding (a
+// window other than the replay's differs by orders of magnitude more).
+NAVLAB_DQN_AGENT_TESTS(Dtqn, "dtqn", 1e-5)
 
 }  // namespace
 }  // namespace navlab::dtqn
