@@ -106,6 +106,18 @@ def arm_cell_row_names(text):
     return [cells(line)[0] for line in section.splitlines() if line.startswith("| ")]
 
 
+def holm_example():
+    """Latency differences A - B of 4, 3, 2, -1, 5, 6, 7, 8 over 8 platforms, and
+    path_length + 1 on every one; everything else ties."""
+    diffs = [4, 3, 2, -1, 5, 6, 7, 8]
+    trials = []
+    for p in range(8):
+        trials.append(dict(arm="A", platform=p, seed=0,
+                           rows=episodes(3, latency=20 + diffs[p], path_length=51.0)))
+        trials.append(dict(arm="B", platform=p, seed=0, rows=episodes(3, latency=20)))
+    return diffs, trials
+
+
 def two_arms(platforms, latency_a, latency_b, seeds=(0, 1), n=20, **extra):
     trials = []
     for p in platforms:
@@ -254,12 +266,7 @@ class CommandLine(unittest.TestCase):
     def test_holm_column_over_the_tests_of_a_phase(self):
         # latency: A - B = 4, 3, 2, -1, 5, 6, 7, 8 (p = 4/256); path_length:
         # + 1 everywhere (p = 2/256); the other 12 measures tie (p = 1).
-        diffs = [4, 3, 2, -1, 5, 6, 7, 8]
-        trials = []
-        for p in range(8):
-            trials.append(dict(arm="A", platform=p, seed=0,
-                               rows=episodes(3, latency=20 + diffs[p], path_length=51.0)))
-            trials.append(dict(arm="B", platform=p, seed=0, rows=episodes(3, latency=20)))
+        diffs, trials = holm_example()
         r = run_compare(write_run(self.root, trials))
         lat = pair_row(r.stdout, "A", "B", "latency")
         path = pair_row(r.stdout, "A", "B", "path_length")
@@ -275,12 +282,7 @@ class CommandLine(unittest.TestCase):
 
     def test_tests_restricts_the_tests_and_holm(self):
         # the same data as above with two pre-registered measures: Holm over 2
-        diffs = [4, 3, 2, -1, 5, 6, 7, 8]
-        trials = []
-        for p in range(8):
-            trials.append(dict(arm="A", platform=p, seed=0,
-                               rows=episodes(3, latency=20 + diffs[p], path_length=51.0)))
-            trials.append(dict(arm="B", platform=p, seed=0, rows=episodes(3, latency=20)))
+        _, trials = holm_example()
         r = run_compare(write_run(self.root, trials), "--tests", "latency,path_length")
         self.assertEqual(float(pair_row(r.stdout, "A", "B", "path_length")["holm"]), 2 * 2 / 256)
         self.assertEqual(float(pair_row(r.stdout, "A", "B", "latency")["holm"]), 4 / 256)
