@@ -287,22 +287,22 @@ TEST(Measures, ScanningTheCentre) {
 TEST(Measures, DirectedSearchInsideTheCorridor) {
   // from (-5, 0) towards the platform at (4, 0), zigzagging inside the
   // +-20 degree corridor (lateral offset 0.9 of its half width)
-  Track t;
-  for (int k = 0; k <= 17; ++k) {
-    const double along = 0.5 * k;
-    const double side = k % 2 == 0 ? -1.0 : 1.0;
-    t.Add(-5.0 + along, side * 0.9 * along * std::tan(20 * kPi / 180), 0.0);
-  }
+  // `width`: the lateral offset in units of the corridor's half width
+  const auto zigzag = [](double width) {
+    Track t;
+    for (int k = 0; k <= 17; ++k) {
+      const double along = 0.5 * k;
+      const double side = k % 2 == 0 ? -1.0 : 1.0;
+      t.Add(-5.0 + along, side * width * along * std::tan(20 * kPi / 180), 0.0);
+    }
+    return t;
+  };
+  const Track t = zigzag(0.9);
   const EpisodeMeasures m = Measure(t.path(), Pool(4.0, 0.0));
   EXPECT_DOUBLE_EQ(m.corridor_share, 1.0);
   EXPECT_EQ(m.strategy, Strategy::kDirected);
   // the same zigzag outside the corridor (1.5 of its half width) is not
-  Track wide;
-  for (int k = 0; k <= 17; ++k) {
-    const double along = 0.5 * k;
-    const double side = k % 2 == 0 ? -1.0 : 1.0;
-    wide.Add(-5.0 + along, side * 1.5 * along * std::tan(20 * kPi / 180), 0.0);
-  }
+  const Track wide = zigzag(1.5);
   const EpisodeMeasures w = Measure(wide.path(), Pool(4.0, 0.0));
   EXPECT_DOUBLE_EQ(w.corridor_share, 0.0);
   EXPECT_NE(w.strategy, Strategy::kDirected);
