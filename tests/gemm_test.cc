@@ -292,6 +292,16 @@ TEST(Bf16Test, PreRoundedOperandGivesTheSameBits) {
   }
 }
 
+// Eigen's bf16 products are always the reference path; oneDNN's are its bf16
+// matmul where this CPU has one (either way ProductsOfTheRoundedOperands...
+// above holds them to the same bits).
+TEST(Bf16Test, EigenNeverRunsANativeBf16Matmul) {
+  const GemmBackend saved = ActiveGemmBackend();
+  SetGemmBackend(GemmBackend::kEigen);
+  EXPECT_FALSE(Bf16MatmulNative());
+  SetGemmBackend(saved);
+}
+
 TEST(Bf16Test, NamesParse) {
   EXPECT_EQ(ParseGemmPrecision("fp32"), GemmPrecision::kFp32);
   EXPECT_EQ(ParseGemmPrecision("bf16"), GemmPrecision::kBf16);

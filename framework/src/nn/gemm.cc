@@ -59,6 +59,26 @@ void UseOneThread() {
     single_threaded = true;
   }
 }
+
+// Whether oneDNN has a bf16 matmul on this CPU (2.6 has one from AVX512_CORE
+// up, emulated there and native with AVX512_BF16; none with AVX2 alone).
+// Asked once, by building a small primitive.
+bool OneDnnHasBf16() {
+  static const bool has = [] {
+    using dnnl::memory;
+    try {
+      const dnnl::engine engine(dnnl::engine::kind::cpu, 0);
+      const memory::dim d = kBf16MinDim;
+      const memory::desc a({d, d}, memory::data_type::bf16, memory::dims{d, 1});
+      const memory::desc c({d, d}, memory::data_type::f32, memory::dims{d, 1});
+      const dnnl::matmul::primitive_desc pd(dnnl::matmul::desc(a, a, c), engine);
+      return true;
+    } catch (const dnnl::error&) {
+      return false;
+    }
+  }();
+  return has;
+}
 #endif
 
 }  // namespace
@@ -102,8 +122,11 @@ std::string GemmBackendDescription() {
   }
 #if NAVLAB_HAVE_ONEDNN
   const dnnl_version_t* v = dnnl_version();
-  return fmt::format("onednn {}.{}.{} (dnnl_sgemm, one thread per trial)", v->major, v->minor,
-                     v->patch);
+  return fmt::format("onednn {}.{}.{} (dnnl_sgemm, one thread per trial{})", v->major, v->minor,
+                     v->patch,
+                     OneDnnHasBf16() ? ""
+                                     : "; no bf16 matmul on this CPU: bf16 products run as "
+                                       "Eigen's fp32 products of the rounded operands");
 #else
   return "onednn";
 #endif
@@ -279,7 +302,19 @@ void OneDnnBf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n,
 }
 #endif
 
+// Whether a bf16 product runs oneDNN's bf16 matmul; otherwise it runs as
+// Eigen's fp32 product of the rounded operands (the reference path).
+bool UsesOneDnnBf16() {
+#if NAVLAB_HAVE_ONEDNN
+  return ActiveGemmBackend() == GemmBackend::kOneDnn && OneDnnHasBf16();
+#else
+  return false;
+#endif
+}
+
 }  // namespace
+
+bool Bf16MatmulNative() { return UsesOneDnnBf16(); }
 
 uint16_t RoundToBf16(float x) { return Bf16Bits(x); }
 
@@ -292,7 +327,7 @@ void Bf16Operand::Round(const float* x, Eigen::Index rows, Eigen::Index cols,
   backend_ = -1;
   if (ActiveGemmPrecision() != GemmPrecision::kBf16) return;
   const GemmBackend backend = ActiveGemmBackend();
-  if (backend == GemmBackend::kOneDnn) {
+  if (UsesOneDnnBf16()) {
     PackRounded(x, rows, cols, ld, bits_);
   } else {
     PackRounded(x, rows, cols, ld, widened_);
@@ -322,7 +357,7 @@ void Bf16Gemm(bool trans_a, bool trans_b, Eigen::Index m, Eigen::Index n, Eigen:
   const Eigen::Index b_rows = trans_b ? n : k, b_cols = trans_b ? k : n;
   const bool b_held = b_rounded != nullptr && b_rounded->Holds(b, b_rows, b_cols, ldb);
 #if NAVLAB_HAVE_ONEDNN
-  if (ActiveGemmBackend() == GemmBackend::kOneDnn) {
+  if (UsesOneDnnBf16()) {
     thread_local std::vector<uint16_t> a16, b16;
     PackRounded(a, a_rows, a_cols, lda, a16);
     if (!b_held) PackRounded(b, b_rows, b_cols, ldb, b16);

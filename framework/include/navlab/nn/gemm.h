@@ -41,9 +41,13 @@
 // acting steps, whose weight operand would cost more to round than to
 // multiply. They are a small part of the arithmetic. With oneDNN this runs
 // its bf16 matmul (AVX512_BF16 instructions where the CPU has them, about
-// twice the fp32 throughput); with Eigen, an fp32 product of the rounded
-// operands, which is also the reference the tests hold oneDNN's bf16 path
-// to. Double is never rounded.
+// twice the fp32 throughput; emulated on other AVX-512 CPUs); with Eigen, an
+// fp32 product of the rounded operands, which is also the reference the
+// tests hold oneDNN's bf16 path to. On a CPU where oneDNN has no bf16 matmul
+// (AVX2 only), the oneDNN backend runs bf16 products on that reference path
+// too (Bf16MatmulNative() says which), so an experiment with
+// `precision = "bf16"` runs, with the same rounding, on every CPU. Double is
+// never rounded.
 #ifndef NAVLAB_NN_GEMM_H_
 #define NAVLAB_NN_GEMM_H_
 
@@ -113,6 +117,11 @@ class NAVLAB_API ScopedGemmPrecision {
 // of their sign, as AVX512_BF16's conversion does; NaN stays NaN), as the
 // upper 16 bits of a float.
 NAVLAB_API uint16_t RoundToBf16(float x);
+
+// Whether the calling thread's bf16 products run oneDNN's bf16 matmul (the
+// oneDNN backend on a CPU that has one) rather than Eigen's fp32 products of
+// the rounded operands.
+NAVLAB_API bool Bf16MatmulNative();
 
 // A weight that many products in a row multiply by (the recurrent weight
 // over the steps of one pass), rounded to bf16 once instead of once per
