@@ -3,6 +3,7 @@
 add_library(navlab_framework SHARED
   src/error.cc
   src/io.cc
+  src/state.cc
   src/safetensors.cc
   src/params.cc
   src/maze.cc

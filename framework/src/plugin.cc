@@ -11,6 +11,20 @@ void Agent::Reconfigure(const ParamSet& params) {
       params.owner()));
 }
 
+namespace {
+[[noreturn]] void NotResumable(const char* kind) {
+  throw NotResumableError(fmt::format(
+      "the {} does not implement SaveState/LoadState (navlab/state.h)", kind));
+}
+}  // namespace
+
+void Agent::SaveState(StateWriter&) const { NotResumable("agent"); }
+void Agent::LoadState(const StateReader&) { NotResumable("agent"); }
+void Environment::SaveState(StateWriter&) const { NotResumable("environment"); }
+void Environment::LoadState(const StateReader&) { NotResumable("environment"); }
+void ObservationEncoder::SaveState(StateWriter&) const { NotResumable("encoder"); }
+void ObservationEncoder::LoadState(const StateReader&) { NotResumable("encoder"); }
+
 const char* ShapeName(ArenaGeometry::Shape shape) {
   switch (shape) {
     case ArenaGeometry::Shape::kCircle: return "circle";

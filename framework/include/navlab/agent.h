@@ -24,6 +24,7 @@
 #include "navlab/environment.h"
 #include "navlab/export.h"
 #include "navlab/params.h"
+#include "navlab/state.h"
 
 namespace navlab {
 
@@ -95,6 +96,17 @@ class NAVLAB_API Agent {
   // loads it back. Stateless agents keep the defaults, which do nothing.
   virtual void Save(const std::filesystem::path& dir) const { (void)dir; }
   virtual void Load(const std::filesystem::path& dir) { (void)dir; }
+
+  // Resuming an interrupted run (navlab/state.h): SaveState writes, at an
+  // episode boundary, everything later episodes depend on (learned
+  // parameters, optimiser moments, replay, counters, every random stream);
+  // LoadState restores it into an instance built afresh with the same
+  // parameters and seeds, after which it must behave exactly as the saved
+  // one would have, bit for bit. The defaults throw NotResumableError (the
+  // runner then reruns the trial from its start on resume); a plugin that
+  // keeps nothing between episodes overrides both with empty bodies.
+  virtual void SaveState(StateWriter& out) const;
+  virtual void LoadState(const StateReader& in);
 };
 
 }  // namespace navlab

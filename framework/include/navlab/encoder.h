@@ -11,6 +11,7 @@
 
 #include "navlab/environment.h"
 #include "navlab/export.h"
+#include "navlab/state.h"
 
 namespace navlab {
 
@@ -30,6 +31,17 @@ class NAVLAB_API ObservationEncoder {
   // to this observation, or -1 for the first observation of an episode.
   virtual void Encode(std::span<const float> input, int previous_action,
                       std::span<float> output) = 0;
+
+  // Resuming an interrupted run (navlab/state.h): SaveState writes, at an
+  // episode boundary, everything later episodes depend on (state
+  // that Reset does not clear, such as a noise stream);
+  // LoadState restores it into an instance built afresh with the same
+  // parameters and seeds, after which it must behave exactly as the saved
+  // one would have, bit for bit. The defaults throw NotResumableError (the
+  // runner then reruns the trial from its start on resume); a plugin that
+  // keeps nothing between episodes overrides both with empty bodies.
+  virtual void SaveState(StateWriter& out) const;
+  virtual void LoadState(const StateReader& in);
 };
 
 }  // namespace navlab

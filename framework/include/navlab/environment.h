@@ -19,6 +19,7 @@
 
 #include "navlab/export.h"
 #include "navlab/params.h"
+#include "navlab/state.h"
 
 namespace navlab {
 
@@ -128,6 +129,18 @@ class NAVLAB_API Environment {
   // Applies `action` (in [0, spec().num_actions)) and writes the outcome.
   // Must not be called after an episode ended without a Reset in between.
   virtual void Step(int action, StepResult& out) = 0;
+
+  // Resuming an interrupted run (navlab/state.h): SaveState writes, at an
+  // episode boundary, everything later episodes depend on (counters
+  // that run across episodes, such as a release sequence's position, and
+  // any random stream not re-seeded by Reset);
+  // LoadState restores it into an instance built afresh with the same
+  // parameters and seeds, after which it must behave exactly as the saved
+  // one would have, bit for bit. The defaults throw NotResumableError (the
+  // runner then reruns the trial from its start on resume); a plugin that
+  // keeps nothing between episodes overrides both with empty bodies.
+  virtual void SaveState(StateWriter& out) const;
+  virtual void LoadState(const StateReader& in);
 };
 
 }  // namespace navlab

@@ -278,6 +278,11 @@ class MazeEnv : public Environment {
 
   const EnvSpec& spec() const final { return spec_; }
 
+  // Between episodes only the release sequence's position carries over
+  // (Reset re-seeds every draw of an episode).
+  void SaveState(StateWriter& out) const final { out.Put("resets", resets_); }
+  void LoadState(const StateReader& in) final { in.Get("resets", resets_); }
+
   void Reset(uint64_t seed, StepResult& out) final {
     Rng rng(seed);
     Pose pose;

@@ -16,6 +16,7 @@
 #ifndef NAVLAB_RANDOM_H_
 #define NAVLAB_RANDOM_H_
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <string_view>
@@ -82,6 +83,13 @@ class Rng {
   void Discard(uint64_t n) {
     for (uint64_t i = 0; i < n; ++i) Next();
   }
+  // The generator's whole state, for saving a trial (navlab/state.h).
+  using State = std::array<uint64_t, 4>;
+  State state() const { return {s_[0], s_[1], s_[2], s_[3]}; }
+  void set_state(const State& state) {
+    for (int i = 0; i < 4; ++i) s_[i] = state[static_cast<size_t>(i)];
+  }
+
   bool operator==(const Rng& other) const {
     return s_[0] == other.s_[0] && s_[1] == other.s_[1] && s_[2] == other.s_[2] &&
            s_[3] == other.s_[3];

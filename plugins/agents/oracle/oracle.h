@@ -45,6 +45,9 @@ class OracleAgent : public Agent {
   void BeginEpisode(int episode) override;
   int Act(std::span<const float> observation, const StepInfo& info) override;
   void Observe(const Transition& transition) override { (void)transition; }
+  // Scripted: nothing carries over between episodes.
+  void SaveState(StateWriter&) const override {}
+  void LoadState(const StateReader&) override {}
 
   // What the choice depends on besides the pose.
   struct Geometry {

@@ -25,6 +25,9 @@ class RandomAgent : public Agent {
   void BeginEpisode(int episode) override;
   int Act(std::span<const float> observation, const StepInfo& info) override;
   void Observe(const Transition& transition) override;
+  // Every episode re-seeds the stream: nothing carries over.
+  void SaveState(StateWriter&) const override {}
+  void LoadState(const StateReader&) override {}
 
  private:
   uint64_t seed_;

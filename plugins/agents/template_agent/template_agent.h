@@ -52,6 +52,13 @@ class TemplateAgent : public Agent {
   std::vector<std::string> MetricNames() const override;
   void Metrics(std::span<double> out) const override;
 
+  // Resuming an interrupted run (navlab/state.h): everything later episodes
+  // depend on. Here only the noise stream runs across episodes (the
+  // counters restart with each one); a learning agent also saves its
+  // weights, optimiser moments, replay and counters.
+  void SaveState(StateWriter& out) const override { out.PutRng("rng", rng_); }
+  void LoadState(const StateReader& in) override { in.GetRng("rng", rng_); }
+
   // Not overridden, because a random walk has nothing to switch or keep:
   // SetMode (a learning agent stops exploring and learning in kEval) and
   // Save/Load (a learning agent writes its weights into the folder).

@@ -23,6 +23,9 @@ class PreviousActionEncoder : public ObservationEncoder {
   PreviousActionEncoder(const ParamSet& params, const EncoderContext& context);
 
   const ObservationSpec& output_spec() const override { return spec_; }
+  // Nothing carries over between episodes: nothing to save for a resume.
+  void SaveState(StateWriter&) const override {}
+  void LoadState(const StateReader&) override {}
   // Throws PluginError on an action outside [-1, num_actions).
   void Encode(std::span<const float> input, int previous_action,
               std::span<float> output) override;

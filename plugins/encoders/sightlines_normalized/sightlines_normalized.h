@@ -29,6 +29,9 @@ class SightlinesNormalizedEncoder : public ObservationEncoder {
                               const EncoderContext& context);
 
   const ObservationSpec& output_spec() const override { return spec_; }
+  // Nothing carries over between episodes: nothing to save for a resume.
+  void SaveState(StateWriter&) const override {}
+  void LoadState(const StateReader&) override {}
   // Throws PluginError on a categorical value that is not a valid id.
   void Encode(std::span<const float> input, int previous_action,
               std::span<float> output) override;

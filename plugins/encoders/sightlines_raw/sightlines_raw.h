@@ -18,6 +18,9 @@ class SightlinesRawEncoder : public ObservationEncoder {
   SightlinesRawEncoder(const ParamSet& params, const EncoderContext& context);
 
   const ObservationSpec& output_spec() const override { return spec_; }
+  // Nothing carries over between episodes: nothing to save for a resume.
+  void SaveState(StateWriter&) const override {}
+  void LoadState(const StateReader&) override {}
   void Encode(std::span<const float> input, int previous_action,
               std::span<float> output) override;
 

@@ -38,6 +38,13 @@ class TemplateEncoder : public ObservationEncoder {
   // few frames, say, would clear them here.
   void Reset() override {}
 
+  // Resuming an interrupted run (navlab/state.h): save and restore whatever
+  // Reset does not clear. This encoder keeps nothing, so both are empty; an
+  // encoder with a noise stream would save it with out.PutRng("noise", rng_)
+  // and restore it with in.GetRng("noise", rng_).
+  void SaveState(StateWriter&) const override {}
+  void LoadState(const StateReader&) override {}
+
   // Writes the encoding of `input` into `output`. Called on every step:
   // it must not allocate memory (no new vectors or strings).
   void Encode(std::span<const float> input, int previous_action,

@@ -54,6 +54,15 @@ class TemplateEnv : public Environment {
   // Applies one action and reports what happened.
   void Step(int action, StepResult& out) override;
 
+  // Resuming an interrupted run (navlab/state.h): save and restore what
+  // carries from one episode to the next. Reset re-seeds every draw of an
+  // episode and the goal comes from the factory's seed, so nothing does
+  // here; an environment counting episodes (a release sequence) would save
+  // the count with out.Put("resets", resets_) and restore it with
+  // in.Get("resets", resets_).
+  void SaveState(StateWriter&) const override {}
+  void LoadState(const StateReader&) override {}
+
  private:
   // Writes the observation and the privileged info for the current pose.
   void Observe(StepResult& out) const;
