@@ -12,6 +12,7 @@ add_library(navlab_framework SHARED
   src/registry.cc
   src/config.cc
   src/runner.cc
+  src/run_folder.cc
   src/output.cc
   src/eval.cc
   src/track_export.cc

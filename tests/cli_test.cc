@@ -320,9 +320,16 @@ TEST_F(CliTest, ExistingOutputIsRefusedUnlessOverwrite) {
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("--overwrite"));
   EXPECT_EQ(Read(out / "precious.txt"), "keep me");
+  // --overwrite deletes only what navlab wrote: refused while the folder
+  // holds a file of the user's, nothing deleted
+  r = Cli({"run", Small().string(), "--out", out.string(), "--overwrite"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("precious.txt"));
+  EXPECT_EQ(Read(out / "precious.txt"), "keep me");
+  EXPECT_TRUE(fs::exists(out / "seed_0/episodes.csv"));
+  fs::remove(out / "precious.txt");
   r = Cli({"run", Small().string(), "--out", out.string(), "--overwrite"});
   EXPECT_EQ(r.code, 0) << r.err;
-  EXPECT_FALSE(fs::exists(out / "precious.txt"));
   EXPECT_TRUE(fs::exists(out / "seed_0/episodes.csv"));
 }
 
@@ -408,7 +415,7 @@ TEST_F(CliTest, OverwriteOnlyReplacesANavlabOutputFolder) {
   std::ofstream(notes / "thesis.txt") << "precious";
   Result r = Cli({"run", Small().string(), "--out", notes.string(), "--overwrite"});
   EXPECT_EQ(r.code, 2);
-  EXPECT_THAT(r.err, HasSubstr("not a navlab output folder"));
+  EXPECT_THAT(r.err, HasSubstr("not a navlab run folder"));
   EXPECT_EQ(Read(notes / "thesis.txt"), "precious");
 
   const fs::path file = Write("results.txt", "data");

@@ -4,6 +4,9 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
+#include <csignal>
+#include <limits>
 #include <charconv>
 #include <fstream>
 #include <optional>
@@ -16,6 +19,7 @@
 #include "navlab/nn/gemm.h"
 #include "navlab/random.h"
 #include "registry.h"
+#include "run_folder.h"
 #include "runner.h"
 #include "track_export.h"
 
@@ -35,8 +39,10 @@ commands:
   describe NAME      print a plugin's parameters: type, default, unit, range, doc
   validate FILE [--set KEY=VALUE]...
                      check an experiment file against the plugins; run nothing
-  run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--overwrite] [--quiet]
+  run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--resume | --overwrite]
+      [--shard K/N] [--quiet]
                      run every trial of an experiment file
+  status RUN_DIR     which trials of a run are complete, partial, not started
   eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S]
        [--set KEY=VALUE]... [--overwrite]
                      run a trained trial's agent greedily; write a per-step trace
@@ -55,7 +61,9 @@ options:
   -h, --help         help for navlab or for a command (navlab run --help)
   --version          print the version
 
-exit codes: 0 success, 1 runtime failure, 2 bad input (usage, file, parameter).
+exit codes: 0 success, 1 runtime failure, 2 bad input (usage, file, parameter),
+  3 (status) some trials incomplete, 75 (run) stopped by SIGTERM/SIGINT with
+  the trials' state saved: resume with --resume.
 docs: docs/experiments.md (file reference), docs/writing-plugins.md.
 )";
 
@@ -82,7 +90,7 @@ every trial's plugins and parameters and prints the trials. Runs nothing and
 writes nothing. Exit code 2 and a message naming file, line and key on error.
 )";
 
-constexpr const char* kRunHelp = R"(usage: navlab run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--threads N] [--overwrite] [--quiet]
+constexpr const char* kRunHelp = R"(usage: navlab run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--threads N] [--resume | --overwrite] [--shard K/N] [--state-every T] [--quiet]
 
 Runs every trial (variant x sweep point x seed) of experiment FILE.
   --set KEY=VALUE  override a value, e.g. --set env.platform_radius=1.0 or
@@ -96,13 +104,39 @@ Runs every trial (variant x sweep point x seed) of experiment FILE.
                    DQN agents use 2 (the target network's forward pass and
                    the weight gradients on the second); results do not
                    depend on it
-  --overwrite      replace an existing, non-empty output folder
+  --resume         continue the run in DIR: keep complete trials, continue
+                   partial ones from their saved state (the results are the
+                   same bytes as an uninterrupted run's), start the others;
+                   refused for a folder of another experiment
+  --overwrite      delete what an earlier run wrote into DIR and start again;
+                   refused when DIR holds anything navlab did not write
+  --shard K/N      run only the K-th of N disjoint parts of the trials (trial
+                   i, from 0 in trials.csv order, is in part i % N + 1); the
+                   N parts may run at once, into one DIR (docs/cluster.md)
+  --state-every T  save each trial's state for --resume every T of wall time
+                   (e.g. 600s, 10m, 1h; default 10m) or every T episodes
+                   (e.g. 50ep); also on SIGTERM/SIGINT
   --quiet          no progress line (it is shown only on a terminal anyway)
 
 Writes DIR/experiment.toml, DIR/trials.csv and per trial DIR/<trial>/
-{resolved.toml, episodes.csv[, trajectories.csv]}, the agent's saved state
-and, with experiment.checkpoint_every = k, checkpoints/episode_<n>/ every k
-episodes. See docs/experiments.md.
+{resolved.toml, episodes.csv[, trajectories.csv], status.toml}, the agent's
+saved model and, with experiment.checkpoint_every = k, checkpoints/episode_<n>/
+every k episodes. A trial's status.toml says whether it is complete; an
+unfinished one has episodes.partial.csv and state.navlab instead of
+episodes.csv. DIR is locked while a run writes into it.
+
+On SIGTERM or SIGINT (what a scheduler sends before it preempts a job) each
+running trial saves its state at its next episode boundary and the run exits
+with code 75; a second SIGINT stops at once. See docs/experiments.md and
+docs/cluster.md.
+)";
+
+constexpr const char* kStatusHelp = R"(usage: navlab status RUN_DIR
+
+Lists the trials of the run in RUN_DIR: complete, partial (with the episode
+its saved state is at), failed or not started; whether a run is writing into
+the folder now; and an estimate of the time left. Exit code 0 when every
+trial is complete, 3 otherwise.
 )";
 
 constexpr const char* kEvalHelp = R"(usage: navlab eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S] [--set KEY=VALUE]... [--overwrite]
@@ -454,6 +488,67 @@ int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
   return 0;
 }
 
+// --state-every: "600s", "10m", "1h" or "50ep".
+void ParseStateEvery(const std::string& value, RunOptions& options) {
+  const auto digits = value.find_first_not_of("0123456789.");
+  const std::string number = value.substr(0, digits);
+  const std::string unit = digits == std::string::npos ? "" : value.substr(digits);
+  const std::string hint =
+      "\n  hint: e.g. --state-every 10m (wall time: s, m or h) or --state-every "
+      "50ep (episodes)";
+  double v = 0.0;
+  try {
+    size_t used = 0;
+    v = std::stod(number, &used);
+    if (used != number.size()) throw std::invalid_argument(number);
+  } catch (const std::exception&) {
+    throw UsageError(fmt::format("--state-every: \"{}\" is not a duration{}", value, hint));
+  }
+  if (!(v > 0.0)) {
+    throw UsageError(fmt::format("--state-every must be positive, got \"{}\"{}", value, hint));
+  }
+  if (unit == "ep") {
+    if (v != std::floor(v)) {
+      throw UsageError(fmt::format("--state-every: \"{}\" is not a whole number of episodes{}",
+                                   value, hint));
+    }
+    options.state_every_episodes = static_cast<int64_t>(v);
+    options.state_every_seconds = std::numeric_limits<double>::infinity();
+  } else if (unit == "s" || unit == "m" || unit == "h") {
+    options.state_every_seconds = v * (unit == "s" ? 1.0 : unit == "m" ? 60.0 : 3600.0);
+  } else {
+    throw UsageError(fmt::format("--state-every: \"{}\" needs a unit{}", value, hint));
+  }
+}
+
+// "K/N" -> shard_index K-1, shard_count N.
+void ParseShard(const std::string& value, RunOptions& options) {
+  const auto slash = value.find('/');
+  const std::string hint = "\n  hint: e.g. --shard 2/8 runs the second of 8 parts";
+  if (slash == std::string::npos) {
+    throw UsageError(fmt::format("--shard: \"{}\" is not K/N{}", value, hint));
+  }
+  const int64_t k = ParseInt(value.substr(0, slash), "--shard K");
+  const int64_t n = ParseInt(value.substr(slash + 1), "--shard N");
+  if (n < 1 || k < 1 || k > n) {
+    throw UsageError(fmt::format("--shard {}: K must be in 1..N and N at least 1{}", value,
+                                 hint));
+  }
+  options.shard_index = static_cast<int>(k - 1);
+  options.shard_count = static_cast<int>(n);
+}
+
+extern "C" void OnStopSignal(int signal) {
+  RequestStop();
+  // A second Ctrl-C stops at once.
+  if (signal == SIGINT) std::signal(SIGINT, SIG_DFL);
+  constexpr char kMessage[] =
+      "\nnavlab: stopping: each running trial saves its state at its next "
+      "episode boundary (Ctrl-C again to stop at once)\n";
+  const ssize_t ignored = write(STDERR_FILENO, kMessage, sizeof kMessage - 1);
+  (void)ignored;
+}
+
 int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
   ExperimentArgs e;
   RunOptions options;
@@ -469,8 +564,14 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
     } else if (auto t = args.Option("--threads")) {
       options.threads = static_cast<int>(ParseInt(*t, "--threads"));
       if (options.threads < 1) throw UsageError("--threads must be at least 1");
+    } else if (auto sh = args.Option("--shard")) {
+      ParseShard(*sh, options);
+    } else if (auto se = args.Option("--state-every")) {
+      ParseStateEvery(*se, options);
     } else if (args.Flag("--overwrite")) {
       options.overwrite = true;
+    } else if (args.Flag("--resume")) {
+      options.resume = true;
     } else if (args.Flag("--quiet") || args.Flag("-q")) {
       quiet = true;
     } else if (e.file.empty() && args.Peek().rfind("-", 0) != 0) {
@@ -480,6 +581,10 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
     }
   }
   if (e.file.empty()) throw UsageError("run needs an experiment file\n  hint: navlab run experiments/quickstart.toml");
+  if (options.resume && options.overwrite) {
+    throw UsageError("--resume and --overwrite exclude each other\n  hint: --resume "
+                     "continues a run, --overwrite deletes it and starts again");
+  }
   const Experiment experiment = LoadExperiment(e.file, e.sets);
   if (!out_dir.empty()) {
     options.output = out_dir;
@@ -488,12 +593,113 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
   } else {
     options.output = fs::path("runs") / experiment.settings.name;
   }
+  options.keep = {fs::path(e.file)};
   options.progress = !quiet && isatty(STDERR_FILENO);
-  const int failed = RunExperiment(registry, experiment, options);
-  out << fmt::format("{} of {} trial(s) completed; results in {}\n",
-                     experiment.trials.size() - static_cast<size_t>(failed),
-                     experiment.trials.size(), options.output.string());
-  return failed == 0 ? 0 : 1;
+  struct sigaction action {};
+  action.sa_handler = OnStopSignal;
+  sigemptyset(&action.sa_mask);
+  struct sigaction old_term {}, old_int {};
+  sigaction(SIGTERM, &action, &old_term);
+  sigaction(SIGINT, &action, &old_int);
+  RunReport report;
+  try {
+    report = RunExperiment(registry, experiment, options);
+  } catch (...) {
+    sigaction(SIGTERM, &old_term, nullptr);
+    sigaction(SIGINT, &old_int, nullptr);
+    throw;
+  }
+  sigaction(SIGTERM, &old_term, nullptr);
+  sigaction(SIGINT, &old_int, nullptr);
+  const std::string shard =
+      options.shard_count > 1
+          ? fmt::format(" (shard {}/{})", options.shard_index + 1, options.shard_count)
+          : "";
+  const std::string kept =
+      report.skipped > 0 ? fmt::format(", {} complete before", report.skipped) : "";
+  if (report.stopped > 0 || report.not_started > 0) {
+    out << fmt::format(
+        "stopped{}: {} of {} trial(s) complete{}, {} saved to resume, {} not "
+        "started; results in {}\n  resume with: navlab run {} --out {} --resume\n",
+        shard, report.completed + report.skipped, report.trials, kept, report.stopped,
+        report.not_started, options.output.string(), e.file, options.output.string());
+    return report.failed > 0 ? 1 : 75;
+  }
+  out << fmt::format("{} of {} trial(s) completed{}{}; results in {}\n",
+                     report.completed + report.skipped, report.trials, shard, kept,
+                     options.output.string());
+  return report.failed == 0 ? 0 : 1;
+}
+
+// --- status ------------------------------------------------------------------------
+
+int CmdStatus(ArgReader& args, std::ostream& out) {
+  std::string dir;
+  while (!args.Done()) {
+    if (dir.empty() && args.Peek().rfind("-", 0) != 0) {
+      dir = args.Next();
+    } else {
+      UnknownArgument("status", args.Peek());
+    }
+  }
+  if (dir.empty()) throw UsageError("status needs a run folder\n  hint: navlab status runs/quickstart");
+  namespace rf = run_folder;
+  const std::optional<rf::Marker> marker = rf::ReadMarker(dir);
+  if (!marker) {
+    throw UsageError(fmt::format(
+        "{} is not a navlab run folder (no {}/{})\n  hint: pass the --out folder "
+        "of a navlab run (runs made before navlab 0.1's resumable runs have none)",
+        dir, rf::kMetaDir, rf::kMarkerFile));
+  }
+  int complete = 0, partial = 0, failed = 0, not_started = 0;
+  int64_t episodes_left = 0;
+  double rate_seconds = 0.0;
+  int64_t rate_episodes = 0;
+  size_t width = 5;
+  for (const auto& id : marker->trials) width = std::max(width, id.size());
+  out << fmt::format("{:<{}}  {:<11}  {:>17}\n", "trial", width, "state", "episodes");
+  for (const auto& id : marker->trials) {
+    const rf::TrialStatus s = rf::ReadTrialStatus(fs::path(dir) / id);
+    std::string episodes =
+        s.episodes > 0 ? fmt::format("{}/{}", s.episodes_done, s.episodes) : "-";
+    switch (s.state) {
+      case rf::TrialStatus::State::kComplete: ++complete; break;
+      case rf::TrialStatus::State::kPartial: ++partial; break;
+      case rf::TrialStatus::State::kFailed: ++failed; break;
+      case rf::TrialStatus::State::kNotStarted: ++not_started; break;
+    }
+    if (s.state == rf::TrialStatus::State::kPartial && s.seconds > 0 && s.episodes_done > 0) {
+      rate_seconds += s.seconds;
+      rate_episodes += s.episodes_done;
+    }
+    if (s.state != rf::TrialStatus::State::kComplete) {
+      // Not started: assume the episodes of the trials that have a status.
+      episodes_left += s.episodes > 0 ? s.episodes - s.episodes_done : -1;
+    }
+    out << fmt::format("{:<{}}  {:<11}  {:>17}{}\n", id, width, rf::StateName(s.state),
+                       episodes, s.error.empty() ? "" : "  " + s.error.substr(0, s.error.find('\n')));
+  }
+  const bool running = rf::RunFolderInUse(dir);
+  out << fmt::format("{} trial(s): {} complete, {} partial, {} failed, {} not started; {}\n",
+                     marker->trials.size(), complete, partial, failed, not_started,
+                     running ? "a navlab run is writing into the folder now"
+                             : "no run is writing into it");
+  if (complete < static_cast<int>(marker->trials.size()) && rate_episodes > 0 &&
+      episodes_left >= 0) {
+    // Per trial: its saved episodes over its saved wall time, for the
+    // episodes left, one trial at a time (divide by the jobs you run).
+    const double seconds = static_cast<double>(episodes_left) * rate_seconds /
+                           static_cast<double>(rate_episodes);
+    const int64_t minutes = static_cast<int64_t>(seconds / 60.0 + 0.5);
+    out << fmt::format("time left: about {}h{:02}m of trial time at the partial "
+                       "trials' pace (divide by the trials that run at once)\n",
+                       minutes / 60, minutes % 60);
+  }
+  if (complete < static_cast<int>(marker->trials.size()) && !running) {
+    out << "  hint: navlab run <experiment file> --out " << dir
+        << " --resume continues it\n";
+  }
+  return complete == static_cast<int>(marker->trials.size()) ? 0 : 3;
 }
 
 // --- eval ---------------------------------------------------------------------------
@@ -836,7 +1042,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
         {"plugins", kPluginsHelp},   {"describe", kDescribeHelp},
         {"validate", kValidateHelp}, {"run", kRunHelp},
         {"eval", kEvalHelp},         {"replay", kReplayHelp},
-        {"bench", kBenchHelp},       {"export", kExportHelp}};
+        {"bench", kBenchHelp},       {"export", kExportHelp},
+        {"status", kStatusHelp}};
     auto help = helps.find(command);
     if (help == helps.end()) {
       std::vector<std::string> names;
@@ -863,6 +1070,7 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
       }
     }
     ArgReader command_args(rest);
+    if (command == "status") return CmdStatus(command_args, out);
     // The registry (and the plugin libraries) outlive the catch blocks
     // below, which may still refer to an exception a plugin threw.
     registry = Registry::LoadDefault(plugin_dirs);

@@ -5,6 +5,9 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <csignal>
+#include <cstring>
+#include <optional>
 #include <cmath>
 #include <condition_variable>
 #include <cstdio>
@@ -16,6 +19,8 @@
 
 #include "navlab/io.h"
 #include "navlab/random.h"
+#include "navlab/state.h"
+#include "run_folder.h"
 
 namespace navlab {
 
@@ -182,9 +187,8 @@ void BeginPhase(TrialObjects& objects, const ResolvedTrial& trial, size_t index,
   objects.SetPhase(index);
   const ResolvedPhase& phase = trial.phases[index];
   Agent& agent = objects.agent();
-  if (previous && previous->agent.values() != phase.agent.values()) {
-    agent.Reconfigure(phase.agent);
-  }
+  const ParamSet& before = previous ? previous->agent : trial.agent.params;
+  if (before.values() != phase.agent.values()) agent.Reconfigure(phase.agent);
   agent.SetMode(phase.greedy  ? Agent::Mode::kEval
                 : phase.learn ? Agent::Mode::kTrain
                               : Agent::Mode::kFrozen);
@@ -330,53 +334,259 @@ std::string TrajectoryRows(int episode, const std::vector<TrajectoryPoint>& t) {
   return out;
 }
 
-// Saves the agent into <dir>/checkpoints/episode_<n>. The agent writes into
-// a hidden temporary folder that is renamed when Save returns, so a
-// checkpoint folder is always complete.
-void SaveCheckpoint(const Agent& agent, const fs::path& dir, int64_t n) {
-  const std::string name = fmt::format("episode_{:06d}", n);
-  const fs::path parent = dir / "checkpoints";
-  const fs::path folder = parent / name;
-  const fs::path temp = parent / ("." + name + ".tmp");
+// A file written by appending that a resumed trial continues: Sync()
+// returns its length after flushing, and a later instance opened with that
+// length cuts off whatever was appended after it.
+class PartialFile {
+ public:
+  PartialFile(fs::path path, std::optional<uint64_t> resume_at) : path_(std::move(path)) {
+    file_ = std::fopen(path_.c_str(), resume_at ? "r+b" : "w+b");
+    if (!file_) Fail("open");
+    if (resume_at) {
+      std::error_code ec;
+      const auto size = fs::file_size(path_, ec);
+      if (ec || size < *resume_at) {
+        std::fclose(file_);
+        file_ = nullptr;
+        throw Error(fmt::format(
+            "{} is shorter than the saved state says ({} bytes, expected at "
+            "least {})\n  hint: the trial folder was changed by hand; run the "
+            "experiment again with --overwrite",
+            path_.string(), ec ? 0 : size, *resume_at));
+      }
+      if (ftruncate(fileno(file_), static_cast<off_t>(*resume_at)) != 0) Fail("truncate");
+      if (std::fseek(file_, 0, SEEK_END) != 0) Fail("seek in");
+      size_ = *resume_at;
+    }
+  }
+  ~PartialFile() {
+    if (file_) std::fclose(file_);
+  }
+  PartialFile(const PartialFile&) = delete;
+  PartialFile& operator=(const PartialFile&) = delete;
+
+  void Write(std::string_view data) {
+    if (std::fwrite(data.data(), 1, data.size(), file_) != data.size()) Fail("write");
+    size_ += data.size();
+  }
+  uint64_t Sync() {
+    if (std::fflush(file_) != 0 || fsync(fileno(file_)) != 0) Fail("write");
+    return size_;
+  }
+  // Syncs, closes and renames the file to `final_path`.
+  void CommitTo(const fs::path& final_path) {
+    Sync();
+    std::fclose(file_);
+    file_ = nullptr;
+    std::error_code ec;
+    fs::rename(path_, final_path, ec);
+    if (ec) {
+      throw Error(fmt::format("cannot rename {} to {}: {}", path_.string(),
+                              final_path.string(), ec.message()));
+    }
+  }
+
+ private:
+  [[noreturn]] void Fail(const char* what) const {
+    throw Error(fmt::format("cannot {} {}: {}", what, path_.string(), std::strerror(errno)));
+  }
+  fs::path path_;
+  std::FILE* file_ = nullptr;
+  uint64_t size_ = 0;
+};
+
+// Every regular file under `dir`, relative to it, sorted.
+std::vector<std::string> FilesUnder(const fs::path& dir) {
+  std::vector<std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    if (e.is_regular_file()) out.push_back(e.path().lexically_relative(dir).generic_string());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+// Runs Agent::Save into a fresh hidden folder `temp` and returns the files it
+// wrote, relative to `temp`.
+std::vector<std::string> SaveAgentInto(const Agent& agent, const fs::path& temp) {
   std::error_code ec;
   fs::remove_all(temp, ec);
   fs::create_directories(temp, ec);
   if (ec) {
-    throw Error(fmt::format("cannot create checkpoint folder {}: {}",
-                            temp.string(), ec.message()));
+    throw Error(fmt::format("cannot create folder {}: {}", temp.string(), ec.message()));
   }
   agent.Save(temp);
+  return FilesUnder(temp);
+}
+
+// Saves the agent into <dir>/checkpoints/episode_<n>: into a hidden
+// temporary folder renamed when Save returns, so a checkpoint folder is
+// always complete. Returns the files, relative to `dir`. A folder of that
+// name is a leftover of an interrupted run after its last saved state (a
+// resumed trial writes it again): it is replaced.
+std::vector<std::string> SaveCheckpoint(const Agent& agent, const fs::path& dir, int64_t n) {
+  const std::string name = fmt::format("episode_{:06d}", n);
+  const fs::path parent = dir / "checkpoints";
+  const fs::path folder = parent / name;
+  const fs::path temp = parent / ("." + name + ".tmp");
+  std::vector<std::string> files = SaveAgentInto(agent, temp);
+  std::error_code ec;
+  if (fs::exists(folder, ec)) fs::remove_all(folder, ec);
   fs::rename(temp, folder, ec);
   if (ec) {
     throw Error(fmt::format("cannot rename {} to {}: {}", temp.string(),
                             folder.string(), ec.message()));
   }
+  for (auto& f : files) f = "checkpoints/" + name + "/" + f;
+  return files;
 }
 
-// Runs one trial into `dir` (which exists and is empty).
-void RunTrial(const Registry& registry, const ResolvedTrial& trial,
-              const fs::path& dir, int agent_threads, RunProgress& progress) {
+std::string JoinLines(const std::vector<std::string>& lines) {
+  std::string out;
+  for (const auto& l : lines) out += l + "\n";
+  return out;
+}
+
+std::vector<std::string> SplitLines(const std::string& text) {
+  std::vector<std::string> out;
+  size_t start = 0;
+  while (start < text.size()) {
+    const size_t end = text.find('\n', start);
+    out.push_back(text.substr(start, end - start));
+    if (end == std::string::npos) break;
+    start = end + 1;
+  }
+  return out;
+}
+
+enum class TrialOutcome { kComplete, kStopped };
+
+// Runs one trial into `dir` (which exists, is locked by this process and
+// holds nothing but what an earlier run of the same trial wrote), from its
+// saved state if there is one.
+TrialOutcome RunTrial(const Registry& registry, const ResolvedTrial& trial,
+                      const fs::path& dir, int agent_threads, const RunOptions& options,
+                      RunProgress& progress) {
+  using run_folder::TrialStatus;
+  const auto started = std::chrono::steady_clock::now();
   TrialObjects objects(registry, trial, agent_threads);
+  const int64_t checkpoint_every = trial.config.experiment.checkpoint_every;
+  const int episodes = static_cast<int>(trial.config.experiment.episodes);
+  const fs::path state_path = dir / run_folder::kStateFile;
+
+  TrialStatus status;
+  status.state = TrialStatus::State::kPartial;
+  status.episodes = episodes;
+  std::string episodes_csv;
+  int first = 0;
+  size_t phase = 0;
+  double seconds_before = 0.0;
+  std::optional<uint64_t> trajectory_bytes;
+  std::optional<StateFile> saved;
+  std::error_code ec;
+  if (fs::exists(state_path, ec)) saved = StateFile::Load(state_path);
+  if (saved) {
+    const StateReader r = saved->Reader("runner");
+    if (r.GetString("trial") != trial.config.id) {
+      throw Error(fmt::format("{} is the state of trial {}, not {}", state_path.string(),
+                              r.GetString("trial"), trial.config.id));
+    }
+    first = static_cast<int>(r.Get<int64_t>("next_episode"));
+    phase = static_cast<size_t>(r.Get<uint64_t>("phase"));
+    if (first < 0 || first > episodes || phase >= trial.phases.size()) {
+      throw Error(fmt::format("{} is at episode {} of phase {}, outside this trial "
+                              "({} episodes, {} phases)",
+                              state_path.string(), first, phase, episodes,
+                              trial.phases.size()));
+    }
+    episodes_csv = r.GetString("episodes_csv");
+    if (r.Has("trajectory_bytes")) trajectory_bytes = r.Get<uint64_t>("trajectory_bytes");
+    seconds_before = r.Get<double>("seconds");
+    status.files = SplitLines(r.GetString("files"));
+  } else {
+    episodes_csv = EpisodesCsvHeader(objects.metric_names());
+    status.files = {"resolved.toml"};
+  }
+  status.episodes_done = first;
   WriteFileAtomic(dir / "resolved.toml",
                   ResolvedToml(trial) + ArenaToml(objects.env().spec(),
                                                   objects.reference_platform()));
-  const int64_t checkpoint_every = trial.config.experiment.checkpoint_every;
 
-  std::string episodes_csv = EpisodesCsvHeader(objects.metric_names());
-  std::unique_ptr<AtomicFileWriter> trajectories;
+  std::unique_ptr<PartialFile> trajectories;
   if (std::any_of(trial.phases.begin(), trial.phases.end(),
                   [](const ResolvedPhase& p) { return p.trajectory_every > 0; })) {
-    trajectories = std::make_unique<AtomicFileWriter>(dir / "trajectories.csv");
-    trajectories->Write("episode,step,x,y,heading,action,reward\n");
+    const fs::path partial = dir / run_folder::kPartialTrajectories;
+    // An interrupted completion may have renamed it already.
+    if (trajectory_bytes && !fs::exists(partial, ec) && fs::exists(dir / "trajectories.csv", ec)) {
+      fs::rename(dir / "trajectories.csv", partial);
+    }
+    trajectories = std::make_unique<PartialFile>(partial, trajectory_bytes);
+    if (!trajectory_bytes) trajectories->Write("episode,step,x,y,heading,action,reward\n");
   }
+
+  // The agent is built for the [agent] table: hand it the current phase's
+  // values (BeginPhase with no previous phase), then its saved state.
+  BeginPhase(objects, trial, phase, nullptr);
+  if (saved) {
+    objects.agent().LoadState(saved->Reader("agent"));
+    for (size_t i = 0; i < objects.num_phase_envs(); ++i) {
+      objects.phase_env(i).LoadState(saved->Reader(fmt::format("env.{}", i)));
+    }
+    for (size_t i = 0; i < objects.num_encoders(); ++i) {
+      objects.encoder(i).LoadState(saved->Reader(fmt::format("encoder.{}", i)));
+    }
+    saved.reset();
+  }
+  run_folder::WriteTrialStatus(dir, status);
+  progress.episodes_done.fetch_add(first, std::memory_order_relaxed);
+
+  bool resumable = true;
+  auto last_save = std::chrono::steady_clock::now();
+  auto elapsed = [&] {
+    return seconds_before +
+           std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  };
+  // Saves the state after `completed` episodes; false if a plugin cannot.
+  auto save_state = [&](int completed) {
+    if (!resumable) return false;
+    StateFile state;
+    StateWriter& r = state.Section("runner");
+    r.PutString("trial", trial.config.id);
+    r.Put("next_episode", static_cast<int64_t>(completed));
+    r.Put("phase", static_cast<uint64_t>(phase));
+    r.PutString("episodes_csv", episodes_csv);
+    if (trajectories) r.Put("trajectory_bytes", trajectories->Sync());
+    r.Put("seconds", elapsed());
+    r.PutString("files", JoinLines(status.files));
+    try {
+      objects.agent().SaveState(state.Section("agent"));
+      for (size_t i = 0; i < objects.num_phase_envs(); ++i) {
+        objects.phase_env(i).SaveState(state.Section(fmt::format("env.{}", i)));
+      }
+      for (size_t i = 0; i < objects.num_encoders(); ++i) {
+        objects.encoder(i).SaveState(state.Section(fmt::format("encoder.{}", i)));
+      }
+    } catch (const NotResumableError& e) {
+      resumable = false;
+      std::cerr << fmt::format(
+          "\ntrial {}: cannot save its state for --resume ({}); if the run "
+          "stops, the trial starts again from its first episode\n",
+          trial.config.id, e.what());
+      return false;
+    }
+    state.Save(state_path);
+    WriteFileAtomic(dir / run_folder::kPartialEpisodes, episodes_csv);
+    status.episodes_done = completed;
+    status.seconds = elapsed();
+    run_folder::WriteTrialStatus(dir, status);
+    last_save = std::chrono::steady_clock::now();
+    return true;
+  };
+
   std::vector<TrajectoryPoint> trajectory;
   std::deque<bool> recent;
   int recent_successes = 0;
   auto last_flush = std::chrono::steady_clock::now();
-  const int episodes = static_cast<int>(trial.config.experiment.episodes);
-  size_t phase = 0;
-  BeginPhase(objects, trial, 0, nullptr);
-  for (int k = 0; k < episodes; ++k) {
+  for (int k = first; k < episodes; ++k) {
     while (phase + 1 < trial.phases.size() &&
            k >= trial.phases[phase + 1].first_episode) {
       ++phase;
@@ -395,7 +605,12 @@ void RunTrial(const Registry& registry, const ResolvedTrial& trial,
     // file gives the same checkpoints.
     const int64_t completed = k + 1;
     if (checkpoint_every > 0 && completed % checkpoint_every == 0) {
-      SaveCheckpoint(objects.agent(), dir, completed);
+      // The status lists the files before they appear: a folder never holds
+      // a navlab file its status does not name.
+      const std::vector<std::string> files =
+          SaveCheckpoint(objects.agent(), dir, completed);
+      status.files.insert(status.files.end(), files.begin(), files.end());
+      run_folder::WriteTrialStatus(dir, status);
     }
 
     recent.push_back(stats.success);
@@ -408,19 +623,44 @@ void RunTrial(const Registry& registry, const ResolvedTrial& trial,
     progress.recent_success_x1000.store(
         1000 * recent_successes / static_cast<int64_t>(recent.size()),
         std::memory_order_relaxed);
-    // Long trials: keep a complete, readable episodes.csv on disk (not
-    // after the last episode: see below).
+    if (completed == episodes) break;
     const auto now = std::chrono::steady_clock::now();
-    if (k + 1 < episodes && now - last_flush > std::chrono::seconds(30)) {
-      WriteFileAtomic(dir / "episodes.csv", episodes_csv);
+    const bool stop = StopRequested();
+    if (stop ||
+        (options.state_every_episodes > 0 && completed % options.state_every_episodes == 0) ||
+        std::chrono::duration<double>(now - last_save).count() >= options.state_every_seconds) {
+      save_state(static_cast<int>(completed));
+      last_flush = now;
+      if (stop) return TrialOutcome::kStopped;
+    } else if (now - last_flush > std::chrono::seconds(30)) {
+      // Long trials: keep the rows so far readable on disk, under a name
+      // no reader takes for a finished trial's.
+      WriteFileAtomic(dir / run_folder::kPartialEpisodes, episodes_csv);
       last_flush = now;
     }
   }
-  // The final state first: an episodes.csv with every row means the trial
-  // completed, model included.
-  objects.agent().Save(dir);
-  if (trajectories) trajectories->Commit();
+  // The final files, then the status that says they are whole.
+  {
+    const fs::path temp = dir / ".model.tmp";
+    for (const std::string& f : SaveAgentInto(objects.agent(), temp)) {
+      fs::create_directories((dir / f).parent_path());
+      fs::rename(temp / f, dir / f);
+      status.files.push_back(f);
+    }
+    fs::remove_all(temp, ec);
+  }
+  if (trajectories) {
+    trajectories->CommitTo(dir / "trajectories.csv");
+    status.files.push_back("trajectories.csv");
+  }
   WriteFileAtomic(dir / "episodes.csv", episodes_csv);
+  status.files.push_back("episodes.csv");
+  status.state = TrialStatus::State::kComplete;
+  status.episodes_done = episodes;
+  run_folder::WriteTrialStatus(dir, status);
+  fs::remove(dir / run_folder::kPartialEpisodes, ec);
+  fs::remove(state_path, ec);
+  return TrialOutcome::kComplete;
 }
 
 std::string FormatDuration(double seconds) {
@@ -570,49 +810,202 @@ void PrepareOutputFolder(const fs::path& out, bool overwrite,
   }
 }
 
-int RunExperiment(const Registry& registry, const Experiment& experiment,
-                  const RunOptions& options) {
+namespace {
+// Set by RequestStop, possibly from a signal handler.
+std::atomic<bool> g_stop{false};
+static_assert(std::atomic<bool>::is_always_lock_free);
+}  // namespace
+
+void RequestStop() { g_stop.store(true, std::memory_order_relaxed); }
+bool StopRequested() { return g_stop.load(std::memory_order_relaxed); }
+void ClearStopRequest() { g_stop.store(false, std::memory_order_relaxed); }
+
+namespace {
+
+// Makes `out` ready for this run and locks it: creates it, or checks that an
+// existing one may be continued (--resume, a shard) or replaced
+// (--overwrite), and writes the marker and the experiment files.
+run_folder::FileLock PrepareRunFolder(const Experiment& experiment, const RunOptions& options) {
+  namespace rf = run_folder;
+  const fs::path& out = options.output;
+  const bool sharded = options.shard_count > 1;
+  std::error_code ec;
+  if (out.empty()) throw UsageError("the output folder name is empty");
+  if (fs::exists(out, ec) && !fs::is_directory(out, ec)) {
+    throw UsageError(fmt::format(
+        "output path {} exists and is not a folder; nothing was run\n"
+        "  hint: --out DIR names a folder for the results",
+        out.string()));
+  }
+  rf::Marker marker;
+  marker.identity = rf::ExperimentIdentity(experiment.merged_toml);
+  marker.navlab_version = NAVLAB_VERSION;
+  for (const auto& t : experiment.trials) marker.trials.push_back(t.id);
+
+  // A folder with .navlab/ is navlab's (perhaps being set up by a shard
+  // right now): decide under its lock. Any other non-empty folder is the
+  // user's.
+  const bool ours = fs::is_directory(out / rf::kMetaDir, ec);
+  if (!ours && fs::exists(out, ec) && !fs::is_empty(out, ec)) {
+    if (options.overwrite) rf::RemoveRunOutputs(out, options.keep);  // refuses
+    throw UsageError(fmt::format(
+        "output folder {} exists, is not empty and is not a navlab run folder; "
+        "nothing was run\n  hint: choose another folder with --out DIR",
+        out.string()));
+  }
+  fs::create_directories(out, ec);
+  if (ec || !fs::is_directory(out)) {
+    throw UsageError(fmt::format(
+        "cannot create output folder {}: {}; nothing was run\n"
+        "  hint: --out DIR names a folder you can write to",
+        out.string(), ec ? ec.message() : "not a folder"));
+  }
+  rf::FileLock lock = rf::LockRunFolder(out, sharded);
+  // Under the lock nobody else deletes or starts over: decide on what is
+  // there now.
+  std::optional<rf::Marker> existing = rf::ReadMarker(out);
+  const bool same = existing && existing->identity == marker.identity;
+  if (existing && !same && !options.overwrite) {
+    throw UsageError(fmt::format(
+        "output folder {} holds a run of another experiment (identity {}, "
+        "this one {}); nothing was run\n  hint: {}choose another folder with "
+        "--out DIR, or pass --overwrite to replace that run",
+        out.string(), existing->identity, marker.identity,
+        options.resume ? "--resume continues only the experiment that made a "
+                         "folder (the same file and --set options); "
+                       : ""));
+  }
+  // Shards join the folder; their own started trials still need --resume.
+  if (same && !options.resume && !options.overwrite && !sharded) {
+    throw UsageError(fmt::format(
+        "output folder {} already holds a run of this experiment; nothing was "
+        "run\n  hint: pass --resume to continue it (finished trials are kept), "
+        "--overwrite to start it again, or --out DIR for another folder",
+        out.string()));
+  }
+  if (existing && options.overwrite) {
+    rf::RemoveRunOutputs(out, options.keep);
+    existing.reset();
+  }
+  if (!existing) rf::WriteMarker(out, marker);
+  if (!sharded) rf::RemoveTempFiles(out);
+  WriteFileAtomic(out / "experiment.toml", experiment.merged_toml);
+  WriteFileAtomic(out / "trials.csv", TrialsCsv(experiment));
+  return lock;
+}
+
+}  // namespace
+
+RunReport RunExperiment(const Registry& registry, const Experiment& experiment,
+                        const RunOptions& options) {
+  namespace rf = run_folder;
+  if (options.shard_count < 1 || options.shard_index < 0 ||
+      options.shard_index >= options.shard_count) {
+    throw UsageError(fmt::format("shard {} of {} does not exist", options.shard_index + 1,
+                                 options.shard_count));
+  }
+  if (options.overwrite && options.shard_count > 1) {
+    throw UsageError(
+        "--overwrite cannot be combined with --shard: one shard would delete "
+        "the others' trials\n  hint: remove the old run with one unsharded "
+        "`navlab run --overwrite`, or use a new --out folder");
+  }
   // Resolve and build everything first: any bad value stops the run here,
   // before a file is written.
   std::vector<ResolvedTrial> trials;
-  for (const auto& t : experiment.trials) {
-    trials.push_back(ResolveTrial(registry, t));
+  for (size_t i = 0; i < experiment.trials.size(); ++i) {
+    if (static_cast<int>(i % static_cast<size_t>(options.shard_count)) != options.shard_index) {
+      continue;
+    }
+    trials.push_back(ResolveTrial(registry, experiment.trials[i]));
     TrialObjects check(registry, trials.back());
   }
 
   const fs::path& out = options.output;
-  PrepareOutputFolder(out, options.overwrite);
-  WriteFileAtomic(out / "experiment.toml", experiment.merged_toml);
-  WriteFileAtomic(out / "trials.csv", TrialsCsv(experiment));
-  for (const auto& t : trials) fs::create_directories(out / t.config.id);
+  const rf::FileLock folder_lock = PrepareRunFolder(experiment, options);
+
+  // Which trials to run, and from where.
+  RunReport report;
+  report.trials = static_cast<int>(trials.size());
+  std::vector<size_t> todo;
+  std::vector<rf::FileLock> trial_locks;
+  for (size_t i = 0; i < trials.size(); ++i) {
+    const fs::path dir = out / trials[i].config.id;
+    fs::create_directories(dir);
+    std::optional<rf::FileLock> lock = rf::FileLock::TryAcquire(dir / ".lock", false);
+    if (!lock) {
+      throw UsageError(fmt::format(
+          "trial {} in {} is being run by another navlab process; nothing was "
+          "run\n  hint: two shards of one experiment must have different K in "
+          "--shard K/N",
+          trials[i].config.id, out.string()));
+    }
+    rf::RemoveTempFiles(dir);
+    const rf::TrialStatus status = rf::ReadTrialStatus(dir);
+    if (status.state == rf::TrialStatus::State::kComplete) {
+      ++report.skipped;
+      std::error_code ec;
+      fs::remove(dir / rf::kStateFile, ec);  // a completion cut short
+      fs::remove(dir / rf::kPartialEpisodes, ec);
+      continue;
+    }
+    const bool started = status.state != rf::TrialStatus::State::kNotStarted ||
+                         fs::exists(dir / rf::kStateFile);
+    if (started && !options.resume) {
+      throw UsageError(fmt::format(
+          "trial {} in {} was started by an earlier run ({}); nothing was run\n"
+          "  hint: pass --resume to continue it",
+          trials[i].config.id, out.string(), rf::StateName(status.state)));
+    }
+    if (!fs::exists(dir / rf::kStateFile)) {
+      // Nothing to continue from: start again from an empty folder.
+      rf::RemoveTrialOutputs(dir);
+    }
+    todo.push_back(i);
+    trial_locks.push_back(std::move(*lock));
+  }
 
   const int hardware = std::max(1u, std::thread::hardware_concurrency());
   int jobs = options.jobs > 0 ? options.jobs : hardware;
-  jobs = std::max(1, std::min<int>(jobs, static_cast<int>(trials.size())));
+  jobs = std::max(1, std::min<int>(jobs, static_cast<int>(std::max<size_t>(todo.size(), 1))));
   // With fewer trials than cores, the spare cores go to the agents.
   const int agent_threads = options.threads > 0 ? options.threads : std::max(1, hardware / jobs);
 
   RunProgress progress;
-  progress.trials_total = static_cast<int>(trials.size());
-  for (const auto& t : trials) {
-    progress.episodes_total += t.config.experiment.episodes;
-  }
+  progress.trials_total = static_cast<int>(todo.size());
+  for (size_t i : todo) progress.episodes_total += trials[i].config.experiment.episodes;
   std::unique_ptr<ProgressLine> line;
   if (options.progress) line = std::make_unique<ProgressLine>(progress);
 
   std::atomic<size_t> next{0};
-  std::atomic<int> failed{0};
-  std::mutex error_mutex;
+  std::mutex mutex;  // the report and stderr
   auto worker = [&] {
-    for (size_t i = next++; i < trials.size(); i = next++) {
+    for (size_t n = next++; n < todo.size(); n = next++) {
+      const ResolvedTrial& trial = trials[todo[n]];
+      const fs::path dir = out / trial.config.id;
+      if (StopRequested()) {
+        std::lock_guard<std::mutex> lock(mutex);
+        ++report.not_started;
+        continue;
+      }
       try {
-        RunTrial(registry, trials[i], out / trials[i].config.id, agent_threads,
-                 progress);
+        const TrialOutcome outcome =
+            RunTrial(registry, trial, dir, agent_threads, options, progress);
+        std::lock_guard<std::mutex> lock(mutex);
+        ++(outcome == TrialOutcome::kComplete ? report.completed : report.stopped);
       } catch (const std::exception& e) {
-        ++failed;
-        std::lock_guard<std::mutex> lock(error_mutex);
-        std::cerr << fmt::format("\ntrial {} failed: {}\n",
-                                 trials[i].config.id, e.what());
+        std::lock_guard<std::mutex> lock(mutex);
+        ++report.failed;
+        std::cerr << fmt::format("\ntrial {} failed: {}\n", trial.config.id, e.what());
+        try {
+          rf::TrialStatus status = rf::ReadTrialStatus(dir);
+          status.state = rf::TrialStatus::State::kFailed;
+          status.episodes = trial.config.experiment.episodes;
+          status.error = e.what();
+          rf::WriteTrialStatus(dir, status);
+        } catch (const std::exception&) {
+          // the message above is what matters
+        }
       }
       ++progress.trials_done;
     }
@@ -622,7 +1015,7 @@ int RunExperiment(const Registry& registry, const Experiment& experiment,
   worker();
   for (auto& t : threads) t.join();
   line.reset();
-  return failed.load();
+  return report;
 }
 
 }  // namespace navlab

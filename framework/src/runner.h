@@ -81,6 +81,11 @@ class NAVLAB_API TrialObjects {
 
   Environment& env() { return *env_; }
   Agent& agent() { return *agent_; }
+  // Every phase's environment and every encoder, for saving a trial's state.
+  size_t num_phase_envs() const { return envs_.size(); }
+  Environment& phase_env(size_t index) { return *envs_[index]; }
+  size_t num_encoders() const { return encoders_.size(); }
+  ObservationEncoder& encoder(size_t index) { return *encoders_[index]; }
   // The agent's MetricNames(), asked once.
   const std::vector<std::string>& metric_names() const { return metric_names_; }
   // The agent's observation layout (the chain's output).
@@ -165,15 +170,32 @@ NAVLAB_API EpisodeStats RunEpisode(TrialObjects& objects, int episode,
                                    const StepCallback& on_step = {});
 
 // Starts phase `index` of `trial`: switches the environment, hands the agent
-// the phase's per-phase parameters when they changed since `previous` (null
-// for the first phase) and sets its mode (learn = false: kFrozen; greedy:
+// the phase's per-phase parameters when they differ from `previous`'s (null:
+// from the [agent] table the agent was built with; so a resumed trial's
+// fresh agent gets the current phase's values in one step) and sets its mode (learn = false: kFrozen; greedy:
 // kEval; else kTrain).
 NAVLAB_API void BeginPhase(TrialObjects& objects, const ResolvedTrial& trial,
                            size_t index, const ResolvedPhase* previous);
 
 struct RunOptions {
   std::filesystem::path output;  // the experiment's output folder
+  // Delete what an earlier run wrote into `output` (only navlab's files:
+  // run_folder.h) and start again.
   bool overwrite = false;
+  // Continue an unfinished run in `output`: skip complete trials, continue
+  // partial ones from their saved state (bit for bit), start the others.
+  bool resume = false;
+  // Run only the trials i (in trials.csv order) with i % shard_count ==
+  // shard_index; shards of one experiment share its output folder.
+  int shard_index = 0;
+  int shard_count = 1;
+  // A trial saves its state (for --resume) every state_every_seconds of wall
+  // time and every state_every_episodes episodes (0: never), at an episode
+  // boundary, and on a stop request. The results never depend on when.
+  double state_every_seconds = 600.0;
+  int64_t state_every_episodes = 0;
+  // Paths --overwrite must never delete (the experiment file).
+  std::vector<std::filesystem::path> keep;
   int jobs = 0;               // trials in parallel; 0: automatic
   int threads = 0;            // each trial's agent threads; 0: the cores / jobs
   bool progress = false;      // a progress line on stderr
@@ -188,16 +210,36 @@ struct RunProgress {
   int trials_total = 0;
 };
 
+// What RunExperiment did with the trials of its shard.
+struct RunReport {
+  int trials = 0;     // in this shard
+  int completed = 0;  // ran to the end now
+  int skipped = 0;    // complete before (--resume)
+  int failed = 0;
+  int stopped = 0;    // saved for --resume after a stop request
+  int not_started = 0;  // left alone after a stop request
+  bool all_complete() const { return completed + skipped == trials; }
+};
+
+// Asks running trials to save their state and stop at their next episode
+// boundary, and RunExperiment to start no more trials. Async-signal-safe:
+// `navlab run` calls it from its SIGTERM/SIGINT handler.
+NAVLAB_API void RequestStop();
+NAVLAB_API bool StopRequested();
+// For tests: forget an earlier request.
+NAVLAB_API void ClearStopRequest();
+
 // Resolves and instantiates every trial first (so a bad value anywhere stops
-// the run before anything is written), prepares the output folder, then runs
-// the trials. Returns the number of failed trials (0 on success).
+// the run before anything is written), prepares and locks the output folder
+// (run_folder.h), then runs the trials of the shard.
 //
 // A trial ends with Agent::Save(<trial folder>), before its final
 // episodes.csv and trajectories.csv are written. With checkpoint_every = k
 // the agent is also saved after episodes k, 2k, ... (counted from 1) into
 // <trial folder>/checkpoints/episode_<n, 6 digits>.
-NAVLAB_API int RunExperiment(const Registry& registry, const Experiment& experiment,
-                  const RunOptions& options);
+NAVLAB_API RunReport RunExperiment(const Registry& registry,
+                                   const Experiment& experiment,
+                                   const RunOptions& options);
 
 // What PrepareOutputFolder may replace, and how its messages name things.
 struct OutputFolderPolicy {

@@ -1,0 +1,127 @@
+// The output folder of `navlab run`: what marks it as navlab's, who may
+// write into it, what state each trial is in, and what --overwrite may
+// delete.
+//
+//   <out>/.navlab/run.toml     the marker: the experiment's identity (a hash
+//                              of the merged experiment file), the navlab
+//                              version and the trial ids
+//   <out>/.navlab/lock         an advisory lock (flock): exclusive for a
+//                              whole run, shared for the shards of one
+//                              (--shard); the kernel drops it when its
+//                              process dies, so a stale lock cannot exist
+//   <out>/experiment.toml, trials.csv
+//   <out>/<trial>/status.toml  complete / partial at episode k / failed,
+//                              and every file the trial wrote
+//   <out>/<trial>/.lock        the trial's lock, held by the process running it
+//   <out>/<trial>/state.navlab the saved state of an unfinished trial
+//                              (navlab/state.h), removed when it completes
+//
+// A trial folder without status.toml has not started. A complete trial's
+// status.toml and every other file it lists are the same bytes whether or not
+// the trial was interrupted and resumed.
+#ifndef NAVLAB_SRC_RUN_FOLDER_H_
+#define NAVLAB_SRC_RUN_FOLDER_H_
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "navlab/export.h"
+
+namespace navlab::run_folder {
+
+inline constexpr const char* kMetaDir = ".navlab";
+inline constexpr const char* kMarkerFile = "run.toml";
+inline constexpr const char* kStatusFile = "status.toml";
+inline constexpr const char* kStateFile = "state.navlab";
+inline constexpr const char* kPartialEpisodes = "episodes.partial.csv";
+inline constexpr const char* kPartialTrajectories = ".trajectories.csv.partial";
+
+// What marks a folder as a navlab run's output.
+struct NAVLAB_API Marker {
+  std::string identity;  // ExperimentIdentity of the experiment it was made from
+  std::string navlab_version;
+  std::vector<std::string> trials;  // ids, in trials.csv order
+};
+
+// A hash of the merged experiment file (what --set and extends made of it):
+// two runs with the same identity run the same trials.
+NAVLAB_API std::string ExperimentIdentity(const std::string& merged_toml);
+
+// The marker of `out`, or nothing if it has none. Throws Error for a marker
+// that cannot be read.
+NAVLAB_API std::optional<Marker> ReadMarker(const std::filesystem::path& out);
+// Writes the marker atomically (creating .navlab/).
+NAVLAB_API void WriteMarker(const std::filesystem::path& out, const Marker& marker);
+
+// An advisory lock on a file, released when the object (or its process) dies.
+class NAVLAB_API FileLock {
+ public:
+  // Takes the lock on `path` (created if missing) without waiting; nothing
+  // if another process holds it (exclusively, or at all when `shared` is
+  // false). Throws Error if the file cannot be opened.
+  static std::optional<FileLock> TryAcquire(const std::filesystem::path& path,
+                                            bool shared);
+  FileLock(FileLock&& other) noexcept : fd_(other.fd_) { other.fd_ = -1; }
+  FileLock& operator=(FileLock&& other) noexcept;
+  FileLock(const FileLock&) = delete;
+  FileLock& operator=(const FileLock&) = delete;
+  ~FileLock();
+
+ private:
+  explicit FileLock(int fd) : fd_(fd) {}
+  int fd_ = -1;
+};
+
+// Locks run folder `out` for a whole run (shared = false) or one shard of it
+// (shared = true). Throws UsageError (exit 2) naming the folder when another
+// run holds it.
+NAVLAB_API FileLock LockRunFolder(const std::filesystem::path& out, bool shared);
+
+// Whether some process holds `out`'s lock (for navlab status).
+NAVLAB_API bool RunFolderInUse(const std::filesystem::path& out);
+
+struct NAVLAB_API TrialStatus {
+  enum class State { kNotStarted, kPartial, kComplete, kFailed };
+  State state = State::kNotStarted;
+  int64_t episodes_done = 0;
+  int64_t episodes = 0;
+  // Wall-clock seconds the trial has run (partial trials only: a complete
+  // trial's status holds nothing that differs between runs).
+  double seconds = 0.0;
+  std::string error;  // failed trials: the message
+  // Every file the trial wrote, relative to its folder, sorted.
+  std::vector<std::string> files;
+};
+
+NAVLAB_API const char* StateName(TrialStatus::State state);
+// The status of the trial folder `dir` (kNotStarted without status.toml).
+// Throws Error naming the file for an unreadable one.
+NAVLAB_API TrialStatus ReadTrialStatus(const std::filesystem::path& dir);
+NAVLAB_API void WriteTrialStatus(const std::filesystem::path& dir,
+                                 const TrialStatus& status);
+
+// Deletes every file navlab wrote into run folder `out` (the marker's trials'
+// files as their status lists them, navlab's temporary files, the experiment
+// files and .navlab/ except its lock), and the folders that are empty
+// afterwards. Refuses, deleting nothing, with UsageError listing what is not
+// navlab's when the folder holds anything else, has no marker, or contains a
+// path of `keep` (the experiment file, the working folder).
+NAVLAB_API void RemoveRunOutputs(const std::filesystem::path& out,
+                                 const std::vector<std::filesystem::path>& keep);
+
+// Deletes navlab's temporary files in `dir` and its checkpoints/ folder:
+// the leftovers of a killed process. Only for a folder whose lock the caller
+// holds.
+NAVLAB_API void RemoveTempFiles(const std::filesystem::path& dir);
+
+// Deletes what a trial wrote into `dir` so it can start again from episode
+// 0; refuses (UsageError, nothing deleted) when the folder holds other files.
+NAVLAB_API void RemoveTrialOutputs(const std::filesystem::path& dir);
+
+}  // namespace navlab::run_folder
+
+#endif  // NAVLAB_SRC_RUN_FOLDER_H_
