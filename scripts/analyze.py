@@ -123,12 +123,23 @@ def welch_t(a, b):
     return (statistics.fmean(a) - statistics.fmean(b)) / math.sqrt(va + vb)
 
 
+_warned = set()  # incomplete trials already named
+
+
 def seed_episodes(trials):
-    """The episodes.csv rows of each trial that has one (one list per seed)."""
+    """The episodes.csv rows of each complete trial (one list per seed).
+
+    A trial without episodes.csv (not started, or stopped: navlab run writes
+    episodes.partial.csv until a trial completes) is named on stderr and left
+    out, never averaged in."""
     for t in trials:
         path = os.path.join(trial_dir(t), "episodes.csv")
         if os.path.exists(path):
             yield read_csv(path)
+        elif t["trial"] not in _warned:
+            _warned.add(t["trial"])
+            print(f"analyze.py: trial {t['trial']} is not complete (no episodes.csv; "
+                  "navlab status RUN_DIR tells its state): left out", file=sys.stderr)
 
 
 def final_performance(groups, last):

@@ -401,6 +401,19 @@ def read_resolved(trial_dir):
         return None
 
 
+def trial_status(trial_dir):
+    """The trial's status.toml (navlab run writes one per trial), or None for
+    runs made before it existed."""
+    path = os.path.join(trial_dir, "status.toml")
+    if not os.path.exists(path):
+        return None
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError):
+        return {"state": "unreadable status.toml"}
+
+
 def expected_episodes(resolved):
     """Episodes a complete trial has, from resolved.toml, or None if unknown."""
     if not resolved:
@@ -488,6 +501,13 @@ class Run:
         for t in self.trials:
             tdir = os.path.join(run_dir, t["trial"])
             path = os.path.join(run_dir, t["path"])
+            status = trial_status(tdir)
+            if status is not None and status.get("state") != "complete":
+                done = status.get("episodes_done")
+                total = status.get("episodes")
+                at = f" at episode {done} of {total}" if done is not None and total else ""
+                self.incomplete.append((t, f"{status.get('state')}{at} (status.toml)"))
+                continue
             if not os.path.exists(path):
                 self.incomplete.append((t, "no episodes.csv"))
                 continue

@@ -13,6 +13,7 @@
 #include "config.h"
 #include "navlab/io.h"
 #include "navlab/random.h"
+#include "run_folder.h"
 #include "runner.h"
 
 namespace navlab {
@@ -185,6 +186,20 @@ EvalSummary RunEval(const Registry& registry, const EvalOptions& options) {
             ? "it is an experiment's output folder: name one of its trial "
               "folders (trials.csv lists them)"
             : kTrialHint);
+  }
+  {
+    // A trial that has not finished has no final model (and a checkpoint
+    // of it may be overwritten when it resumes).
+    const run_folder::TrialStatus status = run_folder::ReadTrialStatus(trial_dir);
+    if (status.state != run_folder::TrialStatus::State::kComplete &&
+        fs::exists(trial_dir / run_folder::kStatusFile, ec) && options.checkpoint.empty()) {
+      throw UsageError(fmt::format(
+          "trial {} is not complete ({}, {} of {} episodes saved); it has no "
+          "final model to evaluate\n  hint: finish it with navlab run FILE --out "
+          "RUN_DIR --resume, or evaluate one of its checkpoints with --checkpoint DIR",
+          trial_dir.string(), run_folder::StateName(status.state), status.episodes_done,
+          status.episodes));
+    }
   }
   if (options.episodes < 1 || options.episodes > 1'000'000'000) {
     throw UsageError(fmt::format(

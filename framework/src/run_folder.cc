@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
+#include <fstream>
 #include <regex>
 #include <toml++/toml.h>
 
@@ -106,9 +107,15 @@ struct Plan {
 };
 
 // Plans the removal of trial folder `dir`'s navlab files.
-void PlanTrial(const fs::path& dir, const fs::path& report_base, Plan& plan) {
+// `legacy`: a folder of a navlab from before status.toml, whose trials wrote
+// these names only.
+void PlanTrial(const fs::path& dir, const fs::path& report_base, Plan& plan,
+               bool legacy = false) {
   std::set<std::string> known = {kStatusFile, kStateFile, kPartialEpisodes,
                                  "resolved.toml"};
+  if (legacy) known.insert({"episodes.csv", "trajectories.csv", "model.safetensors"});
+  static const std::regex legacy_checkpoint(
+      R"(checkpoints/episode_[0-9]{6}/model\.safetensors)");
   if (fs::exists(dir / kStatusFile)) {
     for (auto& f : ReadTrialStatus(dir).files) known.insert(f);
   }
@@ -131,7 +138,8 @@ void PlanTrial(const fs::path& dir, const fs::path& report_base, Plan& plan) {
       } else {
         plan.folders.push_back(p);
       }
-    } else if (known.count(rel) > 0 || IsNavlabTemp(name)) {
+    } else if (known.count(rel) > 0 || IsNavlabTemp(name) ||
+               (legacy && std::regex_match(rel, legacy_checkpoint))) {
       plan.files.push_back(p);
     } else {
       plan.foreign.push_back(Relative(p, report_base));
@@ -340,7 +348,35 @@ void RemoveRunOutputs(const fs::path& out, const std::vector<fs::path>& keep) {
           out.string(), k.string()));
     }
   }
-  const std::optional<Marker> marker = ReadMarker(out);
+  std::optional<Marker> marker = ReadMarker(out);
+  const bool legacy = !marker && fs::is_regular_file(out / "experiment.toml", ec) &&
+                      fs::is_regular_file(out / "trials.csv", ec);
+  if (legacy) {
+    // A run of a navlab from before the marker: its trials.csv names the
+    // trials (the first column).
+    marker = Marker();
+    std::ifstream in(out / "trials.csv");
+    std::string line;
+    std::getline(in, line);  // header
+    while (std::getline(in, line)) {
+      std::string id;
+      if (!line.empty() && line[0] == '"') {
+        for (size_t i = 1; i < line.size(); ++i) {
+          if (line[i] == '"' && i + 1 < line.size() && line[i + 1] == '"') {
+            id += '"';
+            ++i;
+          } else if (line[i] == '"') {
+            break;
+          } else {
+            id += line[i];
+          }
+        }
+      } else {
+        id = line.substr(0, line.find(','));
+      }
+      if (!id.empty()) marker->trials.push_back(id);
+    }
+  }
   if (!marker) {
     throw UsageError(fmt::format(
         "--overwrite refuses to delete {}: it is not a navlab run folder (no "
@@ -383,7 +419,7 @@ void RemoveRunOutputs(const fs::path& out, const std::vector<fs::path>& keep) {
                  (name == "experiment.toml" || name == "trials.csv" || IsNavlabTemp(name))) {
         plan.files.push_back(p);
       } else if (is_dir && trial_dirs.count(p) > 0) {
-        PlanTrial(p, out, plan);
+        PlanTrial(p, out, plan, legacy);
       } else if (is_dir && ancestors.count(p) > 0) {
         plan.folders.push_back(p);
         pending.push_back(p);

@@ -847,6 +847,13 @@ run_folder::FileLock PrepareRunFolder(const Experiment& experiment, const RunOpt
   // user's.
   const bool ours = fs::is_directory(out / rf::kMetaDir, ec);
   if (!ours && fs::exists(out, ec) && !fs::is_empty(out, ec)) {
+    if (options.overwrite && fs::exists(out / "experiment.toml", ec)) {
+      // Perhaps a run of a navlab from before the marker (and the lock):
+      // removed if it holds nothing but what such a run wrote (refused
+      // otherwise, before anything is written into it).
+      rf::RemoveRunOutputs(out, options.keep);
+      return PrepareRunFolder(experiment, options);
+    }
     if (options.overwrite) rf::RemoveRunOutputs(out, options.keep);  // refuses
     throw UsageError(fmt::format(
         "output folder {} exists, is not empty and is not a navlab run folder; "
