@@ -132,7 +132,20 @@ void PlanTrial(const fs::path& dir, const fs::path& report_base, Plan& plan,
         plan.foreign.push_back(Relative(p, report_base));
       }
     } else if (it->is_directory()) {
-      if (IsNavlabTemp(name)) {
+      if (fs::is_regular_file(p / "eval.toml")) {
+        // a `navlab eval` folder (by default <trial>/eval): its own files
+        for (const auto& e : fs::directory_iterator(p)) {
+          const std::string n = e.path().filename().string();
+          if (e.is_regular_file() && !e.is_symlink() &&
+              (n == "eval.toml" || n == "episodes.csv" || n == "trace.csv" || IsNavlabTemp(n))) {
+            plan.files.push_back(e.path());
+          } else {
+            plan.foreign.push_back(Relative(e.path(), report_base));
+          }
+        }
+        plan.folders.push_back(p);
+        it.disable_recursion_pending();
+      } else if (IsNavlabTemp(name)) {
         plan.trees.push_back(p);
         it.disable_recursion_pending();
       } else {
