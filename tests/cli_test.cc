@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "cli.h"
+#include "navlab/random.h"
 #include "registry.h"
 
 namespace navlab {
@@ -256,14 +257,7 @@ TEST_F(CliTest, SameFileAndSeedGiveIdenticalResultsWhateverTheJobs) {
 }
 
 // FNV-1a of a file's bytes.
-uint64_t HashFile(const fs::path& p) {
-  uint64_t h = 0xCBF29CE484222325ull;
-  for (unsigned char c : Read(p)) {
-    h ^= c;
-    h *= 0x100000001B3ull;
-  }
-  return h;
-}
+uint64_t HashFile(const fs::path& p) { return HashName(Read(p)); }
 
 // Box2D-style determinism check: a fixed experiment's outputs hash to a
 // committed constant, with one and two jobs. A change in any environment,

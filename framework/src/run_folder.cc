@@ -15,6 +15,7 @@
 
 #include "navlab/error.h"
 #include "navlab/io.h"
+#include "navlab/params.h"
 #include "navlab/random.h"
 
 namespace navlab::run_folder {
@@ -23,26 +24,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// A TOML basic string.
-std::string Quoted(const std::string& s) {
-  std::string out = "\"";
-  for (const char c : s) {
-    switch (c) {
-      case '"': out += "\\\""; break;
-      case '\\': out += "\\\\"; break;
-      case '\n': out += "\\n"; break;
-      case '\t': out += "\\t"; break;
-      case '\r': out += "\\r"; break;
-      default:
-        if (static_cast<unsigned char>(c) < 0x20) {
-          out += fmt::format("\\u{:04x}", static_cast<unsigned>(c));
-        } else {
-          out += c;
-        }
-    }
-  }
-  return out + "\"";
-}
+// A TOML string.
+std::string Quoted(const std::string& s) { return FormatValue(ParamValue(s)); }
 
 std::string QuotedList(const std::vector<std::string>& items) {
   if (items.empty()) return "[]";

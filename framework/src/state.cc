@@ -74,15 +74,11 @@ namespace {
 
 constexpr std::string_view kMagic = "NAVLSTATE1\n";
 
+// The checksum: FNV-1a (navlab/random.h), continued over the parts.
 uint64_t Fnv1a(uint64_t h, const void* data, size_t size) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (size_t i = 0; i < size; ++i) {
-    h ^= p[i];
-    h *= 0x100000001B3ull;
-  }
-  return h;
+  return HashName(std::string_view(static_cast<const char*>(data), size), h);
 }
-constexpr uint64_t kFnvBasis = 0xCBF29CE484222325ull;
+constexpr uint64_t kFnvBasis = kFnvOffsetBasis;
 
 // Writes through stdio while hashing what it writes.
 class HashingWriter {

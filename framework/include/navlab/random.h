@@ -33,9 +33,10 @@ constexpr uint64_t Mix64(uint64_t x) {
   return x ^ (x >> 31);
 }
 
-// FNV-1a hash of a stream name.
-constexpr uint64_t HashName(std::string_view name) {
-  uint64_t h = 0xCBF29CE484222325ull;
+// FNV-1a hash of a stream name, or of any bytes: continuing from `h` hashes
+// data that comes in parts (HashName(b, HashName(a)) == HashName(a + b)).
+inline constexpr uint64_t kFnvOffsetBasis = 0xCBF29CE484222325ull;
+constexpr uint64_t HashName(std::string_view name, uint64_t h = kFnvOffsetBasis) {
   for (char c : name) {
     h ^= static_cast<unsigned char>(c);
     h *= 0x100000001B3ull;
