@@ -4,10 +4,14 @@
 #include <toml++/toml.h>
 
 #include <algorithm>
+#include <cmath>
+#include <cstring>
 #include <fstream>
 #include <set>
 #include <sstream>
 #include <system_error>
+#include <unordered_map>
+#include <unordered_set>
 
 namespace navlab {
 
@@ -102,10 +106,235 @@ std::string Describe(const Node& n) {
   return "?";
 }
 
-// `forced`: the location given to every node (values from --set).
-Node Convert(const toml::node& n, const SourceLocation* forced) {
+// --- nesting depth
+// ------------------------------------------------------------------
+//
+// toml++ builds, walks and destroys its tree recursively, and so do Convert,
+// Merge and the writer below: a header or a dotted key nested 20,000 levels
+// deep (a 40 KB file) would overflow the stack. So the text is scanned for
+// its nesting before toml++ sees it (CheckNesting), and Convert checks the
+// depth of every node again, exactly: the scan does not see the level that an
+// earlier [[header]] adds to a later [header.sub], so it may count fewer
+// levels (at most half), never more, which toml++ survives.
+//
+// Depth counts the levels of the tree: a top-level key is level 1, each
+// header or key segment adds one, an array of tables one more (the array,
+// then its element), an inline array or table one per element level.
+
+std::string Abbreviate(std::string_view text) {
+  if (text.size() <= 60) return std::string(text);
+  return std::string(text.substr(0, 57)) + "...";
+}
+
+ConfigError TooDeep(const SourceLocation& where, const std::string& key) {
+  return ConfigError(
+      where, key,
+      fmt::format("`{}` is nested more than {} levels deep", key,
+                  kMaxNestingDepth),
+      fmt::format("experiment files nest at most {} levels (tables, arrays and "
+                  "dotted keys each add one; `variant.0.env.platform_radius` "
+                  "is 4)",
+                  kMaxNestingDepth));
+}
+
+// Throws TooDeep when `text` nests deeper than kMaxNestingDepth. A lexer of
+// just enough TOML to know the nesting: comments, the four kinds of strings,
+// [headers], [[headers]], dotted keys, inline arrays and tables. Malformed
+// text is scanned on as well as it can be (toml++ reports the error),
+// counting more levels rather than fewer. `file` names the text in the
+// message; with `positions` false it has no line and column (--set).
+void CheckNesting(const std::string& text, const std::string& file,
+                  bool positions) {
+  const size_t n = text.size();
+  size_t i = 0;
+  int line = 1;
+  size_t line_start = 0;
+  auto fail = [&](size_t key_start) {
+    SourceLocation where{file, 0, 0};
+    if (positions) {
+      where.line = line;
+      where.column = static_cast<int>(key_start - line_start) + 1;
+    }
+    const size_t end = std::max(key_start, std::min(i, n));
+    throw TooDeep(where, Abbreviate(std::string_view(text).substr(
+                             key_start, end - key_start)));
+  };
+  auto newline = [&](size_t at) {
+    ++line;
+    line_start = at + 1;
+  };
+  // Skips the string that starts at text[i] (a quote).
+  auto skip_string = [&] {
+    const char quote = text[i];
+    if (i + 2 < n && text[i + 1] == quote && text[i + 2] == quote) {
+      // multi-line; up to two more quotes after the closing three belong to
+      // the string
+      i += 3;
+      while (i < n) {
+        if (quote == '"' && text[i] == '\\' && i + 1 < n) {
+          if (text[i + 1] == '\n') newline(i + 1);
+          i += 2;
+        } else if (text[i] == quote && i + 2 < n && text[i + 1] == quote &&
+                   text[i + 2] == quote) {
+          i += 3;
+          for (int extra = 0; extra < 2 && i < n && text[i] == quote; ++extra) {
+            ++i;
+          }
+          return;
+        } else {
+          if (text[i] == '\n') newline(i);
+          ++i;
+        }
+      }
+      return;
+    }
+    // one line: ends at its quote, or (malformed) at the end of the line
+    ++i;
+    while (i < n && text[i] != '\n') {
+      if (quote == '"' && text[i] == '\\' && i + 1 < n && text[i + 1] != '\n') {
+        i += 2;
+      } else if (text[i++] == quote) {
+        return;
+      }
+    }
+  };
+  auto skip_blank = [&] {
+    while (i < n && (text[i] == ' ' || text[i] == '\t' || text[i] == '\r')) ++i;
+  };
+  auto is_delimiter = [](char c) {
+    return c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '=' ||
+           c == '.' || c == '[' || c == ']' || c == '{' || c == '}' ||
+           c == '#' || c == ',' || c == '"' || c == '\'';
+  };
+  // A key or a header's name: segments separated by dots. Returns the depth
+  // of its last segment; `depth` is the depth of the table it is in.
+  auto key = [&](int depth) {
+    const size_t key_start = i;
+    while (true) {
+      skip_blank();
+      if (i >= n) break;
+      if (text[i] == '"' || text[i] == '\'') {
+        skip_string();
+      } else if (!is_delimiter(text[i])) {
+        while (i < n && !is_delimiter(text[i])) ++i;
+      } else if (text[i] != '.') {
+        break;  // '=', ']', the end of the line, or malformed
+      }
+      if (++depth > kMaxNestingDepth) fail(key_start);
+      skip_blank();
+      if (i >= n || text[i] != '.') break;
+      ++i;
+    }
+    return depth;
+  };
+
+  // What comes next: a key or a header at the start of a line, a key in an
+  // inline table, a value, or the end of a value.
+  enum class Expect { kLine, kKey, kValue, kNext };
+  Expect expect = Expect::kLine;
+  int table_depth = 0;  // of the last [header]'s table; 0: the root
+  int value_depth = 0;  // of the value expected
+  std::vector<int> open;  // the open inline arrays and tables: their depth
+  std::vector<bool> open_table;
+  while (i < n) {
+    const char c = text[i];
+    if (c == '\n') {
+      newline(i++);
+      if (open.empty()) expect = Expect::kLine;
+      continue;
+    }
+    if (c == ' ' || c == '\t' || c == '\r') {
+      ++i;
+      continue;
+    }
+    if (c == '#') {
+      while (i < n && text[i] != '\n') ++i;
+      continue;
+    }
+    if (!open.empty() && expect != Expect::kLine &&
+        (c == ',' || c == ']' || c == '}')) {
+      ++i;
+      if (c == ',') {
+        expect = open_table.back() ? Expect::kKey : Expect::kValue;
+        value_depth = open.back() + 1;
+      } else {
+        open.pop_back();
+        open_table.pop_back();
+        expect = Expect::kNext;
+      }
+      continue;
+    }
+    switch (expect) {
+      case Expect::kLine:
+        if (c == '[') {
+          const bool array = i + 1 < n && text[i + 1] == '[';
+          i += array ? 2 : 1;
+          table_depth = key(array ? 1 : 0);
+          while (i < n && text[i] == ']') ++i;
+          expect = Expect::kNext;
+        } else {
+          value_depth = key(table_depth);
+          if (i < n && text[i] == '=') ++i;
+          expect = Expect::kValue;
+        }
+        break;
+      case Expect::kKey:
+        value_depth = key(open.back());
+        if (i < n && text[i] == '=') ++i;
+        expect = Expect::kValue;
+        break;
+      case Expect::kValue:
+      case Expect::kNext:  // malformed: a second value, scanned as one
+        if (value_depth > kMaxNestingDepth) fail(i);
+        if (c == '[' || c == '{') {
+          ++i;
+          open.push_back(value_depth);
+          open_table.push_back(c == '{');
+          expect = c == '{' ? Expect::kKey : Expect::kValue;
+          value_depth = open.back() + 1;
+        } else if (c == '"' || c == '\'') {
+          skip_string();
+          expect = Expect::kNext;
+        } else {
+          // a number, a date, a boolean, or garbage up to the next token
+          const size_t start = i;
+          while (i < n && text[i] != ',' && text[i] != ']' && text[i] != '}' &&
+                 text[i] != '\n' && text[i] != '#' && text[i] != '[' &&
+                 text[i] != '{' && text[i] != '"' && text[i] != '\'') {
+            ++i;
+          }
+          if (i == start) ++i;  // a stray character outside any container
+          expect = Expect::kNext;
+        }
+        break;
+    }
+  }
+}
+
+// One level of the path that leads Convert to a node, for messages.
+struct PathPart {
+  std::string_view key;  // a table member's key; empty for an array element
+  size_t index = 0;
+};
+
+std::string PathText(const std::vector<PathPart>& path) {
+  std::string out;
+  for (const PathPart& p : path) {
+    if (!out.empty()) out += '.';
+    out += p.key.empty() ? std::to_string(p.index) : std::string(p.key);
+    if (out.size() > 60) break;
+  }
+  return Abbreviate(out);
+}
+
+// `forced`: the location given to every node (values from --set). `depth`:
+// the level of `n` (a document is level 0); `path`: the keys and indices
+// that lead to `n`.
+Node Convert(const toml::node& n, const SourceLocation* forced, int depth,
+             std::vector<PathPart>& path) {
   Node out;
   out.where = forced ? *forced : Loc(n.source());
+  if (depth > kMaxNestingDepth) throw TooDeep(out.where, PathText(path));
   auto other = [&](const char* type, const auto& value) {
     out.kind = Node::Kind::kOther;
     out.other_type = type;
@@ -116,8 +345,11 @@ Node Convert(const toml::node& n, const SourceLocation* forced) {
   switch (n.type()) {
     case toml::node_type::table:
       out.kind = Node::Kind::kTable;
+      out.members.reserve(n.as_table()->size());
       for (auto&& [k, v] : *n.as_table()) {
-        Node child = Convert(v, forced);
+        path.push_back({k.str(), 0});
+        Node child = Convert(v, forced, depth + 1, path);
+        path.pop_back();
         child.key = std::string(k.str());
         child.key_where = forced ? *forced : Loc(k.source());
         out.members.push_back(std::move(child));
@@ -129,10 +361,17 @@ Node Convert(const toml::node& n, const SourceLocation* forced) {
                                 std::pair(b.key_where.line, b.key_where.column);
                        });
       break;
-    case toml::node_type::array:
+    case toml::node_type::array: {
       out.kind = Node::Kind::kArray;
-      for (auto&& v : *n.as_array()) out.items.push_back(Convert(v, forced));
+      const toml::array& items = *n.as_array();
+      out.items.reserve(items.size());
+      for (size_t k = 0; k < items.size(); ++k) {
+        path.push_back({{}, k});
+        out.items.push_back(Convert(items[k], forced, depth + 1, path));
+        path.pop_back();
+      }
       break;
+    }
     case toml::node_type::string:
       out.kind = Node::Kind::kString;
       out.s = n.as_string()->get();
@@ -163,6 +402,12 @@ Node Convert(const toml::node& n, const SourceLocation* forced) {
       break;
   }
   return out;
+}
+
+// A whole document (`forced` null) or a --set value at level `depth`.
+Node Convert(const toml::node& n, const SourceLocation* forced, int depth = 0) {
+  std::vector<PathPart> path;
+  return Convert(n, forced, depth, path);
 }
 
 // --- back to TOML, for Experiment::merged_toml
@@ -326,26 +571,44 @@ std::string Child(const std::string& prefix, const std::string& key) {
 // Deep merge: tables merge key by key, anything else is replaced by the
 // overlay's value. A table whose keys are all indices merged over an array
 // merges into the array's elements (`encoder.1.noise = 0.1` over a chain).
+// `prefix`: the dotted key of `base`, for messages.
 void Merge(Node& base, const Node& overlay, const std::string& prefix) {
+  // Find is linear: with many keys on both sides, look them up in an index
+  // instead, so that merging stays linear in the size of the tables.
+  std::unordered_map<std::string, size_t> index;
+  const bool indexed = base.members.size() * overlay.members.size() > 1024;
+  if (indexed) {
+    for (size_t k = 0; k < base.members.size(); ++k) {
+      index.emplace(base.members[k].key, k);
+    }
+  }
   for (const Node& om : overlay.members) {
-    Node* bm = Find(base, om.key);
-    const std::string path = Child(prefix, om.key);
+    Node* bm = nullptr;
+    if (indexed) {
+      if (auto it = index.find(om.key); it != index.end()) {
+        bm = &base.members[it->second];
+      }
+    } else {
+      bm = Find(base, om.key);
+    }
     if (!bm) {
+      if (indexed) index.emplace(om.key, base.members.size());
       base.members.push_back(om);
     } else if (bm->IsTable() && om.IsTable()) {
-      Merge(*bm, om, path);
+      Merge(*bm, om, Child(prefix, om.key));
     } else if (bm->IsArray() && om.IsTable() && AllIndexKeys(om)) {
+      const std::string path = Child(prefix, om.key);
       for (const Node& im : om.members) {
-        size_t index = 0;
-        ParseIndex(im.key, index);
-        if (index >= bm->items.size()) {
+        size_t element = 0;
+        ParseIndex(im.key, element);
+        if (element >= bm->items.size()) {
           throw ConfigError(
               im.key_where, Child(path, im.key),
-              fmt::format("`{}` has no element {}", path, index),
+              fmt::format("`{}` has no element {}", path, element),
               fmt::format("`{}` has {} element(s), numbered from 0", path,
                           bm->items.size()));
         }
-        Node& item = bm->items[index];
+        Node& item = bm->items[element];
         if (item.IsTable() && im.IsTable()) {
           Merge(item, im, Child(path, im.key));
         } else {
@@ -357,6 +620,51 @@ void Merge(Node& base, const Node& overlay, const std::string& prefix) {
       *bm = om;
     }
   }
+}
+
+// `base` merged with `overlay`, as Merge(copy of base, overlay) gives it,
+// without copying the parts of `base` that `overlay` replaces: a variant that
+// replaces experiment.seeds does not copy the file's seed list first.
+Node MergedCopy(const Node& base, const Node& overlay,
+                const std::string& prefix) {
+  if (overlay.members.empty()) return base;
+  std::unordered_map<std::string_view, const Node*> over;
+  over.reserve(overlay.members.size());
+  for (const Node& om : overlay.members) over.emplace(om.key, &om);
+  Node out;
+  out.kind = base.kind;
+  out.key = base.key;
+  out.where = base.where;
+  out.key_where = base.key_where;
+  out.items = base.items;
+  out.members.reserve(base.members.size() + overlay.members.size());
+  std::unordered_set<std::string_view> merged;
+  for (const Node& bm : base.members) {
+    auto it = over.find(bm.key);
+    if (it == over.end()) {
+      out.members.push_back(bm);
+      continue;
+    }
+    const Node& om = *it->second;
+    merged.insert(om.key);
+    if (bm.IsTable() && om.IsTable()) {
+      out.members.push_back(MergedCopy(bm, om, Child(prefix, om.key)));
+    } else if (bm.IsArray() && om.IsTable() && AllIndexKeys(om)) {
+      // element-wise, as Merge does it
+      Node one;
+      one.members.push_back(bm);
+      Node overlay_one;
+      overlay_one.members.push_back(om);
+      Merge(one, overlay_one, prefix);
+      out.members.push_back(std::move(one.members.front()));
+    } else {
+      out.members.push_back(om);
+    }
+  }
+  for (const Node& om : overlay.members) {
+    if (!merged.count(om.key)) out.members.push_back(om);
+  }
+  return out;
 }
 
 // A table holding `value` at `path`, every level located at `where`.
@@ -394,10 +702,26 @@ fs::path Canonical(const fs::path& p) {
   return out;
 }
 
+// The files of one LoadExperiment: the `extends` chain being loaded (for
+// cycles) and every file loaded so far, merged with its bases, by canonical
+// path. A file that several others extend (a diamond, or a chain naming each
+// file twice) is read, parsed and merged once.
+struct FileLoader {
+  std::vector<ChainEntry> chain;
+  std::map<fs::path, Node> loaded;
+};
+
 // Loads `path` and its bases, merged. `referenced_from`: the `extends` value
-// naming this file, or null for the file given on the command line.
-Node LoadTree(const fs::path& path, std::vector<ChainEntry>& chain,
-              const SourceLocation* referenced_from) {
+// naming this file, or null for the file given on the command line. The
+// result lives in `loader.loaded`.
+Node& LoadTree(const fs::path& path, FileLoader& loader,
+               const SourceLocation* referenced_from) {
+  const fs::path canonical = Canonical(path);
+  if (auto it = loader.loaded.find(canonical); it != loader.loaded.end()) {
+    // Loaded (with all its bases) without a cycle, so no file of the
+    // current chain is among its bases.
+    return it->second;
+  }
   const std::string display = path.string();
   std::error_code ec;
   if (!fs::is_regular_file(path, ec)) {
@@ -424,16 +748,22 @@ Node LoadTree(const fs::path& path, std::vector<ChainEntry>& chain,
         "check the file's permissions");
   }
 
-  toml::table table;
-  try {
-    table = toml::parse(content.str(), std::string(display));
-  } catch (const toml::parse_error& e) {
-    SourceLocation where = Loc(e.source());
-    if (where.file.empty()) where.file = display;
-    throw ConfigError(where, "", std::string(e.description()),
-                      "the file is not valid TOML (https://toml.io/en/v1.0.0)");
+  const std::string text = content.str();
+  CheckNesting(text, display, true);
+  Node doc;
+  {
+    toml::table table;
+    try {
+      table = toml::parse(text, std::string(display));
+    } catch (const toml::parse_error& e) {
+      SourceLocation where = Loc(e.source());
+      if (where.file.empty()) where.file = display;
+      throw ConfigError(
+          where, "", std::string(e.description()),
+          "the file is not valid TOML (https://toml.io/en/v1.0.0)");
+    }
+    doc = Convert(table, nullptr);
   }
-  Node doc = Convert(table, nullptr);
 
   Node merged;
   if (const Node* extends = Find(doc, "extends")) {
@@ -456,30 +786,45 @@ Node LoadTree(const fs::path& path, std::vector<ChainEntry>& chain,
                       Describe(*extends)),
           "e.g. extends = [\"base.toml\"]");
     }
-    chain.push_back({Canonical(path), display});
+    if (names.size() > static_cast<size_t>(kMaxExtendsDepth)) {
+      throw ConfigError(
+          extends->where, "extends",
+          fmt::format("`extends` names {} files, more than {}", names.size(),
+                      kMaxExtendsDepth),
+          "merge some of the bases into one file");
+    }
+    loader.chain.push_back({canonical, display});
     for (const Node* name : names) {
       fs::path base = name->s;
       if (base.is_relative()) base = path.parent_path() / base;
       base = base.lexically_normal();
-      const fs::path canonical = Canonical(base);
-      for (const ChainEntry& entry : chain) {
-        if (entry.canonical == canonical) {
+      const fs::path base_canonical = Canonical(base);
+      for (const ChainEntry& entry : loader.chain) {
+        if (entry.canonical == base_canonical) {
           std::vector<std::string> files;
-          for (const ChainEntry& e : chain) files.push_back(e.display);
+          for (const ChainEntry& e : loader.chain) files.push_back(e.display);
           files.push_back(base.string());
           throw ConfigError(
               name->where, "extends", "`extends` cycle: " + Join(files, " -> "),
               "a file cannot extend itself, directly or through its bases");
         }
       }
-      Node base_doc = LoadTree(base, chain, &name->where);
-      Merge(merged, base_doc, "");
+      if (loader.chain.size() >= static_cast<size_t>(kMaxExtendsDepth)) {
+        throw ConfigError(
+            name->where, "extends",
+            fmt::format("the `extends` chain is more than {} files deep",
+                        kMaxExtendsDepth),
+            "extend fewer levels of base files");
+      }
+      Merge(merged, LoadTree(base, loader, &name->where), "");
     }
-    chain.pop_back();
+    loader.chain.pop_back();
     Remove(doc, "extends");
+    Merge(merged, doc, "");
+  } else {
+    merged = std::move(doc);
   }
-  Merge(merged, doc, "");
-  return merged;
+  return loader.loaded.emplace(canonical, std::move(merged)).first->second;
 }
 
 // --- --set
@@ -577,12 +922,18 @@ Override ParseOverride(const std::string& arg) {
   }
   out.path = ParseDottedKey(arg.substr(0, eq), out.where);
   out.key = Join(out.path, ".");
+  if (out.path.size() > static_cast<size_t>(kMaxNestingDepth)) {
+    throw TooDeep(out.where, Abbreviate(out.key));
+  }
   const std::string text = Trim(arg.substr(eq + 1));
   bool parsed = false;
   try {
-    toml::table t = toml::parse("v = " + text, std::string(out.where.file));
+    const std::string line = "v = " + text;
+    CheckNesting(line, out.where.file, false);
+    toml::table t = toml::parse(line, std::string(out.where.file));
     if (t.size() == 1 && t.contains("v")) {
-      out.value = Convert(*t.get("v"), &out.where);
+      out.value = Convert(*t.get("v"), &out.where,
+                          static_cast<int>(out.path.size()));
       parsed = true;
     }
   } catch (const toml::parse_error& e) {
@@ -707,6 +1058,18 @@ bool IsSafeName(const std::string& s) {
                      [](char c) { return IsBareKeyChar(c) || c == '.'; });
 }
 
+// Experiment and variant names become folder names, which file systems
+// limit to 255 bytes (NAME_MAX).
+ConfigError NameTooLong(const Node& name, const std::string& key,
+                        const char* what) {
+  return ConfigError(
+      name.where, key,
+      fmt::format("{} name \"{}\" is {} bytes long; it names a folder, at most "
+                  "{} bytes",
+                  what, Abbreviate(name.s), name.s.size(), kMaxNameBytes),
+      "shorten it (put prose in [experiment] description)");
+}
+
 // --- the document -> settings and components
 // ----------------------------------------
 
@@ -749,6 +1112,7 @@ ExperimentSettings ExtractSettings(const Node* table,
                                     : m.key + " = \"random-baseline\"");
       }
       if (m.key == "name") {
+        if (m.s.size() > kMaxNameBytes) throw NameTooLong(m, key, "experiment");
         if (!IsSafeName(m.s)) {
           throw ConfigError(
               m.where, key,
@@ -1069,6 +1433,7 @@ Parts Extract(const Node& doc, const SourceLocation& file,
 
 struct Variant {
   std::string name;
+  SourceLocation where;  // of the name
   Node overlay;  // the variant's table without `name`
 };
 
@@ -1097,6 +1462,9 @@ std::vector<Variant> ParseVariants(const Node* list) {
     if (name->kind != Node::Kind::kString) {
       TypeError(*name, key + ".name", "a string", "name = \"square\"");
     }
+    if (name->s.size() > kMaxNameBytes) {
+      throw NameTooLong(*name, key + ".name", "variant");
+    }
     if (!IsSafeName(name->s)) {
       throw ConfigError(
           name->where, key + ".name",
@@ -1114,6 +1482,7 @@ std::vector<Variant> ParseVariants(const Node* list) {
     seen[name->s] = name->where;
     Variant v;
     v.name = name->s;
+    v.where = name->where;
     v.overlay = item;
     Remove(v.overlay, "name");
     for (const Node& m : v.overlay.members) {
@@ -1158,6 +1527,50 @@ struct SweepAxis {
   std::vector<Node> nodes;
   std::vector<ParamValue> values;
 };
+
+uint64_t Mix(uint64_t h, uint64_t v) {
+  // splitmix64's finaliser over the running hash and the next value
+  uint64_t z = h ^ (v + 0x9e3779b97f4a7c15ULL + (h << 6) + (h >> 2));
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+// A hash of `value` that agrees with ParamValue's ==: 0.0 and -0.0 hash
+// alike. False for a value holding a NaN, which equals no value.
+bool HashValue(const ParamValue& value, uint64_t& out) {
+  auto number = [](double d, uint64_t& h) {
+    if (std::isnan(d)) return false;
+    if (d == 0.0) d = 0.0;
+    uint64_t bits = 0;
+    std::memcpy(&bits, &d, sizeof bits);
+    h = Mix(h, bits);
+    return true;
+  };
+  auto text = [](const std::string& s, uint64_t& h) {
+    h = Mix(h, std::hash<std::string>{}(s));
+  };
+  uint64_t h = Mix(0, value.index());
+  if (const auto* i = std::get_if<int64_t>(&value)) {
+    h = Mix(h, static_cast<uint64_t>(*i));
+  } else if (const auto* d = std::get_if<double>(&value)) {
+    if (!number(*d, h)) return false;
+  } else if (const auto* b = std::get_if<bool>(&value)) {
+    h = Mix(h, *b ? 1 : 0);
+  } else if (const auto* str = std::get_if<std::string>(&value)) {
+    text(*str, h);
+  } else if (const auto* vi = std::get_if<std::vector<int64_t>>(&value)) {
+    for (int64_t x : *vi) h = Mix(h, static_cast<uint64_t>(x));
+  } else if (const auto* vd = std::get_if<std::vector<double>>(&value)) {
+    for (double x : *vd) {
+      if (!number(x, h)) return false;
+    }
+  } else if (const auto* vs = std::get_if<std::vector<std::string>>(&value)) {
+    for (const std::string& x : *vs) text(x, h);
+  }
+  out = h;
+  return true;
+}
 
 std::vector<SweepAxis> ParseSweep(const Node* sweep) {
   std::vector<SweepAxis> out;
@@ -1253,15 +1666,27 @@ std::vector<SweepAxis> ParseSweep(const Node* sweep) {
                         fmt::format("sweep over `{}` has no values", m.key),
                         "list the values to try, e.g. " + example);
     }
+    // repeats are found through a hash of the values: linear in their
+    // number (a NaN equals nothing, not even itself, so it is never a
+    // repeat; its trial ids still must differ)
+    std::unordered_multimap<uint64_t, size_t> seen;
+    axis.values.reserve(m.items.size());
+    axis.nodes.reserve(m.items.size());
     for (const Node& item : m.items) {
       ParamValue value = ToParamValue(item, m.key);
-      for (size_t k = 0; k < axis.values.size(); ++k) {
-        if (axis.values[k] == value) {
-          throw ConfigError(item.where, axis.full,
-                            fmt::format("sweep over `{}` lists {} twice", m.key,
-                                        FormatValue(value)),
-                            "each value makes one sweep point; list it once");
+      uint64_t hash = 0;
+      if (HashValue(value, hash)) {
+        const auto [first, last] = seen.equal_range(hash);
+        for (auto it = first; it != last; ++it) {
+          if (axis.values[it->second] == value) {
+            throw ConfigError(
+                item.where, axis.full,
+                fmt::format("sweep over `{}` lists {} twice", m.key,
+                            Abbreviate(FormatValue(value))),
+                "each value makes one sweep point; list it once");
+          }
         }
+        seen.emplace(hash, axis.values.size());
       }
       axis.values.push_back(std::move(value));
       axis.nodes.push_back(item);
@@ -1370,7 +1795,8 @@ constexpr size_t kMaxTrials = 1000000;
 }  // namespace
 
 Experiment LoadExperiment(const std::filesystem::path& file,
-                          const std::vector<std::string>& overrides) {
+                          const std::vector<std::string>& overrides,
+                          bool expand) {
   std::vector<Override> sets;
   for (const std::string& arg : overrides) {
     sets.push_back(ParseOverride(arg));
@@ -1381,8 +1807,11 @@ Experiment LoadExperiment(const std::filesystem::path& file,
     }
   }
 
-  std::vector<ChainEntry> chain;
-  Node doc = LoadTree(file, chain, nullptr);
+  Node doc;
+  {
+    FileLoader loader;
+    doc = std::move(LoadTree(file, loader, nullptr));
+  }
   ApplyOverrides(doc, sets);
 
   const SourceLocation file_where{file.string(), 0, 0};
@@ -1412,9 +1841,14 @@ Experiment LoadExperiment(const std::filesystem::path& file,
 
   Experiment out;
   out.file = file;
-  out.settings = base.settings;
+  out.settings = std::move(base.settings);
   out.merged_toml = Serialise(doc);
   for (const Variant& v : variants) out.variants.push_back(v.name);
+  if (const Node* experiment = Find(doc, "experiment")) {
+    if (const Node* output = Find(*experiment, "output")) {
+      out.output_where = output->where;
+    }
+  }
 
   size_t points = 1;
   for (const SweepAxis& axis : axes) {
@@ -1428,22 +1862,39 @@ Experiment LoadExperiment(const std::filesystem::path& file,
         "sweep fewer keys or fewer values");
   }
 
-  std::map<std::string, size_t> ids;
+  // What every variant and sweep point starts from: the document without
+  // [sweep], [[variant]] and [arena], which Extract does not read (ParseSweep
+  // and ParseVariants have copied what they need), so that the copies below
+  // do not grow with the number of sweep values or variants.
+  Node common;
+  for (Node& m : doc.members) {
+    if (m.key != "sweep" && m.key != "variant" && m.key != "arena") {
+      common.members.push_back(std::move(m));
+    }
+  }
+  doc = Node{};
+
+  // Trial ids are "<prefix>seed_<seed>" and seeds are unique within a group,
+  // so two trials share a folder exactly when two groups share a prefix.
+  std::unordered_set<std::string> prefixes;
   const size_t passes = variants.empty() ? 1 : variants.size();
   for (size_t vi = 0; vi < passes; ++vi) {
     const Variant* variant = variants.empty() ? nullptr : &variants[vi];
     const std::string vcontext =
         variant ? fmt::format("variant \"{}\"", variant->name) : "";
-    Node vdoc = doc;
+    Node owned;
     try {
       if (variant) {
-        Merge(vdoc, variant->overlay, "");
-        ApplyOverrides(vdoc, sets);  // --set wins over the variant
+        owned = MergedCopy(common, variant->overlay, "");
+        ApplyOverrides(owned, sets);  // --set wins over the variant
       }
-      for (const SweepAxis& axis : axes) CheckSweepTarget(vdoc, axis);
+      for (const SweepAxis& axis : axes) {
+        CheckSweepTarget(variant ? owned : common, axis);
+      }
     } catch (const ConfigError& e) {
       throw WithContext(e, vcontext);
     }
+    const Node& vdoc = variant ? owned : common;
     std::vector<size_t> index(axes.size(), 0);
     for (size_t p = 0; p < points; ++p) {
       // Odometer: the last key varies fastest.
@@ -1452,22 +1903,28 @@ Experiment LoadExperiment(const std::filesystem::path& file,
         index[a] = rest % axes[a].values.size();
         rest /= axes[a].values.size();
       }
-      TrialConfig trial;
+      TrialGroup group;
+      TrialConfig& trial = group.first;
       trial.variant = variant ? variant->name : "";
+      if (variant) group.variant_where = variant->where;
       std::vector<std::string> label;
-      Node pdoc = vdoc;
+      // The sweep point's values as one overlay. --set was applied to the
+      // variant's document already: it cannot touch a swept key, so
+      // applying it again after the sweep point would change nothing.
+      Node point_overlay;
       for (size_t a = 0; a < axes.size(); ++a) {
         const SweepAxis& axis = axes[a];
         trial.sweep_point.emplace_back(axis.key, axis.values[index[a]]);
         label.push_back(axis.key + "=" + LabelValue(axis.values[index[a]]));
-        Merge(pdoc, OverlayFor(axis.path, axis.nodes[index[a]], axis.key_where),
-              "");
+        Merge(point_overlay,
+              OverlayFor(axis.path, axis.nodes[index[a]], axis.key_where), "");
       }
       const std::string point = Join(label, ",");
       Parts parts;
       try {
-        if (!axes.empty()) ApplyOverrides(pdoc, sets);
-        parts = Extract(pdoc, file_where, true);
+        parts = axes.empty() ? Extract(vdoc, file_where, true)
+                             : Extract(MergedCopy(vdoc, point_overlay, ""),
+                                       file_where, true);
       } catch (const ConfigError& e) {
         std::string context = vcontext;
         if (!point.empty()) {
@@ -1475,37 +1932,54 @@ Experiment LoadExperiment(const std::filesystem::path& file,
         }
         throw WithContext(e, context);
       }
-      if (out.trials.size() + parts.settings.seeds.size() > kMaxTrials) {
+      if (out.trial_count + parts.settings.seeds.size() > kMaxTrials) {
         throw ConfigError(
             file_where, "",
             fmt::format("the experiment has more than {} trials", kMaxTrials),
             "sweep fewer values, or use fewer seeds or variants");
       }
-      std::string prefix;
-      if (variant) prefix = variant->name + "/";
-      if (!axes.empty()) prefix += SafeComponent(point) + "/";
-      for (uint64_t seed : parts.settings.seeds) {
-        TrialConfig t = trial;
-        t.seed = seed;
-        t.id = prefix + fmt::format("seed_{}", seed);
-        t.experiment = parts.settings;
-        t.experiment.seeds = {seed};  // a trial has one seed; keeps size linear
-        t.env = parts.env;
-        t.encoders = parts.encoders;
-        t.agent = parts.agent;
-        t.phases = parts.phases;
-        if (auto [it, fresh] = ids.emplace(t.id, out.trials.size()); !fresh) {
-          throw ConfigError(
-              axes.empty() ? file_where : axes.front().key_where, "sweep",
-              fmt::format("two trials would share the folder `{}`", t.id),
-              "sweep values that differ only in characters unsafe in file "
-              "names map to the same folder; make them distinct");
-        }
-        out.trials.push_back(std::move(t));
+      if (variant) group.id_prefix = variant->name + "/";
+      if (!axes.empty()) group.id_prefix += SafeComponent(point) + "/";
+      // The seeds move into the group: a trial holds its own seed only, so
+      // that the trial list grows linearly with the seeds.
+      group.seeds = std::move(parts.settings.seeds);
+      trial.seed = group.seeds.front();
+      trial.id = group.Id(0);
+      trial.experiment = std::move(parts.settings);
+      trial.experiment.seeds = {trial.seed};
+      trial.env = std::move(parts.env);
+      trial.encoders = std::move(parts.encoders);
+      trial.agent = std::move(parts.agent);
+      trial.phases = std::move(parts.phases);
+      if (!prefixes.insert(group.id_prefix).second) {
+        throw ConfigError(
+            axes.empty() ? file_where : axes.front().key_where, "sweep",
+            fmt::format("two trials would share the folder `{}`", trial.id),
+            "sweep values that differ only in characters unsafe in file "
+            "names map to the same folder; make them distinct");
       }
+      out.trial_count += group.size();
+      if (expand) {
+        for (size_t k = 0; k < group.size(); ++k) {
+          out.trials.push_back(group.Trial(k));
+        }
+      }
+      out.groups.push_back(std::move(group));
     }
   }
   return out;
+}
+
+TrialConfig TrialGroup::Trial(size_t k) const {
+  TrialConfig t = first;
+  t.seed = seeds.at(k);
+  t.id = Id(k);
+  t.experiment.seeds = {t.seed};
+  return t;
+}
+
+std::string TrialGroup::Id(size_t k) const {
+  return id_prefix + fmt::format("seed_{}", seeds.at(k));
 }
 
 std::map<std::string, UserValue> ParseParamOverrides(

@@ -47,7 +47,14 @@
 //    must equal it; from a base file it gives way. A variant may
 //    replace the phases; --set phase.<i>.<key> changes one.
 //  * [arena] (written by navlab into resolved.toml for analysis) is ignored.
-//  * At most 1,000,000 trials.
+//  * Limits, so that no input can exhaust the stack, the memory or the time
+//    of the loader (docs/experiments.md, "Limits"): at most 1,000,000
+//    trials; tables, arrays and dotted keys nest at most kMaxNestingDepth
+//    levels (checked on the text before toml++ parses it, and again on the
+//    tree); an `extends` chain is at most kMaxExtendsDepth files deep;
+//    experiment and variant names are at most kMaxNameBytes bytes (a folder
+//    name). Each file is read and parsed once, however often it is extended;
+//    time and memory are linear in the files and in the trial list.
 #ifndef NAVLAB_SRC_CONFIG_H_
 #define NAVLAB_SRC_CONFIG_H_
 
@@ -62,6 +69,14 @@
 #include "navlab/params.h"
 
 namespace navlab {
+
+// Tables, arrays and dotted keys nest at most this many levels: a top-level
+// key is level 1, `variant.0.env.platform_radius` level 4.
+inline constexpr int kMaxNestingDepth = 64;
+// Files in one `extends` chain, the file named on the command line included.
+inline constexpr int kMaxExtendsDepth = 64;
+// Experiment and variant names become folder names (NAME_MAX).
+inline constexpr size_t kMaxNameBytes = 255;
 
 // One plugin slot ([env], [agent], one [encoder] / [[encoder]] entry): the
 // plugin name and the user's values for its parameters (defaults are not
@@ -129,11 +144,33 @@ struct TrialConfig {
   std::vector<PhaseConfig> phases;
 };
 
+// The trials of one variant and sweep point: they differ only in their seed
+// and id, so a group holds one TrialConfig and the seeds.
+struct TrialGroup {
+  TrialConfig first;  // the trial of seeds[0]
+  std::vector<uint64_t> seeds;
+  std::string id_prefix;  // "<variant>/<key=value,...>/" (the parts that exist)
+  SourceLocation variant_where;  // the variant's `name`; unknown without one
+
+  size_t size() const { return seeds.size(); }
+  // The k-th trial of the group (seed seeds[k]) and its id.
+  NAVLAB_API TrialConfig Trial(size_t k) const;
+  NAVLAB_API std::string Id(size_t k) const;
+};
+
 struct Experiment {
   std::filesystem::path file;         // the file given on the command line
   ExperimentSettings settings;        // [experiment] after extends and --set
   std::vector<std::string> variants;  // names, in file order; empty if none
   std::vector<TrialConfig> trials;    // variant-major, then sweep, then seed
+  // The same trials, one group per variant and sweep point, in trial order.
+  // Always filled; `trials` is left empty when LoadExperiment is asked not to
+  // expand the groups (validation needs one trial per group, not a copy of
+  // the configuration per seed).
+  std::vector<TrialGroup> groups;
+  size_t trial_count = 0;  // the number of trials, expanded or not
+  // Where [experiment].output is written (unknown when it is not).
+  SourceLocation output_where;
   // The merged document (after extends and --set, before variants and
   // sweeps) written back as TOML, for the output folder. Keys keep their
   // order, so loading it again gives the same trials (with the same ids).
@@ -148,10 +185,12 @@ struct Experiment {
 // syntax error, an unknown key or section (with "did you mean"), a wrong
 // type, a missing [env] or [agent] or plugin name, an `extends` cycle or a
 // missing base file, a sweep key that addresses no table, an empty sweep
-// list, duplicate variant names.
+// list, duplicate variant names, a limit above exceeded. With `expand` false,
+// Experiment::trials stays empty (groups and trial_count are filled).
 NAVLAB_API Experiment
 LoadExperiment(const std::filesystem::path& file,
-               const std::vector<std::string>& overrides = {});
+               const std::vector<std::string>& overrides = {},
+               bool expand = true);
 
 // Parses "key=value" overrides for a single component (the `replay`
 // command's --set radius=12): value parsed as TOML as above, key a single
