@@ -11,6 +11,7 @@ add_library(navlab_framework SHARED
   src/registry.cc
   src/config.cc
   src/runner.cc
+  src/validate.cc
   src/output.cc
   src/eval.cc
   src/track_export.cc

@@ -18,6 +18,7 @@
 #include "registry.h"
 #include "runner.h"
 #include "track_export.h"
+#include "validate.h"
 
 namespace navlab {
 
@@ -33,7 +34,7 @@ commands:
   plugins [--kind env|encoder|agent] [--verbose]
                      list the plugins found (with --verbose: their files)
   describe NAME      print a plugin's parameters: type, default, unit, range, doc
-  validate FILE [--set KEY=VALUE]...
+  validate FILE [--set KEY=VALUE]... [--out DIR]
                      check an experiment file against the plugins; run nothing
   run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--overwrite] [--quiet]
                      run every trial of an experiment file
@@ -75,11 +76,19 @@ doc) and its presets.
   --markdown   only the parameter table, as the plugin READMEs show it
 )";
 
-constexpr const char* kValidateHelp = R"(usage: navlab validate FILE [--set KEY=VALUE]...
+constexpr const char* kValidateHelp = R"(usage: navlab validate FILE [--set KEY=VALUE]... [--out DIR]
 
 Loads experiment FILE (with its `extends` and the --set overrides), checks
-every trial's plugins and parameters and prints the trials. Runs nothing and
-writes nothing. Exit code 2 and a message naming file, line and key on error.
+every trial's plugins and parameters, builds the objects of each distinct
+configuration once (trials that differ only in their seed build alike),
+checks that `navlab run` could make the trial folders in the output folder
+and prints the trials. Runs nothing and writes nothing. Exit code 2 and a
+message naming file, line and key on error.
+  --set KEY=VALUE  override a value, as for `navlab run`
+  --out DIR        the output folder to check (default: as `navlab run`:
+                   [experiment].output, else runs/<name>): the nearest
+                   existing folder on its path must be writable, and every
+                   trial folder's path must fit the file system's limits
 )";
 
 constexpr const char* kRunHelp = R"(usage: navlab run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--threads N] [--overwrite] [--quiet]
@@ -425,10 +434,24 @@ bool ReadSet(ArgReader& args, std::vector<std::string>& sets) {
   return false;
 }
 
+// The output folder of `run`: --out, else [experiment].output, else
+// runs/<name>.
+fs::path OutputFolder(const Experiment& experiment, const std::string& out_dir) {
+  if (!out_dir.empty()) return out_dir;
+  if (!experiment.settings.output.empty()) return experiment.settings.output;
+  return fs::path("runs") / experiment.settings.name;
+}
+
 int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
   ExperimentArgs e;
+  std::string out_dir;
   while (!args.Done()) {
     if (ReadSet(args, e.sets)) continue;
+    if (auto o = args.Option("--out")) {
+      out_dir = *o;
+      if (out_dir.empty()) throw UsageError("--out needs a folder name");
+      continue;
+    }
     if (e.file.empty() && args.Peek().rfind("-", 0) != 0) {
       e.file = args.Next();
       continue;
@@ -436,21 +459,32 @@ int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
     UnknownArgument("validate", args.Peek());
   }
   if (e.file.empty()) throw UsageError("validate needs an experiment file");
-  const Experiment experiment = LoadExperiment(e.file, e.sets);
-  for (const auto& t : experiment.trials) {
-    const ResolvedTrial resolved = ResolveTrial(registry, t);
-    TrialObjects check(registry, resolved);
-  }
+  // The trials are checked group by group (trials that differ only in their
+  // seed resolve alike), never copied per seed.
+  const Experiment experiment = LoadExperiment(e.file, e.sets, /*expand=*/false);
+  ValidateTrials(registry, experiment);
+  CheckOutputFolder(experiment, OutputFolder(experiment, out_dir),
+                    !out_dir.empty());
   out << fmt::format("{}: ok, experiment \"{}\": {} trial(s), {} episodes each\n",
-                     e.file, experiment.settings.name, experiment.trials.size(),
+                     e.file, experiment.settings.name, experiment.trial_count,
                      experiment.settings.episodes);
-  for (const auto& t : experiment.trials) {
+  std::string lines;
+  for (const TrialGroup& group : experiment.groups) {
+    const TrialConfig& t = group.first;
     std::string encoders;
     for (const auto& c : t.encoders) encoders += (encoders.empty() ? "" : "+") + c.plugin;
-    out << fmt::format("  {}  env={} encoder={} agent={} episodes={}\n", t.id,
-                       t.env.plugin, encoders.empty() ? "-" : encoders,
-                       t.agent.plugin, t.experiment.episodes);
+    const std::string rest = fmt::format(
+        "  env={} encoder={} agent={} episodes={}\n", t.env.plugin,
+        encoders.empty() ? "-" : encoders, t.agent.plugin, t.experiment.episodes);
+    for (size_t k = 0; k < group.size(); ++k) {
+      lines += "  " + group.Id(k) + rest;
+      if (lines.size() > (1 << 16)) {
+        out << lines;
+        lines.clear();
+      }
+    }
   }
+  out << lines;
   return 0;
 }
 
@@ -481,13 +515,8 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
   }
   if (e.file.empty()) throw UsageError("run needs an experiment file\n  hint: navlab run experiments/quickstart.toml");
   const Experiment experiment = LoadExperiment(e.file, e.sets);
-  if (!out_dir.empty()) {
-    options.output = out_dir;
-  } else if (!experiment.settings.output.empty()) {
-    options.output = experiment.settings.output;
-  } else {
-    options.output = fs::path("runs") / experiment.settings.name;
-  }
+  options.output = OutputFolder(experiment, out_dir);
+  CheckOutputFolder(experiment, options.output, !out_dir.empty());
   options.progress = !quiet && isatty(STDERR_FILENO);
   const int failed = RunExperiment(registry, experiment, options);
   out << fmt::format("{} of {} trial(s) completed; results in {}\n",

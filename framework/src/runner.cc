@@ -16,6 +16,7 @@
 
 #include "navlab/io.h"
 #include "navlab/random.h"
+#include "validate.h"
 
 namespace navlab {
 
@@ -572,13 +573,9 @@ void PrepareOutputFolder(const fs::path& out, bool overwrite,
 
 int RunExperiment(const Registry& registry, const Experiment& experiment,
                   const RunOptions& options) {
-  // Resolve and build everything first: any bad value stops the run here,
-  // before a file is written.
-  std::vector<ResolvedTrial> trials;
-  for (const auto& t : experiment.trials) {
-    trials.push_back(ResolveTrial(registry, t));
-    TrialObjects check(registry, trials.back());
-  }
+  // Resolve everything and build each distinct configuration first: any bad
+  // value stops the run here, before a file is written.
+  std::vector<ResolvedTrial> trials = ResolveTrials(registry, experiment);
 
   const fs::path& out = options.output;
   PrepareOutputFolder(out, options.overwrite);

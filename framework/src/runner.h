@@ -188,9 +188,10 @@ struct RunProgress {
   int trials_total = 0;
 };
 
-// Resolves and instantiates every trial first (so a bad value anywhere stops
-// the run before anything is written), prepares the output folder, then runs
-// the trials. Returns the number of failed trials (0 on success).
+// Resolves every trial and instantiates each distinct configuration first
+// (ResolveTrials, validate.h: a bad value anywhere stops the run before
+// anything is written), prepares the output folder, then runs the trials.
+// Returns the number of failed trials (0 on success).
 //
 // A trial ends with Agent::Save(<trial folder>), before its final
 // episodes.csv and trajectories.csv are written. With checkpoint_every = k
