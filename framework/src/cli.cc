@@ -604,6 +604,14 @@ std::vector<int> ParseActions(const std::string& spec, int num_actions) {
     }
   }
   flush();
+  if (actions.empty()) {
+    throw UsageError(fmt::format(
+        "{} lists no action\n  hint: give the action ids to step, comma- or "
+        "space-separated, in [0, {}): e.g. --actions 3,3,1, or --actions "
+        "@FILE",
+        source == "--actions" ? "--actions" : "actions file " + source,
+        num_actions));
+  }
   return actions;
 }
 
