@@ -39,7 +39,8 @@ endif()
 
 # The conformance and CLI tests load the real plugins: build them first.
 get_property(plugin_targets GLOBAL PROPERTY NAVLAB_PLUGIN_TARGETS)
-foreach(t conformance_test cli_test eval_test paper_trace_test learning_test bench_test export_test)
+foreach(t conformance_test cli_test eval_test paper_trace_test learning_test bench_test export_test
+          config_fuzz_test loader_limits_test)
   if(TARGET ${t} AND plugin_targets)
     add_dependencies(${t} ${plugin_targets} navlab)
   endif()

@@ -149,15 +149,18 @@ void CheckNesting(const std::string& text, const std::string& file,
   size_t i = 0;
   int line = 1;
   size_t line_start = 0;
-  auto fail = [&](size_t key_start) {
+  // the key (or header) of the line being scanned, for the message:
+  // text[line_key, line_key_end)
+  size_t line_key = 0, line_key_end = 0;
+  bool have_line_key = false;
+  auto fail = [&](size_t at) {
     SourceLocation where{file, 0, 0};
     if (positions) {
       where.line = line;
-      where.column = static_cast<int>(key_start - line_start) + 1;
+      where.column = static_cast<int>(at - std::min(at, line_start)) + 1;
     }
-    const size_t end = std::max(key_start, std::min(i, n));
     throw TooDeep(where, Abbreviate(std::string_view(text).substr(
-                             key_start, end - key_start)));
+                             line_key, line_key_end - line_key)));
   };
   auto newline = [&](size_t at) {
     ++line;
@@ -210,6 +213,7 @@ void CheckNesting(const std::string& text, const std::string& file,
   // of its last segment; `depth` is the depth of the table it is in.
   auto key = [&](int depth) {
     const size_t key_start = i;
+    if (!have_line_key) line_key = line_key_end = i;  // the line's own key
     while (true) {
       skip_blank();
       if (i >= n) break;
@@ -220,11 +224,14 @@ void CheckNesting(const std::string& text, const std::string& file,
       } else if (text[i] != '.') {
         break;  // '=', ']', the end of the line, or malformed
       }
+      const size_t segment_end = i;
+      if (!have_line_key) line_key_end = segment_end;
       if (++depth > kMaxNestingDepth) fail(key_start);
       skip_blank();
       if (i >= n || text[i] != '.') break;
       ++i;
     }
+    have_line_key = true;
     return depth;
   };
 
@@ -240,7 +247,10 @@ void CheckNesting(const std::string& text, const std::string& file,
     const char c = text[i];
     if (c == '\n') {
       newline(i++);
-      if (open.empty()) expect = Expect::kLine;
+      if (open.empty()) {
+        expect = Expect::kLine;
+        have_line_key = false;
+      }
       continue;
     }
     if (c == ' ' || c == '\t' || c == '\r') {
@@ -830,8 +840,11 @@ Node& LoadTree(const fs::path& path, FileLoader& loader,
 // --- --set
 // ---------------------------------------------------------------------------
 
+// Every node of a --set value carries this location: a long argument is
+// abbreviated, so that a value of many elements does not hold as many copies
+// of the whole argument.
 SourceLocation SetLocation(const std::string& arg) {
-  return SourceLocation{"--set " + arg, 0, 0};
+  return SourceLocation{"--set " + Abbreviate(arg), 0, 0};
 }
 
 std::string Trim(const std::string& s) {
@@ -929,7 +942,11 @@ Override ParseOverride(const std::string& arg) {
   bool parsed = false;
   try {
     const std::string line = "v = " + text;
-    CheckNesting(line, out.where.file, false);
+    try {
+      CheckNesting(line, out.where.file, false);
+    } catch (const ConfigError&) {
+      throw TooDeep(out.where, Abbreviate(out.key));  // not `v`
+    }
     toml::table t = toml::parse(line, std::string(out.where.file));
     if (t.size() == 1 && t.contains("v")) {
       out.value = Convert(*t.get("v"), &out.where,
@@ -1666,30 +1683,45 @@ std::vector<SweepAxis> ParseSweep(const Node* sweep) {
                         fmt::format("sweep over `{}` has no values", m.key),
                         "list the values to try, e.g. " + example);
     }
-    // repeats are found through a hash of the values: linear in their
-    // number (a NaN equals nothing, not even itself, so it is never a
-    // repeat; its trial ids still must differ)
-    std::unordered_multimap<uint64_t, size_t> seen;
     axis.values.reserve(m.items.size());
     axis.nodes.reserve(m.items.size());
+    // Repeats, found by sorting hashes of the values: n log n (a NaN equals
+    // nothing, not even itself, so it is never a repeat; its trial ids
+    // still must differ).
+    std::vector<std::pair<uint64_t, size_t>> hashes;
+    hashes.reserve(m.items.size());
     for (const Node& item : m.items) {
       ParamValue value = ToParamValue(item, m.key);
       uint64_t hash = 0;
-      if (HashValue(value, hash)) {
-        const auto [first, last] = seen.equal_range(hash);
-        for (auto it = first; it != last; ++it) {
-          if (axis.values[it->second] == value) {
-            throw ConfigError(
-                item.where, axis.full,
-                fmt::format("sweep over `{}` lists {} twice", m.key,
-                            Abbreviate(FormatValue(value))),
-                "each value makes one sweep point; list it once");
-          }
-        }
-        seen.emplace(hash, axis.values.size());
-      }
+      if (HashValue(value, hash)) hashes.emplace_back(hash, axis.values.size());
       axis.values.push_back(std::move(value));
       axis.nodes.push_back(item);
+    }
+    std::sort(hashes.begin(), hashes.end());
+    // the first value (in file order) that repeats an earlier one: in each
+    // run of equal hashes (in file order), the first that equals one before
+    // it in the run
+    size_t repeat = axis.values.size();
+    for (size_t run = 0, end = 0; run < hashes.size(); run = end) {
+      while (end < hashes.size() && hashes[end].first == hashes[run].first) {
+        ++end;
+      }
+      bool found = false;
+      for (size_t b = run + 1; b < end && !found; ++b) {
+        for (size_t a = run; a < b && !found; ++a) {
+          if (axis.values[hashes[a].second] == axis.values[hashes[b].second]) {
+            repeat = std::min(repeat, hashes[b].second);
+            found = true;
+          }
+        }
+      }
+    }
+    if (repeat < axis.values.size()) {
+      throw ConfigError(
+          m.items[repeat].where, axis.full,
+          fmt::format("sweep over `{}` lists {} twice", m.key,
+                      Abbreviate(FormatValue(axis.values[repeat]))),
+          "each value makes one sweep point; list it once");
     }
     out.push_back(std::move(axis));
   }
