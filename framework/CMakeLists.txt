@@ -13,6 +13,7 @@ add_library(navlab_framework SHARED
   src/config.cc
   src/runner.cc
   src/run_folder.cc
+  src/validate.cc
   src/output.cc
   src/eval.cc
   src/track_export.cc

@@ -21,6 +21,7 @@
 #include "navlab/random.h"
 #include "navlab/state.h"
 #include "run_folder.h"
+#include "validate.h"
 
 namespace navlab {
 
@@ -917,15 +918,16 @@ RunReport RunExperiment(const Registry& registry, const Experiment& experiment,
         "the others' trials\n  hint: remove the old run with one unsharded "
         "`navlab run --overwrite`, or use a new --out folder");
   }
-  // Resolve and build everything first: any bad value stops the run here,
-  // before a file is written.
+  // Resolve everything and build each distinct configuration first: any bad
+  // value stops the run here, before a file is written.
   std::vector<ResolvedTrial> trials;
-  for (size_t i = 0; i < experiment.trials.size(); ++i) {
-    if (static_cast<int>(i % static_cast<size_t>(options.shard_count)) != options.shard_index) {
-      continue;
+  {
+    std::vector<ResolvedTrial> all = ResolveTrials(registry, experiment);
+    for (size_t i = 0; i < all.size(); ++i) {
+      if (static_cast<int>(i % static_cast<size_t>(options.shard_count)) == options.shard_index) {
+        trials.push_back(std::move(all[i]));
+      }
     }
-    trials.push_back(ResolveTrial(registry, experiment.trials[i]));
-    TrialObjects check(registry, trials.back());
   }
 
   const fs::path& out = options.output;

@@ -229,8 +229,9 @@ NAVLAB_API bool StopRequested();
 // For tests: forget an earlier request.
 NAVLAB_API void ClearStopRequest();
 
-// Resolves and instantiates every trial first (so a bad value anywhere stops
-// the run before anything is written), prepares and locks the output folder
+// Resolves every trial and instantiates each distinct configuration first
+// (ResolveTrials, validate.h: a bad value anywhere stops the run before
+// anything is written), prepares and locks the output folder
 // (run_folder.h), then runs the trials of the shard.
 //
 // A trial ends with Agent::Save(<trial folder>), before its final
