@@ -56,6 +56,7 @@ function(navlab_broken_plugin name src folder)
     LIBRARY_OUTPUT_DIRECTORY "${broken_dir}/${folder}")
   add_dependencies(plugins_test ${name})
   add_dependencies(cli_test ${name})
+  add_dependencies(eval_test ${name})
 endfunction()
 navlab_broken_plugin(navlab_env_bad_api bad_api_version.cc bad_api)
 navlab_broken_plugin(navlab_env_no_entry no_entry_point.cc no_entry)
@@ -65,6 +66,12 @@ target_compile_definitions(navlab_env_bad_align PRIVATE
   EIGEN_MAX_ALIGN_BYTES=16 EIGEN_MAX_STATIC_ALIGN_BYTES=16)
 navlab_broken_plugin(navlab_env_dup_a duplicate_a.cc duplicate)
 navlab_broken_plugin(navlab_env_dup_b duplicate_b.cc duplicate)
+# Files that would end the host if it opened them in-process: the loader tries
+# each in a child process first (registry.h). The symlink loops of the same
+# tests are made at test time.
+navlab_broken_plugin(navlab_env_abort_at_load abort_at_load.cc abort_at_load)
+navlab_broken_plugin(navlab_env_segfault_at_load segfault_at_load.cc segfault_at_load)
+navlab_broken_plugin(navlab_env_data_entry data_entry_point.cc data_entry)
 target_compile_definitions(plugins_test PRIVATE NAVLAB_BROKEN_PLUGIN_DIR="${broken_dir}")
 
 # `cmake --install` into a temporary prefix, then run the installed host.

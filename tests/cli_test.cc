@@ -1,6 +1,8 @@
 // End-to-end tests of the `navlab` command line, run in-process: bad input
 // gives exit code 2 and a message naming file, line and key; runs write
 // complete, deterministic outputs; nothing is written when a run is refused.
+#include "cli.h"
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -9,11 +11,11 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <string>
 #include <vector>
 
-#include "cli.h"
 #include "registry.h"
 
 namespace navlab {
@@ -388,6 +390,116 @@ TEST_F(CliTest, AThrowingPluginFailsTheRunWithItsName) {
   EXPECT_EQ(r.code, 1);
   EXPECT_THAT(r.err, AllOf(HasSubstr("`throwing`"), HasSubstr("the factory exploded")));
   EXPECT_FALSE(fs::exists(dir_ / "out"));
+}
+
+// One folder of plugin files that would each stop every command if the host
+// opened them carelessly: a static constructor calling abort(), one
+// segfaulting, `navlab_plugin` exported as a variable, a symlink loop (made
+// here), and a dangling symlink.
+class BrokenPluginFolderTest : public CliTest {
+ protected:
+  void SetUp() override {
+    CliTest::SetUp();
+    folder_ = dir_ / "plugins";
+    fs::create_directories(folder_);
+    const fs::path built = NAVLAB_BINARY_DIR "/test_plugins";
+    for (const char* name :
+         {"abort_at_load", "segfault_at_load", "data_entry"}) {
+      const std::string file = std::string("navlab_env_") + name + ".so";
+      fs::create_symlink(built / name / file, folder_ / file);
+    }
+    fs::create_symlink("navlab_env_loop.so", folder_ / "navlab_env_loop.so");
+    fs::create_symlink("gone.so", folder_ / "navlab_env_gone.so");
+  }
+
+  // `args` after --plugin-path FOLDER.
+  Result With(std::vector<std::string> args) {
+    args.insert(args.begin(), {"--plugin-path", folder_.string()});
+    return Cli(args);
+  }
+
+  std::string File(const std::string& name) const {
+    return (folder_ / ("navlab_env_" + name + ".so")).string();
+  }
+
+  fs::path folder_;
+};
+
+TEST_F(BrokenPluginFolderTest, PluginsListsTheRestAndWarnsNamingEachFile) {
+  const Result r = With({"plugins"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, AllOf(HasSubstr("circular_mwm"), HasSubstr("random")));
+  EXPECT_THAT(
+      r.err,
+      AllOf(
+          HasSubstr("warning: plugin file " + File("abort_at_load") +
+                    " skipped: it crashed while being loaded (signal SIGABRT"),
+          HasSubstr("warning: plugin file " + File("segfault_at_load") +
+                    " skipped: "),
+          HasSubstr(
+              "warning: plugin file " + File("data_entry") +
+              " skipped: its entry point `navlab_plugin` is a data symbol"),
+          HasSubstr("warning: plugin file " + File("loop") +
+                    " skipped: it is a symlink loop"),
+          HasSubstr("warning: plugin file " + File("gone") +
+                    " skipped: it is a dangling symlink")));
+  EXPECT_EQ(Lines(r.err), 5) << r.err;
+  // --verbose lists them with the hint
+  const Result v = With({"plugins", "--verbose"});
+  ASSERT_EQ(v.code, 0) << v.err;
+  EXPECT_THAT(v.out,
+              AllOf(HasSubstr("skipped: plugin " + File("abort_at_load") +
+                              " refused: it crashed"),
+                    HasSubstr("static constructor")));
+  EXPECT_EQ(With({"describe", "circular_mwm"}).code, 0);
+}
+
+TEST_F(BrokenPluginFolderTest, CommandsThatDoNotNeedThemWork) {
+  // Only the plugins an experiment names are opened, so the crashing files
+  // are never touched; the folder's entries that are no files are reported.
+  Result r = With({"validate", Small().string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.err, AllOf(HasSubstr("warning: plugin file " + File("loop") +
+                                     " skipped: it is a symlink loop"),
+                           Not(HasSubstr("abort_at_load"))));
+  r = With({"run", Small().string(), "--out", (dir_ / "out").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.err, HasSubstr(File("loop")));
+  EXPECT_TRUE(fs::exists(dir_ / "out/seed_1/episodes.csv"));
+  r = With({"eval", (dir_ / "out/seed_0").string(), "--episodes", "1"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = With({"replay", "circular_mwm", "--actions", "3,3"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(Lines(r.out), 1 + 1 + 2);
+}
+
+TEST_F(BrokenPluginFolderTest,
+       AnExperimentNamingOneExitsTwoNamingTheFileAndWhy) {
+  const std::map<std::string, std::string> reasons = {
+      {"abort_at_load", "it crashed while being loaded (signal SIGABRT"},
+      {"segfault_at_load", "while being loaded"},
+      {"data_entry", "is a data symbol"},
+      {"loop", "it is a symlink loop"},
+      {"gone", "dangling symlink"}};
+  for (const auto& [name, reason] : reasons) {
+    SCOPED_TRACE(name);
+    const fs::path f = Small();
+    Result r = With({"validate", f.string(), "--set", "env.plugin=" + name});
+    EXPECT_EQ(r.code, 2);
+    EXPECT_THAT(r.err,
+                AllOf(HasSubstr("env plugin `" + name +
+                                "` cannot be loaded from " + File(name) + ": "),
+                      HasSubstr(reason), HasSubstr("\n  hint: ")));
+    const fs::path out = dir_ / ("out_" + name);
+    r = With({"run", f.string(), "--set", "env.plugin=" + name, "--out",
+              out.string()});
+    EXPECT_EQ(r.code, 2);
+    EXPECT_THAT(r.err, AllOf(HasSubstr(File(name)), HasSubstr(reason)));
+    EXPECT_FALSE(fs::exists(out));
+    r = With({"replay", name, "--actions", "0"});
+    EXPECT_EQ(r.code, 2);
+    EXPECT_THAT(r.err, HasSubstr(File(name)));
+  }
 }
 
 // Regressions from review: each of these once crashed, deleted data or wrote

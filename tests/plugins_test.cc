@@ -3,6 +3,8 @@
 #include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <filesystem>
 
@@ -30,7 +32,7 @@ std::string LoadError(const fs::path& file) {
 TEST(Plugins, DefaultSearchPathFindsTheBuiltPlugins) {
   const Registry registry = Registry::LoadDefault();
   EXPECT_TRUE(registry.load_errors().empty())
-      << registry.load_errors().front();
+      << registry.load_errors().front().Message();
   for (const char* name : {"circular_mwm", "square_mwm", "sightlines_raw",
                            "sightlines_normalized", "previous_action", "random",
                            "oracle"}) {
@@ -89,8 +91,152 @@ TEST(Plugins, BrokenFilesInAFolderAreSkippedAndReported) {
   registry.LoadDirectory(kBroken / "bad_api");
   registry.LoadDirectory(kBroken / "throwing");
   ASSERT_EQ(registry.load_errors().size(), 1u);
-  EXPECT_THAT(registry.load_errors()[0], HasSubstr("API version"));
+  EXPECT_THAT(registry.load_errors()[0].Message(), HasSubstr("API version"));
   EXPECT_NE(registry.Find("throwing"), nullptr);
+}
+
+// --- files that would end the host if it opened them in-process --------------
+
+// A temporary plugin folder, removed at the end of the test.
+class PluginFolder {
+ public:
+  PluginFolder() {
+    dir_ = fs::temp_directory_path() /
+           fmt::format(
+               "navlab_plugins_test_{}_{}", getpid(),
+               ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  ~PluginFolder() { fs::remove_all(dir_); }
+  const fs::path& dir() const { return dir_; }
+  fs::path operator/(const std::string& name) const { return dir_ / name; }
+
+ private:
+  fs::path dir_;
+};
+
+TEST(Plugins, AnEntryPointThatIsAVariableIsRefusedWithoutCallingIt) {
+  const std::string e =
+      LoadError(kBroken / "data_entry/navlab_env_data_entry.so");
+  EXPECT_THAT(e, AllOf(HasSubstr("navlab_env_data_entry.so"),
+                       HasSubstr("`navlab_plugin` is a data symbol"),
+                       HasSubstr("NAVLAB_REGISTER_PLUGIN")));
+}
+
+TEST(Plugins, ALibraryThatCrashesWhileLoadingIsSkippedAndTheRestLoads) {
+  Registry registry;
+  registry.AddDirectory(kBroken / "abort_at_load");
+  registry.AddDirectory(kBroken / "segfault_at_load");
+  registry.AddDirectory(kBroken / "throwing");
+  registry.LoadAll();  // would end this process without the child processes
+  ASSERT_EQ(registry.load_errors().size(), 2u);
+  const LoadFailure& abort = registry.load_errors()[0];
+  EXPECT_EQ(abort.file.filename(), "navlab_env_abort_at_load.so");
+  EXPECT_THAT(abort.reason, AllOf(HasSubstr("crashed while being loaded"),
+                                  HasSubstr("SIGABRT")));
+  EXPECT_THAT(abort.hint, HasSubstr("static constructor"));
+  // SIGSEGV; under AddressSanitizer, its report and exit code 1
+  const LoadFailure& segfault = registry.load_errors()[1];
+  EXPECT_EQ(segfault.file.filename(), "navlab_env_segfault_at_load.so");
+  EXPECT_THAT(segfault.reason, HasSubstr("while being loaded"));
+  EXPECT_NE(registry.Find("throwing"), nullptr);
+  EXPECT_EQ(registry.Find("abort_at_load"), nullptr);
+}
+
+TEST(Plugins, EntriesThatAreNoFilesAreSkippedWithTheReason) {
+  const PluginFolder folder;
+  fs::create_symlink("navlab_env_loop.so", folder / "navlab_env_loop.so");
+  fs::create_symlink("navlab_env_pong.so", folder / "navlab_env_ping.so");
+  fs::create_symlink("navlab_env_ping.so", folder / "navlab_env_pong.so");
+  fs::create_symlink("no_such_file.so", folder / "navlab_env_gone.so");
+  fs::create_directories(folder / "navlab_env_folder.so");
+  ASSERT_EQ(::mkfifo((folder / "navlab_env_fifo.so").c_str(), 0600), 0);
+  // a working plugin beside them, and a file of another name (not a plugin)
+  fs::create_symlink(kBroken / "throwing/navlab_env_throwing.so",
+                     folder / "navlab_env_throwing.so");
+  fs::create_symlink("self.so", folder / "self.so");
+
+  Registry registry;
+  registry.AddDirectory(folder.dir());
+  std::map<std::string, std::string> reasons;
+  for (const LoadFailure& f : registry.load_errors()) {
+    reasons[f.file.filename().string()] = f.reason;
+  }
+  EXPECT_EQ(reasons.size(), 6u);
+  EXPECT_THAT(reasons["navlab_env_loop.so"], HasSubstr("symlink loop"));
+  EXPECT_THAT(reasons["navlab_env_ping.so"], HasSubstr("symlink loop"));
+  EXPECT_THAT(reasons["navlab_env_pong.so"], HasSubstr("symlink loop"));
+  EXPECT_THAT(
+      reasons["navlab_env_gone.so"],
+      AllOf(HasSubstr("dangling symlink"), HasSubstr("no_such_file.so")));
+  EXPECT_THAT(reasons["navlab_env_folder.so"], HasSubstr("folder"));
+  EXPECT_THAT(reasons["navlab_env_fifo.so"], HasSubstr("FIFO"));
+  registry.LoadAll();
+  EXPECT_EQ(registry.load_errors().size(), 6u);
+  EXPECT_NE(registry.Find("throwing"), nullptr);
+}
+
+TEST(Plugins, LoadOpensOnlyTheFilesOfTheNamedPlugins) {
+  Registry registry;
+  registry.AddDirectory(kBroken / "abort_at_load");
+  registry.AddDirectory(kBroken / "data_entry");
+  registry.AddDirectory(kBroken / "throwing");
+  registry.Load({{PluginKind::kEnv, "throwing"}});
+  EXPECT_NE(registry.Find("throwing"), nullptr);
+  EXPECT_TRUE(registry.load_errors().empty())
+      << registry.load_errors().front().Message();
+}
+
+TEST(Plugins, GetOfAPluginWhoseFileFailedSaysWhyWithTheLocation) {
+  for (const char* name : {"abort_at_load", "data_entry"}) {
+    SCOPED_TRACE(name);
+    Registry registry;
+    registry.AddDirectory(kBroken / name);
+    std::vector<std::string> reported;
+    registry.set_on_skip(
+        [&](const LoadFailure& f) { reported.push_back(f.Message()); });
+    registry.Load({{PluginKind::kEnv, name}});
+    EXPECT_TRUE(reported.empty())
+        << "a needed file is the error, not a warning";
+    try {
+      registry.Get(name, PluginKind::kEnv, {"x.toml", 4, 10});
+      FAIL() << "expected a ConfigError";
+    } catch (const ConfigError& e) {
+      EXPECT_EQ(e.ExitCode(), 2);
+      EXPECT_THAT(
+          std::string(e.what()),
+          AllOf(HasSubstr("x.toml:4:10"), HasSubstr(fmt::format("`{}`", name)),
+                HasSubstr(fmt::format("navlab_env_{}.so", name)),
+                HasSubstr("hint:")));
+    }
+  }
+}
+
+TEST(Plugins, APluginInAFileNamedOtherwiseIsFoundByLoadingEveryFile) {
+  const PluginFolder folder;
+  fs::create_symlink(kBroken / "throwing/navlab_env_throwing.so",
+                     folder / "navlab_env_renamed.so");
+  Registry registry;
+  registry.AddDirectory(folder.dir());
+  registry.Load({{PluginKind::kEnv, "throwing"}});
+  EXPECT_NE(registry.Find("throwing"), nullptr);
+}
+
+TEST(Plugins, TheSameFileThroughTwoFoldersIsLoadedOnce) {
+  const PluginFolder folder;
+  fs::create_symlink(kBroken / "throwing/navlab_env_throwing.so",
+                     folder / "navlab_env_throwing.so");
+  Registry registry;
+  registry.AddDirectory(kBroken / "throwing");
+  registry.AddDirectory(folder.dir());
+  EXPECT_NO_THROW(registry.LoadAll());
+  EXPECT_NE(registry.Find("throwing"), nullptr);
+}
+
+TEST(Plugins, GetBeforeLoadIsAProgrammingErrorNotAMissingPlugin) {
+  const Registry registry = Registry::FindDefault();
+  EXPECT_THROW(registry.Get("circular_mwm", PluginKind::kEnv), PluginError);
 }
 
 TEST(Plugins, UnknownPluginNameSuggestsTheNearest) {

@@ -61,10 +61,12 @@ docs: docs/experiments.md (file reference), docs/writing-plugins.md.
 
 constexpr const char* kPluginsHelp = R"(usage: navlab plugins [--kind env|encoder|agent] [--verbose]
 
-Lists the plugins found in the plugin folders: name, kind and summary.
+Lists the plugins found in the plugin folders: name, kind and summary. A
+file that fails to load (refused, crashed while loading, a symlink loop, ...)
+is skipped with a warning naming it and the reason.
   --kind K     only plugins of kind K
-  --verbose    also print each plugin's library file, and files that failed
-               to load with the reason
+  --verbose    also print each plugin's library file, and the skipped files
+               with the reason and a hint
 )";
 
 constexpr const char* kDescribeHelp = R"(usage: navlab describe NAME [--markdown]
@@ -273,7 +275,7 @@ std::optional<PluginKind> ParseKind(const std::string& text) {
       "--kind must be env, encoder or agent, got \"{}\"", text));
 }
 
-int CmdPlugins(const Registry& registry, ArgReader& args, std::ostream& out) {
+int CmdPlugins(Registry& registry, ArgReader& args, std::ostream& out) {
   std::optional<PluginKind> kind;
   bool verbose = false;
   while (!args.Done()) {
@@ -285,6 +287,7 @@ int CmdPlugins(const Registry& registry, ArgReader& args, std::ostream& out) {
       UnknownArgument("plugins", args.Peek());
     }
   }
+  registry.LoadAll();
   const auto plugins = registry.List(kind);
   size_t width = 4;
   for (const auto* p : plugins) width = std::max(width, p->descriptor->name.size());
@@ -297,7 +300,9 @@ int CmdPlugins(const Registry& registry, ArgReader& args, std::ostream& out) {
   }
   if (plugins.empty()) out << "(no plugins found)\n";
   if (verbose || plugins.empty()) {
-    for (const auto& e : registry.load_errors()) out << "skipped: " << e << "\n";
+    for (const auto& e : registry.load_errors()) {
+      out << "skipped: " << e.Message() << "\n";
+    }
   }
   return 0;
 }
@@ -378,7 +383,7 @@ std::vector<std::string> ParamTableMarkdown(const std::vector<ParamSpec>& params
 
 namespace {
 
-int CmdDescribe(const Registry& registry, ArgReader& args, std::ostream& out) {
+int CmdDescribe(Registry& registry, ArgReader& args, std::ostream& out) {
   std::string name;
   bool markdown = false;
   while (!args.Done()) {
@@ -391,6 +396,7 @@ int CmdDescribe(const Registry& registry, ArgReader& args, std::ostream& out) {
     }
   }
   if (name.empty()) throw UsageError("describe needs a plugin name\n  hint: navlab plugins");
+  registry.LoadAll();  // "did you mean" needs every name
   const LoadedPlugin* plugin = registry.Find(name);
   if (!plugin) {
     std::vector<std::string> names;
@@ -425,7 +431,7 @@ bool ReadSet(ArgReader& args, std::vector<std::string>& sets) {
   return false;
 }
 
-int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
+int CmdValidate(Registry& registry, ArgReader& args, std::ostream& out) {
   ExperimentArgs e;
   while (!args.Done()) {
     if (ReadSet(args, e.sets)) continue;
@@ -437,6 +443,7 @@ int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
   }
   if (e.file.empty()) throw UsageError("validate needs an experiment file");
   const Experiment experiment = LoadExperiment(e.file, e.sets);
+  registry.LoadFor(experiment);
   for (const auto& t : experiment.trials) {
     const ResolvedTrial resolved = ResolveTrial(registry, t);
     TrialObjects check(registry, resolved);
@@ -454,7 +461,7 @@ int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
   return 0;
 }
 
-int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
+int CmdRun(Registry& registry, ArgReader& args, std::ostream& out) {
   ExperimentArgs e;
   RunOptions options;
   bool quiet = false;
@@ -481,6 +488,7 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
   }
   if (e.file.empty()) throw UsageError("run needs an experiment file\n  hint: navlab run experiments/quickstart.toml");
   const Experiment experiment = LoadExperiment(e.file, e.sets);
+  registry.LoadFor(experiment);
   if (!out_dir.empty()) {
     options.output = out_dir;
   } else if (!experiment.settings.output.empty()) {
@@ -498,7 +506,7 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
 
 // --- eval ---------------------------------------------------------------------------
 
-int CmdEval(const Registry& registry, ArgReader& args, std::ostream& out) {
+int CmdEval(Registry& registry, ArgReader& args, std::ostream& out) {
   EvalOptions options;
   while (!args.Done()) {
     if (ReadSet(args, options.sets)) continue;
@@ -578,7 +586,7 @@ std::vector<int> ParseActions(const std::string& spec, int num_actions) {
   return actions;
 }
 
-int CmdReplay(const Registry& registry, ArgReader& args, std::ostream& out,
+int CmdReplay(Registry& registry, ArgReader& args, std::ostream& out,
               std::ostream& err) {
   std::string env_name, actions_spec;
   std::vector<std::string> sets;
@@ -601,6 +609,7 @@ int CmdReplay(const Registry& registry, ArgReader& args, std::ostream& out,
   }
   if (env_name.empty()) throw UsageError("replay needs an environment plugin name");
   if (!have_actions) throw UsageError("replay needs --actions LIST or --actions @FILE");
+  registry.Load({{PluginKind::kEnv, env_name}});
   const ParamSet params = ResolvePluginParams(
       registry, env_name, PluginKind::kEnv, ParseParamOverrides(sets));
   auto env = registry.MakeEnv(env_name, params, EnvContext{seed});
@@ -713,7 +722,7 @@ std::vector<int> ParseIntList(const std::string& text, const std::string& what,
   return values;
 }
 
-int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out,
+int CmdBench(Registry& registry, ArgReader& args, std::ostream& out,
              std::ostream& err) {
   BenchOptions options;
   std::string json;
@@ -784,6 +793,7 @@ int CmdBench(const Registry& registry, ArgReader& args, std::ostream& out,
   if (options.threads > 1) {
     machine.gemm += fmt::format("; agents on {} threads", options.threads);
   }
+  registry.LoadAll();
   const auto results = RunBenchmarks(registry, options);
   if (results.empty()) {
     std::string agents;
@@ -864,8 +874,16 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     }
     ArgReader command_args(rest);
     // The registry (and the plugin libraries) outlive the catch blocks
-    // below, which may still refer to an exception a plugin threw.
-    registry = Registry::LoadDefault(plugin_dirs);
+    // below, which may still refer to an exception a plugin threw. Each
+    // command loads the plugins it needs; a file skipped on the way is a
+    // warning (the error, if the command needs it, comes from the registry).
+    registry = Registry::FindDefault(plugin_dirs);
+    const auto warn = [&err](const LoadFailure& f) {
+      err << fmt::format("warning: plugin file {} skipped: {}\n",
+                         f.file.string(), f.reason);
+    };
+    for (const LoadFailure& f : registry.load_errors()) warn(f);
+    registry.set_on_skip(warn);
     if (command == "plugins") return CmdPlugins(registry, command_args, out);
     if (command == "describe") return CmdDescribe(registry, command_args, out);
     if (command == "validate") return CmdValidate(registry, command_args, out);

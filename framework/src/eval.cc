@@ -165,7 +165,7 @@ std::string EvalToml(const ResolvedTrial& trial, const EvalOptions& options,
 
 }  // namespace
 
-EvalSummary RunEval(const Registry& registry, const EvalOptions& options) {
+EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
   const fs::path& trial_dir = options.trial_dir;
   std::error_code ec;
   if (trial_dir.empty()) throw UsageError("eval needs a trial folder");
@@ -201,6 +201,7 @@ EvalSummary RunEval(const Registry& registry, const EvalOptions& options) {
         "a trial's resolved.toml has one seed and no sweep or variants; "
         "--set experiment.seeds must keep one seed");
   }
+  registry.LoadFor(experiment);
   const ResolvedTrial trial = ResolveTrial(registry, experiment.trials[0]);
   const int threads =
       static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));

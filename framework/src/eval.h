@@ -60,14 +60,13 @@ struct EvalSummary {
 };
 
 // Checks everything (the trial folder, its resolved.toml with the overrides,
-// the plugins, the checkpoint folder, the agent's Load) before it writes
-// anything, then prepares the output folder under the runner's rules (an
+// the plugins, which it loads into `registry`, the checkpoint folder, the
+// agent's Load) before it writes anything, then prepares the output folder under the runner's rules (an
 // existing one is replaced only with `overwrite`, and only if it holds
 // eval.toml), writes eval.toml, runs the episodes and writes trace.csv and
 // episodes.csv, each atomically. Bad input throws ConfigError or UsageError
 // (exit code 2) naming the file, key or option.
-NAVLAB_API EvalSummary RunEval(const Registry& registry,
-                               const EvalOptions& options);
+NAVLAB_API EvalSummary RunEval(Registry& registry, const EvalOptions& options);
 
 // `names` with repeats made unique: the first keeps its name, later ones get
 // "_2", "_3", ... (skipping names already taken).
