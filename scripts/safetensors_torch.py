@@ -25,11 +25,17 @@ little-endian header length N, N bytes of JSON mapping each tensor name to
 "__metadata__" string map), then the data; offsets count from the start of
 the data, every tensor is contiguous and row-major. A file that breaks these
 rules raises SafetensorsError (a ValueError) naming the file and the fault.
+
+navlab records a checksum of the data in the metadata: "navlab.checksum" =
+"crc32:" + 8 hex digits, zlib.crc32 of every byte after the header. load()
+and load_torch() verify it when it is there (files of other writers have
+none).
 """
 
 import json
 import struct
 import sys
+import zlib
 
 __all__ = ["SafetensorsError", "read_header", "load", "load_metadata", "load_torch"]
 
@@ -45,6 +51,7 @@ _NUMPY_DTYPES = {
 _ITEM_SIZES = {"BOOL": 1, "U8": 1, "I8": 1, "U16": 2, "I16": 2, "F16": 2, "BF16": 2,
                "U32": 4, "I32": 4, "F32": 4, "U64": 8, "I64": 8, "F64": 8}
 _MAX_HEADER_BYTES = 100_000_000
+CHECKSUM_KEY = "navlab.checksum"
 
 
 class SafetensorsError(ValueError):
@@ -143,10 +150,17 @@ def load(path):
     """
     import numpy as np
 
-    tensors, _, data_start = read_header(path)
+    tensors, metadata, data_start = read_header(path)
     with open(path, "rb") as f:
         f.seek(data_start)
         data = f.read()
+    recorded = metadata.get(CHECKSUM_KEY)
+    if recorded is not None:
+        actual = "crc32:%08x" % zlib.crc32(data)
+        if recorded != actual:
+            raise SafetensorsError(
+                f"{path}: the data does not match its checksum ({CHECKSUM_KEY} "
+                f"records {recorded}, the data has {actual}): the file is damaged")
     arrays = {}
     for name, info in tensors.items():
         begin, end = info["data_offsets"]

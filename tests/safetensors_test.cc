@@ -1,12 +1,14 @@
 // Tests of navlab/safetensors.h: round trips, the exact bytes of a small file
 // (so the format cannot drift), every kind of corrupt file refused with a
-// message naming the file, atomic writes, and a cross-check with the Python
-// reader in scripts/safetensors_torch.py.
+// message naming the file (exit code 2), the data checksum, the loaders'
+// checks, atomic writes, and a cross-check with the Python reader in
+// scripts/safetensors_torch.py.
 #include "navlab/safetensors.h"
 
 #include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -16,6 +18,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <optional>
 #include <sstream>
@@ -162,7 +165,9 @@ TEST_F(SafetensorsTest, RoundTripKeepsOrderShapesBitsAndMetadata) {
 
   const File f = File::Read(p);
   EXPECT_EQ(f.path(), p);
-  EXPECT_EQ(f.metadata(), metadata);
+  std::map<std::string, std::string> read_back = f.metadata();
+  EXPECT_EQ(read_back.erase(kChecksumKey), 1u);
+  EXPECT_EQ(read_back, metadata);
   std::vector<std::string> names;
   for (const TensorView& t : tensors) names.push_back(t.name);
   EXPECT_EQ(f.Names(), names);  // the order given, not sorted
@@ -182,25 +187,31 @@ TEST_F(SafetensorsTest, TinyFileHasExactlyTheseBytes) {
   const fs::path p = dir_ / "tiny.safetensors";
   Write(p, tensors, {{"key", "v\"\\"}});
 
-  // 138 bytes of JSON + 6 spaces = 144 = 0x90; then 1.0f, -2.0f, 0.5f.
+  // 173 bytes of JSON + 3 spaces = 176 = 0xb0; then 1.0f, -2.0f, 0.5f. The
+  // checksum is Python's zlib.crc32(bytes.fromhex("0000803f000000c00000003f")).
   const std::string_view expected =
-      "\x90\0\0\0\0\0\0\0"
-      R"({"__metadata__":{"key":"v\"\\"},)"
+      "\xb0\0\0\0\0\0\0\0"
+      R"({"__metadata__":{"key":"v\"\\","navlab.checksum":"crc32:332b058b"},)"
       R"("a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
       R"("s":{"dtype":"F32","shape":[],"data_offsets":[8,12]}})"
-      "      "
+      "   "
       "\x00\x00\x80\x3f\x00\x00\x00\xc0"
       "\x00\x00\x00\x3f"sv;
   EXPECT_EQ(ReadBytes(p), expected);
 }
 
-TEST_F(SafetensorsTest, NoTensorsAndNoMetadataIsAnEmptyObject) {
+TEST_F(SafetensorsTest, NoTensorsAndNoMetadataIsTheChecksumAlone) {
   const fs::path p = dir_ / "empty.safetensors";
   Write(p, {});
-  EXPECT_EQ(ReadBytes(p), "\x08\0\0\0\0\0\0\0{}      "sv);
+  EXPECT_EQ(ReadBytes(p),
+            "\x38\0\0\0\0\0\0\0"
+            R"({"__metadata__":{"navlab.checksum":"crc32:00000000"}}   )"sv);
   const File f = File::Read(p);
   EXPECT_TRUE(f.Names().empty());
-  EXPECT_TRUE(f.metadata().empty());
+  EXPECT_EQ(f.metadata().size(), 1u);
+  // a file without any metadata (another writer) is read as well
+  const File bare = File::Read(Put("bare.safetensors", MakeFile("{}")));
+  EXPECT_TRUE(bare.metadata().empty());
 }
 
 TEST_F(SafetensorsTest, DataStartsEightByteAlignedAfterSpacePadding) {
@@ -518,6 +529,114 @@ TEST_F(SafetensorsTest, WriteRejectsBadTensorsNamingFileAndTensor) {
   EXPECT_TRUE(Listing().empty()) << "no file, not even a temporary one";
 }
 
+TEST_F(SafetensorsTest, ReadErrorsAreBadInputExitCodeTwo) {
+  try {
+    File::Read(Put("bad.safetensors", "abc"));
+    FAIL() << "reading should have failed";
+  } catch (const UsageError& e) {
+    EXPECT_EQ(e.ExitCode(), 2);
+  }
+  EXPECT_THROW(File::Read(Put("json.safetensors", MakeFile("{"))), UsageError);
+  EXPECT_THROW(File::Read(dir_ / "nope.safetensors"), UsageError);
+}
+
+TEST_F(SafetensorsTest, TheChecksumCoversEveryDataByte) {
+  const std::vector<float> w = Ramp(12, 1.0f);
+  const std::vector<float> b = Ramp(3, 0.5f);
+  const std::vector<TensorView> tensors = {{"w", {3, 4}, w}, {"b", {3}, b}};
+  const fs::path p = dir_ / "m.safetensors";
+  // a value given for the key is replaced by the real checksum
+  Write(p, tensors, {{kChecksumKey, "crc32:00000000"}, {"note", "x"}});
+  const std::string bytes = ReadBytes(p);
+  const File f = File::Read(p);
+  EXPECT_THAT(f.metadata().at(kChecksumKey),
+              ::testing::MatchesRegex("crc32:[0-9a-f]{8}"));
+  EXPECT_NE(f.metadata().at(kChecksumKey), "crc32:00000000");
+  const size_t data_start = bytes.size() - (w.size() + b.size()) * 4;
+  for (const size_t at : {data_start, data_start + 17, bytes.size() - 1}) {
+    SCOPED_TRACE(at);
+    std::string flipped = bytes;
+    flipped[at] = static_cast<char>(flipped[at] ^ 0x01);
+    EXPECT_THAT(
+        ReadError(flipped),
+        AllOf(HasSubstr("the data does not match its checksum"),
+              HasSubstr(f.metadata().at(kChecksumKey)), HasSubstr("damaged")));
+  }
+  // a checksum that is no CRC-32 is refused, not skipped
+  const std::string recorded = f.metadata().at(kChecksumKey);
+  std::string other = bytes;
+  other.replace(other.find(recorded), recorded.size(),
+                "md5:0123456789");  // same length
+  EXPECT_THAT(ReadError(other), HasSubstr("not \"crc32:\" and 8 hex digits"));
+}
+
+TEST_F(SafetensorsTest, FilesThatAreNotRegularAreRefusedWithoutBlocking) {
+  // Opening a FIFO that no one writes blocks forever: it must not be opened.
+  const fs::path fifo = dir_ / "fifo.safetensors";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const auto message = [](const fs::path& p) {
+    try {
+      File::Read(p);
+    } catch (const UsageError& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_THAT(message(fifo),
+              AllOf(::testing::StartsWith(fifo.string() + ": "),
+                    HasSubstr("a FIFO (named pipe), not a regular file")));
+  fs::create_directories(dir_ / "folder.safetensors");
+  EXPECT_THAT(message(dir_ / "folder.safetensors"), HasSubstr("a folder"));
+  EXPECT_THAT(message("/dev/null"), HasSubstr("a character device"));
+  // through a symlink too
+  fs::create_symlink(fifo, dir_ / "link.safetensors");
+  EXPECT_THAT(message(dir_ / "link.safetensors"), HasSubstr("FIFO"));
+}
+
+TEST_F(SafetensorsTest, LoaderChecksNameWhatDiffers) {
+  const std::vector<float> w = {1.0f, 2.0f, 3.0f, 4.0f};
+  const std::vector<float> bad = {0.0f, std::numeric_limits<float>::quiet_NaN(),
+                                  std::numeric_limits<float>::infinity(), 1.0f};
+  const std::vector<TensorView> tensors = {
+      {"w", {2, 2}, w}, {"b", {4}, bad}, {"extra", {4}, w}};
+  const fs::path p = dir_ / "m.safetensors";
+  Write(p, tensors, {{"navlab.obs_dim", "24"}});
+  const File f = File::Read(p);
+  const auto message = [](const std::function<void()>& check) {
+    try {
+      check();
+    } catch (const UsageError& e) {
+      return std::string(e.what());
+    }
+    return std::string("passed");
+  };
+  const std::vector<std::string> names = {"w", "b", "gone", "also_gone"};
+  EXPECT_THAT(message([&] { f.ExpectNames(names); }),
+              AllOf(::testing::StartsWith(p.string() + ": "),
+                    HasSubstr("2 missing tensor(s): \"gone\", \"also_gone\""),
+                    HasSubstr("1 unexpected tensor(s): \"extra\"")));
+  const std::vector<std::string> exact = {"extra", "w", "b"};
+  EXPECT_EQ(message([&] { f.ExpectNames(exact); }), "passed");
+  const std::vector<int64_t> shape = {4}, wrong = {4, 1};
+  EXPECT_EQ(message([&] { f.ExpectShape("b", shape); }), "passed");
+  EXPECT_THAT(message([&] { f.ExpectShape("b", wrong); }),
+              HasSubstr("tensor \"b\" has shape [4], expected [4, 1]"));
+  EXPECT_EQ(message([&] { f.ExpectFinite("w"); }), "passed");
+  EXPECT_THAT(message([&] { f.ExpectFinite("b"); }),
+              HasSubstr("tensor \"b\" holds nan at index 1 (2 of its 4 values "
+                        "are not finite)"));
+  EXPECT_EQ(message([&] { f.ExpectMetadata("navlab.obs_dim", "24", "size"); }),
+            "passed");
+  EXPECT_THAT(
+      message([&] { f.ExpectMetadata("navlab.obs_dim", "12", "size"); }),
+      HasSubstr("metadata \"navlab.obs_dim\" (the size) is \"24\", but "
+                "the loader's is \"12\""));
+  // a key the file does not record passes: older files are still read
+  EXPECT_EQ(
+      message([&] { f.ExpectMetadata("navlab.plugin", "dtqn", "plugin"); }),
+      "passed");
+}
+
 TEST_F(SafetensorsTest, WriteLeavesNoTemporaryFile) {
   const std::vector<float> v = Ramp(1000, 0.0f);
   const std::vector<TensorView> tensors = {{"w", {10, 100}, v}};
@@ -566,7 +685,7 @@ TEST_F(SafetensorsTest, IoErrorsNameTheFileAndLeaveNothingBehind) {
 // navlab writes. NAVLAB_PYTHON is defined when CMake found a Python with
 // numpy (tests/CMakeLists.txt).
 constexpr std::string_view kPythonCheck = R"PY(
-import subprocess, sys
+import subprocess, sys, zlib
 script, path = sys.argv[1], sys.argv[2]
 sys.path.insert(0, script.rsplit("/", 1)[0])
 import numpy as np
@@ -598,8 +717,13 @@ assert list(special) == [0x7FC00000, 0x7F800000, 0xFF800000, 0x80000000, 1], \
     special
 
 meta = st.load_metadata(path)
+checksum = meta.pop("navlab.checksum")
 assert meta == {"quote": 'say "hi"', "backslash": "C:\\runs\\",
                 "unicode": "\U0001f42d \u65e5\u672c", "newline": "a\nb"}, meta
+with open(path, "rb") as f:
+    data = f.read()
+header_end = 8 + int.from_bytes(data[:8], "little")
+assert checksum == "crc32:%08x" % zlib.crc32(data[header_end:]), checksum
 
 # The command line lists every tensor with its dtype and shape.
 out = subprocess.run([sys.executable, script, path], capture_output=True,
@@ -607,9 +731,14 @@ out = subprocess.run([sys.executable, script, path], capture_output=True,
 for line in ["w  F32  [2, 3]", "cube  F32  [2, 3, 4]", "scalar  F32  []"]:
     assert any(l.split() == line.split() for l in out.splitlines()), (line, out)
 
-# A truncated copy is refused.
-with open(path, "rb") as f:
-    data = f.read()
+# A truncated copy is refused, and so is one whose data changed.
+with open(path + ".flip", "wb") as f:
+    f.write(data[:-1] + bytes([data[-1] ^ 1]))
+try:
+    st.load(path + ".flip")
+    raise AssertionError("a damaged file was accepted")
+except st.SafetensorsError as e:
+    assert "checksum" in str(e), e
 with open(path + ".cut", "wb") as f:
     f.write(data[:-4])
 try:

@@ -1,11 +1,15 @@
 #include "navlab/safetensors.h"
 
+#include <fcntl.h>
 #include <fmt/format.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cerrno>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <limits>
@@ -36,8 +40,64 @@ constexpr uint64_t kMaxHeaderBytes = 100'000'000;
 // stack small.
 constexpr int kMaxJsonDepth = 64;
 
+// A file read that is not what it must be: bad input, exit code 2.
 [[noreturn]] void Fail(const fs::path& file, std::string_view what) {
+  throw UsageError(fmt::format("{}: {}", file.string(), what));
+}
+
+// A file that cannot be written (Write's arguments, I/O): exit code 1.
+[[noreturn]] void FailWrite(const fs::path& file, std::string_view what) {
   throw Error(fmt::format("{}: {}", file.string(), what));
+}
+
+// CRC-32 as zlib computes it (reflected polynomial 0xEDB88320), so that
+// Python checks a file with zlib.crc32. Slicing-by-8: eight bytes per step
+// through eight tables (a model file's checksum costs little next to writing
+// it; docs/PERFORMANCE.md).
+class Crc32 {
+ public:
+  void Update(std::string_view bytes) {
+    const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
+    size_t n = bytes.size();
+    uint32_t c = state_;
+    for (; n >= 8; n -= 8, p += 8) {
+      uint32_t lo, hi;
+      std::memcpy(&lo, p, 4);  // little-endian, asserted above
+      std::memcpy(&hi, p + 4, 4);
+      lo ^= c;
+      c = kTables[7][lo & 0xFFu] ^ kTables[6][(lo >> 8) & 0xFFu] ^
+          kTables[5][(lo >> 16) & 0xFFu] ^ kTables[4][lo >> 24] ^
+          kTables[3][hi & 0xFFu] ^ kTables[2][(hi >> 8) & 0xFFu] ^
+          kTables[1][(hi >> 16) & 0xFFu] ^ kTables[0][hi >> 24];
+    }
+    for (; n > 0; --n, ++p) c = kTables[0][(c ^ *p) & 0xFFu] ^ (c >> 8);
+    state_ = c;
+  }
+  uint32_t value() const { return ~state_; }
+
+ private:
+  using Tables = std::array<std::array<uint32_t, 256>, 8>;
+  static constexpr Tables kTables = [] {
+    Tables t{};
+    for (uint32_t i = 0; i < 256; ++i) {
+      uint32_t c = i;
+      for (int k = 0; k < 8; ++k) {
+        c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+      }
+      t[0][i] = c;
+    }
+    for (size_t k = 1; k < 8; ++k) {
+      for (size_t i = 0; i < 256; ++i) {
+        t[k][i] = (t[k - 1][i] >> 8) ^ t[0][t[k - 1][i] & 0xFFu];
+      }
+    }
+    return t;
+  }();
+  uint32_t state_ = 0xFFFFFFFFu;
+};
+
+std::string ChecksumValue(uint32_t crc) {
+  return fmt::format("crc32:{:08x}", crc);
 }
 
 std::string JoinShape(std::span<const int64_t> shape, std::string_view sep) {
@@ -216,8 +276,9 @@ class JsonParser {
 
  private:
   [[noreturn]] void Fail(std::string_view what) const {
-    throw Error(fmt::format("{}: malformed JSON header at file offset {}: {}",
-                            file_.string(), base_ + pos_, what));
+    throw UsageError(
+        fmt::format("{}: malformed JSON header at file offset {}: {}",
+                    file_.string(), base_ + pos_, what));
   }
 
   // The next byte, or -1 at the end.
@@ -565,6 +626,18 @@ RawEntry ParseEntry(const fs::path& file, const std::string& name,
   return e;
 }
 
+// Why a file of mode `mode` is refused.
+std::string NotARegularFile(mode_t mode) {
+  const char* what = S_ISFIFO(mode)   ? "a FIFO (named pipe)"
+                     : S_ISDIR(mode)  ? "a folder"
+                     : S_ISCHR(mode)  ? "a character device"
+                     : S_ISBLK(mode)  ? "a block device"
+                     : S_ISSOCK(mode) ? "a socket"
+                                      : "not a regular file";
+  return fmt::format("{}, not a regular file: refused without reading it",
+                     what);
+}
+
 struct FileCloser {
   void operator()(std::FILE* f) const { std::fclose(f); }
 };
@@ -581,62 +654,72 @@ void ReadExactly(std::FILE* f, const fs::path& file, void* out, size_t size) {
 }  // namespace
 
 void Write(const fs::path& file, std::span<const TensorView> tensors,
-           const std::map<std::string, std::string>& metadata) {
+           const std::map<std::string, std::string>& user_metadata) {
   // Everything is checked and the header built before the file is opened, so
   // bad arguments leave no trace on disk.
-  std::string header = "{";
-  if (!metadata.empty()) {
-    AppendJsonString(header, kMetadataKey);
-    header += ":{";
-    bool first = true;
-    for (const auto& [key, value] : metadata) {
-      if (!IsValidUtf8(key)) Fail(file, "a metadata key is not valid UTF-8");
-      if (!IsValidUtf8(value)) {
-        Fail(file,
-             fmt::format("metadata \"{}\": the value is not valid UTF-8", key));
-      }
-      if (!first) header += ',';
-      first = false;
-      AppendJsonString(header, key);
-      header += ':';
-      AppendJsonString(header, value);
-    }
-    header += '}';
+  Crc32 crc;
+  for (const TensorView& t : tensors) {
+    crc.Update(std::string_view(reinterpret_cast<const char*>(t.data.data()),
+                                t.data.size_bytes()));
   }
+  std::map<std::string, std::string> metadata = user_metadata;
+  metadata[kChecksumKey] = ChecksumValue(crc.value());
+  std::string header = "{";
+  AppendJsonString(header, kMetadataKey);
+  header += ":{";
+  bool first = true;
+  for (const auto& [key, value] : metadata) {
+    if (!IsValidUtf8(key)) FailWrite(file, "a metadata key is not valid UTF-8");
+    if (!IsValidUtf8(value)) {
+      FailWrite(
+          file,
+          fmt::format("metadata \"{}\": the value is not valid UTF-8", key));
+    }
+    if (!first) header += ',';
+    first = false;
+    AppendJsonString(header, key);
+    header += ':';
+    AppendJsonString(header, value);
+  }
+  header += '}';
 
   std::set<std::string_view> names;
   uint64_t offset = 0;
   for (size_t i = 0; i < tensors.size(); ++i) {
     const TensorView& t = tensors[i];
     if (t.name.empty())
-      Fail(file, fmt::format("tensor #{} has an empty name", i));
+      FailWrite(file, fmt::format("tensor #{} has an empty name", i));
     if (!IsValidUtf8(t.name)) {
-      Fail(file, fmt::format("the name of tensor #{} is not valid UTF-8", i));
+      FailWrite(file,
+                fmt::format("the name of tensor #{} is not valid UTF-8", i));
     }
     if (t.name == kMetadataKey) {
-      Fail(file, fmt::format("tensor #{} may not be named \"{}\", which holds "
-                             "the metadata",
-                             i, kMetadataKey));
+      FailWrite(file,
+                fmt::format("tensor #{} may not be named \"{}\", which holds "
+                            "the metadata",
+                            i, kMetadataKey));
     }
     if (!names.insert(t.name).second) {
-      Fail(file, fmt::format("two tensors are named \"{}\"", t.name));
+      FailWrite(file, fmt::format("two tensors are named \"{}\"", t.name));
     }
     uint64_t count = 1;
     bool too_large = false;
     for (const int64_t d : t.shape) {
       if (d < 0) {
-        Fail(file, fmt::format("tensor \"{}\": negative dimension in shape {}",
-                               t.name, FormatShape(t.shape)));
+        FailWrite(file,
+                  fmt::format("tensor \"{}\": negative dimension in shape {}",
+                              t.name, FormatShape(t.shape)));
       }
       too_large = too_large || __builtin_mul_overflow(
                                    count, static_cast<uint64_t>(d), &count);
     }
     if (too_large || count != t.data.size()) {
-      Fail(file, fmt::format("tensor \"{}\": shape {} has {} values, but {} "
-                             "were given",
-                             t.name, FormatShape(t.shape),
-                             too_large ? "too many" : std::to_string(count),
-                             t.data.size()));
+      FailWrite(file,
+                fmt::format("tensor \"{}\": shape {} has {} values, but {} "
+                            "were given",
+                            t.name, FormatShape(t.shape),
+                            too_large ? "too many" : std::to_string(count),
+                            t.data.size()));
     }
     if (header.size() > 1) header += ',';
     AppendJsonString(header, t.name);
@@ -666,18 +749,30 @@ void Write(const fs::path& file, std::span<const TensorView> tensors,
     }
     writer.Commit();
   } catch (const Error& e) {
-    Fail(file, e.what());
+    FailWrite(file, e.what());
   }
 }
 
 File File::Read(const fs::path& file) {
-  std::unique_ptr<std::FILE, FileCloser> f(std::fopen(file.c_str(), "rb"));
-  if (!f) Fail(file, fmt::format("cannot open: {}", std::strerror(errno)));
+  // Opening a FIFO for reading blocks until a writer comes, and a device may
+  // never end: only a regular file is opened, and without blocking in case
+  // it was swapped for something else since stat().
   struct stat st {};
-  if (fstat(fileno(f.get()), &st) != 0) {
+  if (::stat(file.c_str(), &st) != 0) {
+    Fail(file, fmt::format("cannot open: {}", std::strerror(errno)));
+  }
+  if (!S_ISREG(st.st_mode)) Fail(file, NotARegularFile(st.st_mode));
+  const int fd = ::open(file.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0) Fail(file, fmt::format("cannot open: {}", std::strerror(errno)));
+  std::unique_ptr<std::FILE, FileCloser> f(::fdopen(fd, "rb"));
+  if (!f) {
+    ::close(fd);
+    Fail(file, fmt::format("cannot open: {}", std::strerror(errno)));
+  }
+  if (fstat(fd, &st) != 0) {
     Fail(file, fmt::format("cannot stat: {}", std::strerror(errno)));
   }
-  if (!S_ISREG(st.st_mode)) Fail(file, "not a regular file");
+  if (!S_ISREG(st.st_mode)) Fail(file, NotARegularFile(st.st_mode));
   const auto file_size = static_cast<uint64_t>(st.st_size);
 
   uint64_t header_size = 0;
@@ -764,6 +859,31 @@ File File::Read(const fs::path& file) {
   // offsets are whole floats.
   result.data_.resize(data_size / sizeof(float));
   ReadExactly(f.get(), file, result.data_.data(), data_size);
+  if (const auto it = result.metadata_.find(kChecksumKey);
+      it != result.metadata_.end()) {
+    Crc32 crc;
+    crc.Update(std::string_view(
+        reinterpret_cast<const char*>(result.data_.data()), data_size));
+    const std::string actual = ChecksumValue(crc.value());
+    const std::string& recorded = it->second;
+    const bool well_formed =
+        recorded.size() == actual.size() && recorded.rfind("crc32:", 0) == 0 &&
+        recorded.find_first_not_of("0123456789abcdef", 6) == std::string::npos;
+    if (!well_formed) {
+      Fail(file, fmt::format("metadata \"{}\" is \"{}\", not \"crc32:\" and 8 "
+                             "hex digits: the file is damaged or was written "
+                             "by a newer navlab",
+                             kChecksumKey, recorded));
+    }
+    if (recorded != actual) {
+      Fail(file, fmt::format("the data does not match its checksum (metadata "
+                             "\"{}\" records {}, the data has {}): the file "
+                             "is damaged\n  hint: it changed after navlab "
+                             "wrote it; take an intact copy or another "
+                             "checkpoint",
+                             kChecksumKey, recorded, actual));
+    }
+  }
   for (RawEntry& e : raw) {
     result.index_.emplace(e.name, result.entries_.size());
     result.entries_.push_back({std::move(e.name), std::move(e.shape),
@@ -812,11 +932,8 @@ std::span<const float> File::Data(const std::string& name) const {
 void File::CopyTo(const std::string& name,
                   std::span<const int64_t> expected_shape,
                   std::span<float> out) const {
+  ExpectShape(name, expected_shape);
   const Entry& e = Find(name);
-  if (!std::ranges::equal(e.shape, expected_shape)) {
-    Fail(path_, fmt::format("tensor \"{}\" has shape {}, expected {}", name,
-                            FormatShape(e.shape), FormatShape(expected_shape)));
-  }
   if (out.size() != e.size) {
     Fail(path_, fmt::format("tensor \"{}\" has {} values, but the destination "
                             "holds {}",
@@ -824,6 +941,75 @@ void File::CopyTo(const std::string& name,
   }
   const auto data = std::span<const float>(data_).subspan(e.offset, e.size);
   std::copy(data.begin(), data.end(), out.begin());
+}
+
+void File::ExpectNames(std::span<const std::string> names) const {
+  const std::set<std::string> expected(names.begin(), names.end());
+  std::vector<std::string> missing, unexpected;
+  for (const std::string& name : names) {
+    if (!Contains(name)) missing.push_back(name);
+  }
+  for (const Entry& e : entries_) {
+    if (!expected.contains(e.name)) unexpected.push_back(e.name);
+  }
+  if (missing.empty() && unexpected.empty()) return;
+  // every name: a list cut short would hide the one that explains it
+  const auto list = [](const std::vector<std::string>& v) {
+    std::string out;
+    for (const std::string& name : v) {
+      out += fmt::format("{}\"{}\"", out.empty() ? "" : ", ", name);
+    }
+    return out;
+  };
+  std::string what;
+  if (!missing.empty()) {
+    what +=
+        fmt::format("{} missing tensor(s): {}", missing.size(), list(missing));
+  }
+  if (!unexpected.empty()) {
+    what +=
+        fmt::format("{}{} unexpected tensor(s): {}", what.empty() ? "" : "; ",
+                    unexpected.size(), list(unexpected));
+  }
+  Fail(path_, fmt::format("the tensors are not the {} expected: {}\n  hint: "
+                          "the file was saved by another network (kind or "
+                          "size) than the one loading it",
+                          names.size(), what));
+}
+
+void File::ExpectShape(const std::string& name,
+                       std::span<const int64_t> shape) const {
+  const Entry& e = Find(name);
+  if (!std::ranges::equal(e.shape, shape)) {
+    Fail(path_, fmt::format("tensor \"{}\" has shape {}, expected {}", name,
+                            FormatShape(e.shape), FormatShape(shape)));
+  }
+}
+
+void File::ExpectFinite(const std::string& name) const {
+  const std::span<const float> values = Data(name);
+  const auto bad = std::find_if(values.begin(), values.end(),
+                                [](float v) { return !std::isfinite(v); });
+  if (bad == values.end()) return;
+  const auto count = std::count_if(bad, values.end(),
+                                   [](float v) { return !std::isfinite(v); });
+  Fail(path_,
+       fmt::format("tensor \"{}\" holds {} at index {} ({} of its {} "
+                   "values are not finite)\n  hint: the training "
+                   "diverged before this was saved, or the file was "
+                   "altered; take an earlier checkpoint",
+                   name, *bad, bad - values.begin(), count, values.size()));
+}
+
+void File::ExpectMetadata(const std::string& key, const std::string& value,
+                          const std::string& what) const {
+  const auto it = metadata_.find(key);
+  if (it == metadata_.end() || it->second == value) return;
+  Fail(path_, fmt::format("metadata \"{}\" (the {}) is \"{}\", but the "
+                          "loader's is \"{}\"\n  hint: the file was saved by "
+                          "another agent or configuration than the one "
+                          "loading it",
+                          key, what, it->second, value));
 }
 
 }  // namespace navlab::safetensors
