@@ -6,8 +6,10 @@
 
 #include <cmath>
 #include <filesystem>
+#include <limits>
 
 #include "navlab/random.h"
+#include "navlab/safetensors.h"
 #include "registry.h"
 #include "runner.h"
 #include "testing/allocation_counter.h"
@@ -366,6 +368,47 @@ TEST_P(EveryDqnAgent, RefusesActingWindowsThatNoTrainingWindowMatches) {
   t.agent.params["clear_context_on_reset"] = UserValue{true, {}};
   const ResolvedTrial trial = ResolveTrial(TheRegistry(), t);
   EXPECT_NO_THROW(TrialObjects(TheRegistry(), trial));
+}
+
+// Load checks the whole file before it changes a weight: a file refused for
+// its last tensor (one NaN) leaves the agent as an untouched twin.
+TEST_P(EveryDqnAgent, ARefusedModelFileLeavesTheAgentAsItWas) {
+  TrialConfig config = MakeTrial(GetParam(), Names(PluginKind::kEnv).front());
+  config.agent.params["eval_dropout"] = UserValue{false, {}};
+  const ResolvedTrial trial = ResolveTrial(TheRegistry(), config);
+  TrialObjects trained(TheRegistry(), trial);
+  RunEpisode(trained, 0, 0, nullptr);
+  const auto dir = std::filesystem::temp_directory_path() /
+                   ("navlab_conformance_refused_" + GetParam());
+  std::filesystem::create_directories(dir / "bad");
+  trained.agent().Save(dir);
+  const auto saved = safetensors::File::Read(dir / "model.safetensors");
+  const std::vector<std::string> names = saved.Names();
+  std::vector<std::vector<float>> values;
+  std::vector<std::vector<int64_t>> shapes;
+  for (const std::string& name : names) {
+    values.emplace_back(saved.Data(name).begin(), saved.Data(name).end());
+    shapes.emplace_back(saved.Shape(name).begin(), saved.Shape(name).end());
+  }
+  ASSERT_FALSE(values.back().empty());
+  values.back().back() = std::numeric_limits<float>::quiet_NaN();
+  std::vector<safetensors::TensorView> views;
+  for (size_t i = 0; i < names.size(); ++i)
+    views.push_back({names[i], shapes[i], values[i]});
+  safetensors::Write(dir / "bad/model.safetensors", views, saved.metadata());
+
+  TrialObjects untouched(TheRegistry(), trial), refused(TheRegistry(), trial);
+  EXPECT_THROW(refused.agent().Load(dir / "bad"), UsageError);
+  std::filesystem::remove_all(dir);
+  auto greedy_values = [](TrialObjects& o) {
+    o.agent().SetMode(Agent::Mode::kEval);
+    std::vector<float> q;
+    RunEpisode(o, 1, 7, nullptr, [&](const StepView& s) {
+      q.insert(q.end(), s.action_values.begin(), s.action_values.end());
+    });
+    return q;
+  };
+  EXPECT_EQ(greedy_values(untouched), greedy_values(refused));
 }
 
 INSTANTIATE_TEST_SUITE_P(All, EveryDqnAgent, ::testing::ValuesIn([] {

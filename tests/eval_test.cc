@@ -7,16 +7,19 @@
 #include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 #include <toml++/toml.h>
 
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <set>
 #include <sstream>
 
 #include "cli.h"
+#include "navlab/safetensors.h"
 #include "registry.h"
 #include "runner.h"
 
@@ -503,6 +506,125 @@ TEST_F(EvalTest, BadInputExitsTwoNamingTheFileOrKey) {
   EXPECT_THAT(r.err, AllOf(HasSubstr((trial / "resolved.toml").string() + ":"),
                            HasSubstr("platform_radius")));
   EXPECT_FALSE(fs::exists(trial / "eval")) << "a refused eval wrote files";
+}
+
+// Every way a model file can be wrong, through `navlab eval --checkpoint`:
+// exit code 2, the file and the reason, and nothing written.
+TEST_F(EvalTest, ABadModelFileExitsTwoNamingTheFileAndWhy) {
+  const fs::path trial =
+      Train("dtqn", "preset = \"tiny\"\n", {"--set", "env.max_steps=20"});
+  const fs::path model = trial / "model.safetensors";
+  ASSERT_TRUE(fs::exists(model));
+  const safetensors::File saved = safetensors::File::Read(model);
+  ASSERT_EQ(saved.metadata().at("navlab.obs_dim"), "24");
+  struct Tensor {
+    std::string name;
+    std::vector<int64_t> shape;
+    std::vector<float> values;
+  };
+  std::vector<Tensor> tensors;
+  for (const std::string& name : saved.Names()) {
+    tensors.push_back({name,
+                       {saved.Shape(name).begin(), saved.Shape(name).end()},
+                       {saved.Data(name).begin(), saved.Data(name).end()}});
+  }
+  ASSERT_GE(tensors.size(), 3u);
+  const std::string bytes = Read(model);
+
+  // label -> (checkpoint folder, what the message says)
+  std::map<std::string, std::pair<fs::path, std::vector<std::string>>> cases;
+  auto folder = [&](const std::string& label) {
+    const fs::path d = dir_ / "bad" / label;
+    fs::create_directories(d);
+    return d;
+  };
+  auto write = [&](const std::string& label, const std::vector<Tensor>& ts,
+                   const std::map<std::string, std::string>& metadata,
+                   std::vector<std::string> expected) {
+    std::vector<safetensors::TensorView> views;
+    for (const Tensor& t : ts) views.push_back({t.name, t.shape, t.values});
+    const fs::path d = folder(label);
+    safetensors::Write(d / "model.safetensors", views, metadata);
+    cases[label] = {d, std::move(expected)};
+  };
+  auto raw = [&](const std::string& label, const std::string& content,
+                 std::vector<std::string> expected) {
+    const fs::path d = folder(label);
+    std::ofstream(d / "model.safetensors", std::ios::binary) << content;
+    cases[label] = {d, std::move(expected)};
+  };
+
+  std::vector<Tensor> nan = tensors;
+  nan[1].values[3] = std::numeric_limits<float>::quiet_NaN();
+  write("nan", nan, saved.metadata(),
+        {"tensor \"" + nan[1].name + "\" holds nan at index 3", "not finite"});
+  std::vector<Tensor> inf = tensors;
+  inf[0].values[0] = -std::numeric_limits<float>::infinity();
+  write("inf", inf, saved.metadata(),
+        {"tensor \"" + inf[0].name + "\" holds -inf at index 0"});
+  std::vector<Tensor> extra = tensors;
+  extra.push_back({"extra.weight", {2}, {0.0f, 1.0f}});
+  write("extra", extra, saved.metadata(),
+        {"1 unexpected tensor(s): \"extra.weight\"", "hint:"});
+  std::vector<Tensor> missing = tensors;
+  missing.erase(missing.begin() + 1);
+  missing.pop_back();
+  write("missing", missing, saved.metadata(),
+        {"2 missing tensor(s): \"" + tensors[1].name + "\", \"" +
+         tensors.back().name + "\""});
+  std::map<std::string, std::string> metadata = saved.metadata();
+  metadata["navlab.obs_dim"] = "999";
+  write("obs_dim", tensors, metadata,
+        {"metadata \"navlab.obs_dim\" (the observation size) is \"999\", but "
+         "the loader's is \"24\""});
+  metadata = saved.metadata();
+  metadata["navlab.plugin"] = "drqn";
+  write("plugin", tensors, metadata,
+        {"\"navlab.plugin\"", "is \"drqn\", but the loader's is \"dtqn\""});
+  metadata = saved.metadata();
+  metadata["navlab.num_actions"] = "5";
+  write("num_actions", tensors, metadata, {"\"navlab.num_actions\"", "\"4\""});
+  std::string flipped = bytes;
+  flipped[flipped.size() - 2] =
+      static_cast<char>(flipped[flipped.size() - 2] ^ 0x10);
+  raw("checksum", flipped, {"does not match its checksum", "damaged"});
+  raw("truncated", bytes.substr(0, bytes.size() - 4), {"truncated"});
+  raw("empty", "", {"not a safetensors file"});
+  const fs::path fifo = folder("fifo");
+  ASSERT_EQ(::mkfifo((fifo / "model.safetensors").c_str(), 0600), 0);
+  cases["fifo"] = {fifo, {"a FIFO (named pipe), not a regular file"}};
+  const fs::path dir = folder("folder");
+  fs::create_directories(dir / "model.safetensors");
+  cases["folder"] = {dir, {"a folder, not a regular file"}};
+
+  for (const auto& [label, c] : cases) {
+    SCOPED_TRACE(label);
+    const auto& [checkpoint, expected] = c;
+    const fs::path out = dir_ / "evals" / label;
+    const Result r =
+        Eval(trial, {"--episodes", "1", "--checkpoint", checkpoint.string(),
+                     "--output", out.string()});
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_THAT(r.err,
+                HasSubstr((checkpoint / "model.safetensors").string() + ": "));
+    for (const std::string& e : expected) EXPECT_THAT(r.err, HasSubstr(e));
+    EXPECT_FALSE(fs::exists(out)) << "a refused eval wrote files";
+  }
+
+  // the good file, and one without a checksum (older navlab, other
+  // writers), are accepted
+  const Result good = Eval(trial, {"--episodes", "1"});
+  EXPECT_EQ(good.code, 0) << good.err;
+  std::string unchecked = bytes;
+  const size_t at = unchecked.find("\"navlab.checksum\":\"crc32:");
+  ASSERT_NE(at, std::string::npos);
+  const size_t end = unchecked.find(',', at) + 1;  // the key after it stays
+  unchecked.replace(at, end - at, std::string(end - at, ' '));
+  raw("unchecked", unchecked, {});
+  const Result old = Eval(trial, {"--episodes", "1", "--checkpoint",
+                                  cases["unchecked"].first.string(), "--output",
+                                  (dir_ / "evals/unchecked").string()});
+  EXPECT_EQ(old.code, 0) << old.err;
 }
 
 TEST_F(EvalTest, AnExistingOutputIsRefusedUnlessOverwrite) {

@@ -163,6 +163,35 @@ std::string EvalToml(const ResolvedTrial& trial, const EvalOptions& options,
   return out + ResolvedTomlTables(trial);
 }
 
+// Refuses a checkpoint folder entry that is no regular file or folder: an
+// agent's Load opening a FIFO or a device would block or read forever.
+void CheckCheckpointEntries(const fs::path& checkpoint) {
+  std::error_code ec;
+  for (fs::directory_iterator it(checkpoint, ec), end; !ec && it != end;
+       it.increment(ec)) {
+    const fs::file_status st = it->status(ec);  // follows symlinks
+    if (ec) {
+      ec.clear();
+      continue;  // a dangling link: Load reports it if it needs the file
+    }
+    const fs::file_type type = st.type();
+    if (type == fs::file_type::regular || type == fs::file_type::directory) {
+      continue;
+    }
+    const char* what = "not a regular file";
+    if (type == fs::file_type::fifo) what = "a FIFO (named pipe)";
+    if (type == fs::file_type::socket) what = "a socket";
+    if (type == fs::file_type::character) what = "a character device";
+    if (type == fs::file_type::block) what = "a block device";
+    throw UsageError(fmt::format(
+        "{}: {}, not a regular file, in the checkpoint folder: refused "
+        "before the agent loads it (reading it could block forever)\n  hint: "
+        "a checkpoint folder holds the files `navlab run` saved; remove it "
+        "or name another folder with --checkpoint",
+        it->path().string(), what));
+  }
+}
+
 }  // namespace
 
 EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
@@ -228,8 +257,24 @@ EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
         "saved with experiment.checkpoint_every",
         checkpoint.string()));
   }
+  CheckCheckpointEntries(checkpoint);
   Agent& agent = objects.agent();
-  agent.Load(checkpoint);
+  // A bad file (exit code 2) stays one; anything else is the plugin's
+  // failure, named. Copies made here: the plugin may have thrown them.
+  const auto load_failed = [&](const std::exception& e) {
+    return PluginError(
+        fmt::format("agent `{}` failed to load its state from "
+                    "{}: {}",
+                    trial.agent.plugin, checkpoint.string(), e.what()));
+  };
+  try {
+    agent.Load(checkpoint);
+  } catch (const Error& e) {
+    if (e.ExitCode() == 2) throw UsageError(e.what());
+    throw load_failed(e);
+  } catch (const std::exception& e) {
+    throw load_failed(e);
+  }
   agent.SetMode(Agent::Mode::kEval);
 
   const fs::path out =

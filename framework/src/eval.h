@@ -61,11 +61,14 @@ struct EvalSummary {
 
 // Checks everything (the trial folder, its resolved.toml with the overrides,
 // the plugins, which it loads into `registry`, the checkpoint folder, the
-// agent's Load) before it writes anything, then prepares the output folder under the runner's rules (an
-// existing one is replaced only with `overwrite`, and only if it holds
-// eval.toml), writes eval.toml, runs the episodes and writes trace.csv and
-// episodes.csv, each atomically. Bad input throws ConfigError or UsageError
-// (exit code 2) naming the file, key or option.
+// agent's Load) before it writes anything, then prepares the output folder
+// under the runner's rules (an existing one is replaced only with `overwrite`,
+// and only if it holds eval.toml), writes eval.toml, runs the episodes and
+// writes trace.csv and episodes.csv, each atomically. Bad input throws
+// ConfigError or UsageError (exit code 2) naming the file, key or option: among
+// it a checkpoint folder holding a FIFO, device or socket (which the agent's
+// Load could block on) and a model file the agent's Load refuses (see
+// DqnAgent::Load: checksum, tensor set, shapes, finite values, metadata).
 NAVLAB_API EvalSummary RunEval(Registry& registry, const EvalOptions& options);
 
 // `names` with repeats made unique: the first keeps its name, later ones get

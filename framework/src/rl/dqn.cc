@@ -564,7 +564,21 @@ void DqnAgent::Save(const std::filesystem::path& dir) const {
 }
 
 void DqnAgent::Load(const std::filesystem::path& dir) {
+  // Read checks the file's structure and checksum; the rest is checked here,
+  // all before a weight changes: a refused file leaves the agent as it was.
   const safetensors::File file = safetensors::File::Read(dir / "model.safetensors");
+  file.ExpectMetadata("navlab.plugin", plugin_, "agent plugin that saved it");
+  file.ExpectMetadata("navlab.obs_dim", std::to_string(obs_dim_),
+                      "observation size");
+  file.ExpectMetadata("navlab.num_actions", std::to_string(num_actions_),
+                      "number of actions");
+  std::vector<std::string> names;
+  for (const nn::Parameter<float>* p : online_params_) names.push_back(p->name);
+  file.ExpectNames(names);
+  for (const nn::Parameter<float>* p : online_params_) {
+    file.ExpectShape(p->name, p->shape);
+    file.ExpectFinite(p->name);
+  }
   for (nn::Parameter<float>* p : online_params_) {
     file.CopyTo(p->name, p->shape,
                 std::span<float>(p->value.data(), static_cast<size_t>(p->value.size())));

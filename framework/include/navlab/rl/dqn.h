@@ -181,8 +181,15 @@ class NAVLAB_API DqnAgent : public Agent {
   std::span<const float> ActionValues() const override;
   std::vector<std::string> MetricNames() const override;
   void Metrics(std::span<double> out) const override;
-  // model.safetensors: the online network's tensors under their names.
+  // model.safetensors: the online network's tensors under their names, and
+  // metadata naming the plugin, the observation size and the action count.
   void Save(const std::filesystem::path& dir) const override;
+  // Loads model.safetensors into both networks after checking it: a regular
+  // file, whole, its checksum if recorded, the recorded plugin, observation
+  // size and action count (where recorded) equal to this agent's, exactly the
+  // network's tensors with their shapes, every value finite. Throws
+  // navlab::UsageError (exit code 2) naming the file and what differs; the
+  // agent is unchanged then.
   void Load(const std::filesystem::path& dir) override;
 
   const DqnConfig& config() const { return config_; }
