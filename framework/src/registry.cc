@@ -470,6 +470,7 @@ struct ProbeRun {
   std::vector<std::optional<LoadFailure>> verdicts;  // one per reported file
   std::vector<std::string> outputs;  // per file, the last one open
   std::string stopped;  // why it stopped before the end; "" if it did not
+  bool not_started = false;  // no child (no process or pipe to spare)
 };
 
 void CloseFd(int& fd) {
@@ -508,13 +509,11 @@ ProbeRun RunProbe(const std::vector<fs::path>& files, size_t start) {
   run.outputs.emplace_back();
   int result_pipe[2], output_pipe[2];
   if (::pipe2(result_pipe, O_CLOEXEC) != 0) {
-    run.stopped = fmt::format("no process could be started to try it: {}",
-                              std::strerror(errno));
+    run.not_started = true;
     return run;
   }
   if (::pipe2(output_pipe, O_CLOEXEC) != 0) {
-    run.stopped = fmt::format("no process could be started to try it: {}",
-                              std::strerror(errno));
+    run.not_started = true;
     ::close(result_pipe[0]);
     ::close(result_pipe[1]);
     return run;
@@ -533,8 +532,7 @@ ProbeRun RunProbe(const std::vector<fs::path>& files, size_t start) {
   ::close(output_pipe[1]);
   int result_fd = result_pipe[0], output_fd = output_pipe[0];
   if (pid < 0) {
-    run.stopped = fmt::format("no process could be started to try it: {}",
-                              std::strerror(errno));
+    run.not_started = true;
     CloseFd(result_fd);
     CloseFd(output_fd);
     return run;
@@ -618,13 +616,18 @@ ProbeRun RunProbe(const std::vector<fs::path>& files, size_t start) {
 // Tries `files` in a child process, in order, as the host loads them: the
 // verdicts in order, nullopt for a file that loads. One child on the common
 // path; after a file that ends it (crash, exit, hang), a new one goes on
-// with the next file.
+// with the next file. Where no child can be started (a process limit), the
+// files are left to the host, as they were before there was a child.
 std::vector<std::optional<LoadFailure>> ProbeFiles(
     const std::vector<fs::path>& files) {
   std::vector<std::optional<LoadFailure>> verdicts;
   while (verdicts.size() < files.size()) {
     const size_t start = verdicts.size();
     ProbeRun run = RunProbe(files, start);
+    if (run.not_started) {
+      verdicts.resize(files.size());
+      break;
+    }
     for (auto& v : run.verdicts) verdicts.push_back(std::move(v));
     if (verdicts.size() < files.size()) {
       // the file it was on when it stopped

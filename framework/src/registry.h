@@ -10,7 +10,8 @@
 // order the host loads them), so that a library that crashes or hangs while
 // it is loaded (a static constructor calling abort(), a segfault, exit()) is
 // skipped with the reason instead of ending the host; after such a file a new
-// child goes on with the next one.
+// child goes on with the next one. Where no child can be started (a process
+// limit), the host opens the files itself, unprotected, as it always did.
 #ifndef NAVLAB_SRC_REGISTRY_H_
 #define NAVLAB_SRC_REGISTRY_H_
 
