@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <boost/dll/runtime_symbol_info.hpp>
 #include <boost/dll/shared_library.hpp>
+#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <cstdio>
@@ -445,7 +446,11 @@ std::string OutputExcerpt(std::string_view output) {
     while (!line.empty() && (line.back() == '\r' || line.back() == ' ')) {
       line.pop_back();
     }
-    if (line.empty()) continue;
+    // blank lines and rules of ===== say nothing
+    if (std::none_of(line.begin(), line.end(),
+                     [](unsigned char c) { return std::isalnum(c); })) {
+      continue;
+    }
     lines += (lines.empty() ? "" : " | ") + line;
     ++count;
   }
