@@ -16,6 +16,7 @@ add_library(navlab_framework SHARED
   src/eval.cc
   src/track_export.cc
   src/cli.cc
+  src/slurm.cc
   src/bench.cc
   src/rl/replay.cc
   src/rl/dqn.cc

@@ -83,7 +83,10 @@ case "$cmd" in
     exec build/bin/navlab run experiments/quickstart.toml --overwrite "$@"
     ;;
   test)
-    setup
+    # slurm-wlm, munge: the test that runs an experiment as a SLURM job array
+    # on a one-node cluster it starts (tests/slurm/run_slurm_test.sh); only
+    # the tests need them
+    setup slurm-wlm munge
     release
     ctest --test-dir build --output-on-failure -j "$(nproc)"
     # -O1 -g1: line numbers in the reports at a fraction of -O2 -g's build time

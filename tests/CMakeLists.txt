@@ -39,7 +39,8 @@ endif()
 
 # The conformance and CLI tests load the real plugins: build them first.
 get_property(plugin_targets GLOBAL PROPERTY NAVLAB_PLUGIN_TARGETS)
-foreach(t conformance_test cli_test eval_test paper_trace_test learning_test bench_test export_test)
+foreach(t conformance_test cli_test eval_test paper_trace_test learning_test bench_test export_test
+          slurm_test)
   if(TARGET ${t} AND plugin_targets)
     add_dependencies(${t} ${plugin_targets} navlab)
   endif()
@@ -71,6 +72,20 @@ target_compile_definitions(plugins_test PRIVATE NAVLAB_BROKEN_PLUGIN_DIR="${brok
 add_test(NAME install_and_run
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh
                  ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+
+# An experiment as a SLURM job array on a one-node cluster that the test
+# starts on this machine (munged, slurmctld, slurmd; needs root and Debian's
+# slurm-wlm and munge, which `scripts/dev.sh test` installs), with a task
+# requeued mid-run, compared byte for byte with a local run. Exit code 77
+# (skipped, saying why) where SLURM cannot start. Optimised build only: the
+# sanitizers see the same code through the unit tests, and the test's trials
+# are timed for it.
+if(NOT NAVLAB_SANITIZE)
+  add_test(NAME slurm_cluster
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/run_slurm_test.sh
+                   $<TARGET_FILE:navlab>)
+  set_tests_properties(slurm_cluster PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 240)
+endif()
 
 # Test-only plugins that work, for what the shipped ones do not show: an
 # agent whose saved state the tests read (checkpoints, eval's Load). Loaded

@@ -17,6 +17,7 @@
 #include "navlab/random.h"
 #include "registry.h"
 #include "runner.h"
+#include "slurm.h"
 #include "track_export.h"
 
 namespace navlab {
@@ -37,6 +38,10 @@ commands:
                      check an experiment file against the plugins; run nothing
   run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--overwrite] [--quiet]
                      run every trial of an experiment file
+  slurm FILE [--out DIR] [--script PATH] [--partition P] [--time T] [--cpus C]
+        [--mem M] [--account A] [--shards N] [--array-max M] [--set KEY=VALUE]...
+        [--submit]
+                     write (and submit) a SLURM job-array script for the trials
   eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S]
        [--set KEY=VALUE]... [--overwrite]
                      run a trained trial's agent greedily; write a per-step trace
@@ -103,6 +108,35 @@ Writes DIR/experiment.toml, DIR/trials.csv and per trial DIR/<trial>/
 {resolved.toml, episodes.csv[, trajectories.csv]}, the agent's saved state
 and, with experiment.checkpoint_every = k, checkpoints/episode_<n>/ every k
 episodes. See docs/experiments.md.
+)";
+
+constexpr const char* kSlurmHelp = R"(usage: navlab slurm FILE [--out DIR] [--script PATH] [--partition P] [--time T] [--cpus C] [--mem M] [--account A] [--shards N] [--array-max M] [--set KEY=VALUE]... [--submit]
+
+Checks experiment FILE as `navlab validate` does, then writes a bash script
+for sbatch: a job array whose task K of N runs
+  navlab run FILE --out DIR --shard K/N --resume [--set ...]
+with this navlab binary. 120 s before a task's time limit SLURM signals it
+(USR1, passed on to navlab as TERM): navlab saves its state and exits 75, and
+the task requeues itself and resumes. On scancel, preemption or scontrol
+requeue navlab gets TERM and saves too; a requeued task resumes. Run with bash (or --submit), the script
+submits the array and a check job that runs `navlab status DIR` once every
+task has ended; with sbatch, the array only.
+  --out DIR        the run folder (default as for `navlab run`); task logs go
+                   to DIR/.navlab/slurm/<array job>_<task>.log
+  --script PATH    the script (default: DIR.slurm.sh, beside the run folder);
+                   an existing file is replaced only if `navlab slurm` wrote it
+  --partition P    sbatch --partition (default: the cluster's)
+  --time T         time limit of a task, e.g. 90, 12:00:00, 2-00:00:00
+                   (default: the partition's); at least 5 minutes
+  --cpus C         cores of a task (default 1; the DQN agents use 2)
+  --mem M          memory of a task, e.g. 4000 (MB) or 16G
+  --account A      sbatch --account
+  --shards N       array tasks (default: one per trial); trial i, in
+                   trials.csv order, runs in task i % N + 1
+  --array-max M    at most M tasks at once (--array=1-N%M)
+  --set KEY=VALUE  an override, as for `navlab run`; every task gets it
+  --submit         also submit (bash SCRIPT submit) and print the job ids
+See docs/cluster.md.
 )";
 
 constexpr const char* kEvalHelp = R"(usage: navlab eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S] [--set KEY=VALUE]... [--overwrite]
@@ -496,6 +530,59 @@ int CmdRun(const Registry& registry, ArgReader& args, std::ostream& out) {
   return failed == 0 ? 0 : 1;
 }
 
+// --- slurm --------------------------------------------------------------------------
+
+int CmdSlurm(const Registry& registry, ArgReader& args,
+             const std::vector<fs::path>& plugin_dirs, std::ostream& out) {
+  SlurmOptions options;
+  auto count = [](const std::string& text, const std::string& what) {
+    const int64_t v = ParseInt(text, what);
+    if (v < 1 || v > 1'000'000) {
+      throw UsageError(fmt::format(
+          "{} must be in [1, 1000000], got {}\n  hint: navlab slurm --help",
+          what, v));
+    }
+    return static_cast<int>(v);
+  };
+  while (!args.Done()) {
+    if (ReadSet(args, options.sets)) continue;
+    if (auto o = args.Option("--out")) {
+      options.output = *o;
+    } else if (auto s = args.Option("--script")) {
+      options.script = *s;
+    } else if (auto p = args.Option("--partition")) {
+      options.partition = *p;
+    } else if (auto t = args.Option("--time")) {
+      options.time = *t;
+    } else if (auto c = args.Option("--cpus")) {
+      options.cpus = count(*c, "--cpus");
+    } else if (auto m = args.Option("--mem")) {
+      options.mem = *m;
+    } else if (auto a = args.Option("--account")) {
+      options.account = *a;
+    } else if (auto n = args.Option("--shards")) {
+      options.shards = count(*n, "--shards");
+    } else if (auto m2 = args.Option("--array-max")) {
+      options.array_max = count(*m2, "--array-max");
+    } else if (args.Flag("--submit")) {
+      options.submit = true;
+    } else if (options.file.empty() && args.Peek().rfind("-", 0) != 0) {
+      options.file = args.Next();
+    } else {
+      UnknownArgument("slurm", args.Peek());
+    }
+  }
+  if (options.file.empty()) {
+    throw UsageError(
+        "slurm needs an experiment file\n  hint: navlab slurm "
+        "experiments/quickstart.toml --time 4:00:00");
+  }
+  // the tasks run this very binary, with the same plugin folders
+  options.navlab = fs::read_symlink("/proc/self/exe");
+  options.plugin_dirs = plugin_dirs;
+  return RunSlurmCommand(registry, options, out);
+}
+
 // --- eval ---------------------------------------------------------------------------
 
 int CmdEval(const Registry& registry, ArgReader& args, std::ostream& out) {
@@ -836,7 +923,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
         {"plugins", kPluginsHelp},   {"describe", kDescribeHelp},
         {"validate", kValidateHelp}, {"run", kRunHelp},
         {"eval", kEvalHelp},         {"replay", kReplayHelp},
-        {"bench", kBenchHelp},       {"export", kExportHelp}};
+        {"bench", kBenchHelp},       {"export", kExportHelp},
+        {"slurm", kSlurmHelp}};
     auto help = helps.find(command);
     if (help == helps.end()) {
       std::vector<std::string> names;
@@ -873,6 +961,9 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     if (command == "eval") return CmdEval(registry, command_args, out);
     if (command == "bench") return CmdBench(registry, command_args, out, err);
     if (command == "export") return CmdExport(command_args, out);
+    if (command == "slurm") {
+      return CmdSlurm(registry, command_args, plugin_dirs, out);
+    }
     return CmdReplay(registry, command_args, out, err);
   } catch (const Error& e) {
     err << e.what() << "\n";
