@@ -413,10 +413,11 @@ TEST_F(SlurmTaskTest, StoppedBySlurmNavlabSavesAndSlurmDecidesTheRequeue) {
 TEST_F(SlurmTaskTest, AFailedRunIsNotRequeued) {
   EXPECT_EQ(RunTask(1, "exit 1\n"), 1);
   EXPECT_FALSE(fs::exists(scontrol_));
-  EXPECT_THAT(Read(dir_ / "log"),
-              AllOf(HasSubstr("navlab run failed (exit 1)"),
-                    HasSubstr("sbatch --array=1 " +
-                              (dir_ / "my runs" / "small.slurm.sh").string())));
+  EXPECT_THAT(
+      Read(dir_ / "log"),
+      AllOf(HasSubstr("navlab run failed (exit 1)"),
+            HasSubstr("sbatch --array=1 '" +
+                      (dir_ / "my runs" / "small.slurm.sh").string() + "'")));
 }
 
 TEST_F(SlurmTaskTest, TheCheckJobRunsNavlabStatus) {

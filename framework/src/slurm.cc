@@ -88,15 +88,15 @@ run_task() {
         echo "navlab slurm: requeueing ${SLURM_ARRAY_JOB_ID}_$task"
         scontrol requeue "${SLURM_ARRAY_JOB_ID}_$task" ||
           echo "navlab slurm: the requeue failed; rerun the task:" \
-               "sbatch --array=$task $script" >&2
+               "sbatch --array=$task '$script'" >&2
       else
         echo "navlab slurm: SLURM stopped the task; if it does not requeue" \
-             "it, rerun it (it resumes): sbatch --array=$task $script"
+             "it, rerun it (it resumes): sbatch --array=$task '$script'"
       fi ;;
     *)
       echo "navlab slurm: navlab run failed (exit $rc); once the cause is" \
            "fixed, rerun the task (its finished trials are kept):" \
-           "sbatch --array=$task $script" >&2 ;;
+           "sbatch --array=$task '$script'" >&2 ;;
   esac
   exit "$rc"
 }
@@ -141,7 +141,7 @@ esac
 std::string ShellWord(const std::string& s) {
   const bool plain = !s.empty() && std::all_of(s.begin(), s.end(), [](char c) {
     return std::isalnum(static_cast<unsigned char>(c)) ||
-           std::strchr("_./=:+,@-", c) != nullptr;
+           (c != '\0' && std::strchr("_./=:+,@-", c) != nullptr);
   });
   if (plain) return s;
   std::string quoted = "'";
@@ -233,7 +233,7 @@ std::optional<int64_t> SlurmTimeSeconds(const std::string& text) {
 bool IsSlurmName(const std::string& s) {
   return !s.empty() && std::all_of(s.begin(), s.end(), [](char c) {
     return std::isalnum(static_cast<unsigned char>(c)) ||
-           std::strchr("_.,+-", c) != nullptr;
+           (c != '\0' && std::strchr("_.,+-", c) != nullptr);
   });
 }
 
@@ -250,13 +250,14 @@ fs::path DefaultScriptPath(const fs::path& output) {
   return output.parent_path() / (output.filename().string() + ".slurm.sh");
 }
 
+// Whether the file's head (where navlab writes it) holds the marker line.
 bool HoldsMarker(const fs::path& path) {
-  std::ifstream in(path);
-  std::string line;
-  for (int i = 0; i < 50 && std::getline(in, line); ++i) {
-    if (line == kSlurmScriptMarker) return true;
-  }
-  return false;
+  std::ifstream in(path, std::ios::binary);
+  std::string head(4096, '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<size_t>(in.gcount()));
+  return head.find("\n" + std::string(kSlurmScriptMarker) + "\n") !=
+         std::string::npos;
 }
 
 }  // namespace

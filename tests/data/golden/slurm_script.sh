@@ -92,15 +92,15 @@ run_task() {
         echo "navlab slurm: requeueing ${SLURM_ARRAY_JOB_ID}_$task"
         scontrol requeue "${SLURM_ARRAY_JOB_ID}_$task" ||
           echo "navlab slurm: the requeue failed; rerun the task:" \
-               "sbatch --array=$task $script" >&2
+               "sbatch --array=$task '$script'" >&2
       else
         echo "navlab slurm: SLURM stopped the task; if it does not requeue" \
-             "it, rerun it (it resumes): sbatch --array=$task $script"
+             "it, rerun it (it resumes): sbatch --array=$task '$script'"
       fi ;;
     *)
       echo "navlab slurm: navlab run failed (exit $rc); once the cause is" \
            "fixed, rerun the task (its finished trials are kept):" \
-           "sbatch --array=$task $script" >&2 ;;
+           "sbatch --array=$task '$script'" >&2 ;;
   esac
   exit "$rc"
 }
