@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "cli.h"
+#include "navlab/random.h"
 #include "registry.h"
 
 namespace navlab {
@@ -256,14 +257,7 @@ TEST_F(CliTest, SameFileAndSeedGiveIdenticalResultsWhateverTheJobs) {
 }
 
 // FNV-1a of a file's bytes.
-uint64_t HashFile(const fs::path& p) {
-  uint64_t h = 0xCBF29CE484222325ull;
-  for (unsigned char c : Read(p)) {
-    h ^= c;
-    h *= 0x100000001B3ull;
-  }
-  return h;
-}
+uint64_t HashFile(const fs::path& p) { return HashName(Read(p)); }
 
 // Box2D-style determinism check: a fixed experiment's outputs hash to a
 // committed constant, with one and two jobs. A change in any environment,
@@ -320,9 +314,16 @@ TEST_F(CliTest, ExistingOutputIsRefusedUnlessOverwrite) {
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("--overwrite"));
   EXPECT_EQ(Read(out / "precious.txt"), "keep me");
+  // --overwrite deletes only what navlab wrote: refused while the folder
+  // holds a file of the user's, nothing deleted
+  r = Cli({"run", Small().string(), "--out", out.string(), "--overwrite"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("precious.txt"));
+  EXPECT_EQ(Read(out / "precious.txt"), "keep me");
+  EXPECT_TRUE(fs::exists(out / "seed_0/episodes.csv"));
+  fs::remove(out / "precious.txt");
   r = Cli({"run", Small().string(), "--out", out.string(), "--overwrite"});
   EXPECT_EQ(r.code, 0) << r.err;
-  EXPECT_FALSE(fs::exists(out / "precious.txt"));
   EXPECT_TRUE(fs::exists(out / "seed_0/episodes.csv"));
 }
 
@@ -408,7 +409,7 @@ TEST_F(CliTest, OverwriteOnlyReplacesANavlabOutputFolder) {
   std::ofstream(notes / "thesis.txt") << "precious";
   Result r = Cli({"run", Small().string(), "--out", notes.string(), "--overwrite"});
   EXPECT_EQ(r.code, 2);
-  EXPECT_THAT(r.err, HasSubstr("not a navlab output folder"));
+  EXPECT_THAT(r.err, HasSubstr("not a navlab run folder"));
   EXPECT_EQ(Read(notes / "thesis.txt"), "precious");
 
   const fs::path file = Write("results.txt", "data");
