@@ -3,10 +3,11 @@
 // The command writes one bash script that sbatch runs as a job array: task K
 // of N runs `navlab run FILE --out DIR --shard K/N --resume`. SLURM sends the
 // batch shell SIGUSR1 120 s before the time limit; the script passes it on to
-// navlab as SIGTERM, navlab saves the trial states and exits with
-// kExitResumable, and the task requeues itself and resumes where it stopped.
-// When SLURM stops a task itself (scancel, preemption, scontrol requeue),
-// navlab gets SIGTERM directly and saves; a task SLURM requeues resumes.
+// navlab as SIGTERM, navlab saves the trial states and exits with code 75
+// ("stopped, resumable"), and the task requeues itself and resumes where it
+// stopped. When SLURM stops a task itself (scancel, preemption, scontrol
+// requeue), navlab gets SIGTERM directly and saves; a task SLURM requeues
+// resumes.
 // Run outside a job (`bash SCRIPT`, or `navlab slurm --submit`), the script
 // submits the array and a check job that runs `navlab status DIR` once every
 // task has ended. docs/cluster.md describes the workflow.
@@ -23,10 +24,6 @@
 #include "registry.h"
 
 namespace navlab {
-
-// The exit code of a `navlab run` that stopped on SIGTERM or SIGINT after
-// saving its state: `--resume` continues it (EX_TEMPFAIL of sysexits.h).
-inline constexpr int kExitResumable = 75;
 
 // A line of every script `navlab slurm` writes. A file holding it may be
 // replaced by `navlab slurm`; any other file is left alone.
