@@ -187,8 +187,10 @@ TEST_F(SlurmTest, WritesTheScriptForAnExperiment) {
   EXPECT_EQ(Shell("bash -n " + Quote(script.string())), 0);
 
   // Written again, it is replaced; --shards makes fewer, larger tasks.
-  const Result again = Cli(
-      {"slurm", Experiment().string(), "--out", out.string(), "--shards", "2"});
+  // (into another folder: this one holds the run of the first --set options)
+  const Result again =
+      Cli({"slurm", Experiment().string(), "--out", (dir_ / "other").string(),
+           "--shards", "2", "--script", script.string()});
   ASSERT_EQ(again.code, 0) << again.err;
   EXPECT_THAT(
       Read(script),
@@ -228,6 +230,48 @@ TEST_F(SlurmTest, RefusesToReplaceAFileItDidNotWrite) {
       {"slurm", Experiment().string(), "--script", (dir_ / "folder").string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("is not a file"));
+}
+
+TEST_F(SlurmTest, MarksTheRunFolderSoThatStatusListsTheTrials) {
+  const fs::path out = dir_ / "out";
+  ASSERT_EQ(Cli({"slurm", Experiment().string(), "--out", out.string()}).code,
+            0);
+  // before any task has started, as the first task would leave it
+  const Result status = Cli({"status", out.string()});
+  EXPECT_EQ(status.code, 3) << status.err;
+  EXPECT_THAT(status.out, HasSubstr("3 not started"));
+  // a task's `navlab run --shard K/N --resume` takes the folder
+  const Result run = Cli({"run", Experiment().string(), "--out", out.string(),
+                          "--shard", "2/3", "--resume"});
+  EXPECT_EQ(run.code, 0) << run.err;
+  // written again, the script is fine with the folder
+  EXPECT_EQ(Cli({"slurm", Experiment().string(), "--out", out.string()}).code,
+            0);
+}
+
+TEST_F(SlurmTest, RefusesARunFolderItCannotUse) {
+  // another experiment's run: refused now, not by each task in the queue
+  const fs::path out = dir_ / "out";
+  ASSERT_EQ(Cli({"slurm", Experiment().string(), "--out", out.string()}).code,
+            0);
+  Result r = Cli({"slurm", Experiment().string(), "--out", out.string(),
+                  "--set", "experiment.episodes=3"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("holds a run of another experiment"),
+                           HasSubstr("hint: choose another folder")));
+  // a folder of the user's
+  const fs::path notes = dir_ / "notes";
+  Write("notes/thesis.txt", "precious");
+  r = Cli({"slurm", Experiment().string(), "--out", notes.string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("is not a navlab run folder"));
+  EXPECT_FALSE(fs::exists(notes / ".navlab"));
+  EXPECT_FALSE(fs::exists(dir_ / "notes.slurm.sh"));
+  // a file
+  Write("file", "data");
+  r = Cli({"slurm", Experiment().string(), "--out", (dir_ / "file").string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(Read(dir_ / "file"), "data");
 }
 
 TEST_F(SlurmTest, BadOptionsExitTwoWithAHint) {

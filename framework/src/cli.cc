@@ -155,8 +155,9 @@ the task requeues itself and resumes. On scancel, preemption or scontrol
 requeue navlab gets TERM and saves too; a requeued task resumes. Run with bash (or --submit), the script
 submits the array and a check job that runs `navlab status DIR` once every
 task has ended; with sbatch, the array only.
-  --out DIR        the run folder (default as for `navlab run`); task logs go
-                   to DIR/.navlab/slurm/<array job>_<task>.log
+  --out DIR        the run folder (default as for `navlab run`): new, empty or
+                   a run of this experiment; task logs go to
+                   DIR/.navlab/slurm/<array job>_<task>.log
   --script PATH    the script (default: DIR.slurm.sh, beside the run folder);
                    an existing file is replaced only if `navlab slurm` wrote it
   --partition P    sbatch --partition (default: the cluster's)

@@ -17,6 +17,7 @@
 #include "config.h"
 #include "navlab/error.h"
 #include "navlab/io.h"
+#include "run_folder.h"
 #include "runner.h"
 
 extern char** environ;
@@ -260,6 +261,59 @@ bool HoldsMarker(const fs::path& path) {
          std::string::npos;
 }
 
+// The run folder, before anything is written: it must be new, empty, or
+// navlab's. A folder that holds another experiment's run is refused here
+// rather than by every task after its wait in the queue.
+void CheckRunFolder(const fs::path& out, const Experiment& experiment) {
+  namespace rf = run_folder;
+  std::error_code ec;
+  if (fs::exists(out, ec) && !fs::is_directory(out, ec)) {
+    throw UsageError(fmt::format(
+        "output path {} exists and is not a folder; nothing was written\n"
+        "  hint: --out DIR names a folder for the results",
+        out.string()));
+  }
+  if (fs::exists(out, ec) && !fs::is_empty(out, ec) &&
+      !fs::is_directory(out / rf::kMetaDir, ec)) {
+    throw UsageError(fmt::format(
+        "output folder {} exists, is not empty and is not a navlab run "
+        "folder; nothing was written\n"
+        "  hint: choose another folder with --out DIR",
+        out.string()));
+  }
+  const std::optional<rf::Marker> marker = rf::ReadMarker(out);
+  if (marker &&
+      marker->identity != rf::ExperimentIdentity(experiment.merged_toml)) {
+    throw UsageError(fmt::format(
+        "output folder {} holds a run of another experiment (another file or "
+        "other --set options); nothing was written\n"
+        "  hint: choose another folder with --out DIR",
+        out.string()));
+  }
+}
+
+// Marks a new run folder as this experiment's, as its first task would, so
+// that `navlab status` lists the trials before any task has started; makes
+// the log folder, which sbatch needs before a task runs.
+void PrepareRunFolder(const fs::path& out, const Experiment& experiment) {
+  namespace rf = run_folder;
+  const fs::path logs = out / rf::kMetaDir / "slurm";
+  std::error_code ec;
+  fs::create_directories(logs, ec);
+  if (ec) {
+    throw Error(fmt::format("cannot create the log folder {}: {}",
+                            logs.string(), ec.message()));
+  }
+  // shared, as the tasks take it: a running array does not stop this
+  const rf::FileLock lock = rf::LockRunFolder(out, /*shared=*/true);
+  if (rf::ReadMarker(out)) return;
+  rf::Marker marker;
+  marker.identity = rf::ExperimentIdentity(experiment.merged_toml);
+  marker.navlab_version = NAVLAB_VERSION;
+  for (const auto& t : experiment.trials) marker.trials.push_back(t.id);
+  rf::WriteMarker(out, marker);
+}
+
 }  // namespace
 
 void CheckSlurmOptions(const SlurmOptions& o) {
@@ -490,16 +544,10 @@ int RunSlurmCommand(const Registry& registry, SlurmOptions o,
   for (fs::path& d : o.plugin_dirs) d = AbsolutePath(d);
   job.options = o;
 
+  CheckRunFolder(job.output, experiment);
   const std::string text = SlurmScript(job);
   WriteSlurmScript(o.script, text);
-  // sbatch opens a task's log before the task runs: its folder must exist
-  const fs::path logs = job.output / ".navlab" / "slurm";
-  std::error_code ec;
-  fs::create_directories(logs, ec);
-  if (ec) {
-    throw Error(fmt::format("cannot create the log folder {}: {}",
-                            logs.string(), ec.message()));
-  }
+  PrepareRunFolder(job.output, experiment);
   out << fmt::format(
       "wrote {}: {} trial(s) of \"{}\" as {} array task(s), into {}\n",
       o.script.string(), job.trials, job.name, o.shards, job.output.string());
