@@ -197,8 +197,8 @@ cat >"$exp" <<'EOF'
 [experiment]
 name = "slurm-test"
 seeds = [0, 1, 2, 3]
-episodes = 4000
-trajectory_every = 1000
+episodes = 5000
+trajectory_every = 1250
 
 [env]
 plugin = "circular_mwm"
@@ -213,11 +213,11 @@ plugin = "random"
 
 [[phase]]
 name = "acquisition"
-episodes = 3200
+episodes = 4000
 
 [[phase]]
 name = "probe"
-episodes = 800
+episodes = 1000
 env.platform_present = false
 EOF
 sets=(--set env.max_steps=5000)
@@ -246,7 +246,7 @@ task_state() { scontrol -o show job "${array}_$1" 2>/dev/null | sed -n 's/.*JobS
 running_since=
 while :; do
   ((SECONDS - start < 90)) ||
-    fail "tasks 1 and 2 did not run together for 2 s within 90 s ($(task_state 1), $(task_state 2))"
+    fail "tasks 1 and 2 did not run together for 1.5 s within 90 s ($(task_state 1), $(task_state 2))"
   both=1
   for k in 1 2; do
     state=$(task_state "$k")
@@ -257,8 +257,8 @@ while :; do
     esac
   done
   if [ -n "$both" ]; then
-    [ -n "$running_since" ] || running_since=$SECONDS
-    ((SECONDS - running_since >= 2)) && break
+    [ -n "$running_since" ] || running_since=$(date +%s%N)
+    (($(date +%s%N) - running_since >= 1500000000)) && break
   fi
   sleep 0.2
 done
