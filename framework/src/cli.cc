@@ -152,9 +152,9 @@ for sbatch: a job array whose task K of N runs
 with this navlab binary. 120 s before a task's time limit SLURM signals it
 (USR1, passed on to navlab as TERM): navlab saves its state and exits 75, and
 the task requeues itself and resumes. On scancel, preemption or scontrol
-requeue navlab gets TERM and saves too; a requeued task resumes. Run with bash (or --submit), the script
-submits the array and a check job that runs `navlab status DIR` once every
-task has ended; with sbatch, the array only.
+requeue navlab gets TERM and saves too; a requeued task resumes. Run with
+bash (or --submit), the script submits the array and a check job that runs
+`navlab status DIR` once every task has ended; with sbatch, the array only.
   --out DIR        the run folder (default as for `navlab run`): new, empty or
                    a run of this experiment; task logs go to
                    DIR/.navlab/slurm/<array job>_<task>.log
