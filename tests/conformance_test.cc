@@ -4,10 +4,23 @@
 // soon as it is built into the plugin folder.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <algorithm>
+#include <bit>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <functional>
+#include <iterator>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <fmt/format.h>
 
 #include "navlab/random.h"
+#include "navlab/state.h"
 #include "registry.h"
 #include "runner.h"
 #include "testing/allocation_counter.h"
@@ -33,6 +46,36 @@ ParamSet Defaults(const std::string& name) {
 
 std::shared_ptr<Environment> MakeEnv(const std::string& name, uint64_t seed = 7) {
   return TheRegistry().MakeEnv(name, Defaults(name), EnvContext{seed});
+}
+
+bool Declares(const std::string& plugin, const std::string& param) {
+  for (const ParamSpec& p : TheRegistry().Find(plugin)->descriptor->params) {
+    if (p.name == param) return true;
+  }
+  return false;
+}
+
+// Whether `plugin` declares string parameter `param` with choice `choice`.
+bool Offers(const std::string& plugin, const std::string& param, const std::string& choice) {
+  for (const ParamSpec& p : TheRegistry().Find(plugin)->descriptor->params) {
+    if (p.name == param) {
+      return std::find(p.choices.begin(), p.choices.end(), choice) != p.choices.end();
+    }
+  }
+  return false;
+}
+
+// A reader of what `writer` holds, as a resumed run gets it back.
+StateReader ReaderOf(const StateWriter& writer, const std::string& source = "test state") {
+  return StateReader(source, writer.entries());
+}
+
+// A folder of its own for one test (ctest runs tests in parallel).
+std::filesystem::path TempDir(const std::string& name) {
+  const auto dir = std::filesystem::temp_directory_path() /
+                   fmt::format("navlab_conformance_{}_{}", name, ::getpid());
+  std::filesystem::create_directories(dir);
+  return dir;
 }
 
 // --- every plugin: its declared parameters ----------------------------------------
@@ -206,6 +249,53 @@ TEST_P(EveryEnv, StepsDoNotAllocateOnceWarmedUp) {
   EXPECT_EQ(test_support::AllocationCount(), before);
 }
 
+// Resuming: an environment restored by LoadState into a fresh instance plays
+// the following episodes exactly as the saved one does. An environment that
+// offers start = "sequence" (the water mazes) uses it: its position in the
+// release sequence runs across episodes.
+TEST_P(EveryEnv, LoadStateContinuesAsTheSavedEnvironmentDoes) {
+  const std::string& name = GetParam();
+  const PluginDescriptor& d = *TheRegistry().Find(name)->descriptor;
+  std::map<std::string, UserValue> user;
+  const bool sequence = Offers(name, "start", "sequence");
+  if (sequence) user["start"] = UserValue{std::string("sequence"), {}};
+  const ParamSet params = ResolveParams(name, d.params, d.presets, user);
+  auto make = [&] { return TheRegistry().MakeEnv(name, params, EnvContext{7}); };
+  const int num_actions = make()->spec().num_actions;
+  // episodes [first, last) with actions from `rng`: every observation,
+  // reward, pose and flag
+  auto play = [&](Environment& env, int first, int last, Rng& rng) {
+    std::vector<double> trace;
+    StepResult r;
+    for (int k = first; k < last; ++k) {
+      env.Reset(static_cast<uint64_t>(k), r);
+      while (true) {
+        trace.insert(trace.end(), r.observation.begin(), r.observation.end());
+        trace.insert(trace.end(), {r.reward, r.info.x, r.info.y, r.info.heading,
+                                   r.terminated ? 1.0 : 0.0, r.truncated ? 1.0 : 0.0});
+        if (r.done() || trace.size() > 4000) break;
+        env.Step(static_cast<int>(rng.UniformInt(static_cast<uint64_t>(num_actions))), r);
+      }
+    }
+    return trace;
+  };
+  const auto saved = make();
+  Rng rng(3);
+  play(*saved, 0, 2, rng);
+  StateWriter state;
+  saved->SaveState(state);
+  const auto resumed = make();
+  resumed->LoadState(ReaderOf(state));
+  Rng rng_resumed = rng;
+  Rng rng_fresh = rng;
+  const std::vector<double> expected = play(*saved, 2, 5, rng);
+  EXPECT_EQ(play(*resumed, 2, 5, rng_resumed), expected);
+  if (sequence) {
+    // the check can fail: without the state, the sequence starts over
+    EXPECT_NE(play(*make(), 2, 5, rng_fresh), expected);
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(All, EveryEnv, ::testing::ValuesIn(Names(PluginKind::kEnv)));
 
 // --- encoders (over every environment) -----------------------------------------------
@@ -239,6 +329,45 @@ TEST_P(EveryEncoder, OutputMatchesItsSpecAndIsDeterministic) {
     env->Step(previous, r);
   }
   EXPECT_EQ(test_support::AllocationCount(), allocations) << "Encode or Step allocated";
+}
+
+// Resuming: an encoder restored by LoadState into a fresh instance encodes
+// the following episodes exactly as the saved one does.
+TEST_P(EveryEncoder, LoadStateContinuesAsTheSavedEncoderDoes) {
+  const auto& [encoder_name, env_name] = GetParam();
+  const auto env = MakeEnv(env_name);
+  EncoderContext context{env->spec().observation, &env->spec()};
+  auto make = [&] {
+    return TheRegistry().MakeEncoder(encoder_name, Defaults(encoder_name), context);
+  };
+  const size_t n = static_cast<size_t>(make()->output_spec().size());
+  // episodes [first, last) of the environment, actions from `rng`
+  auto encode = [&](ObservationEncoder& encoder, int first, int last, Rng& rng) {
+    std::vector<float> out, encoded(n);
+    StepResult r;
+    for (int k = first; k < last; ++k) {
+      env->Reset(static_cast<uint64_t>(k), r);
+      encoder.Reset();
+      int previous = -1;
+      for (int t = 0; t < 60 && !r.done(); ++t) {
+        encoder.Encode(r.observation, previous, encoded);
+        out.insert(out.end(), encoded.begin(), encoded.end());
+        previous = static_cast<int>(rng.UniformInt(static_cast<uint64_t>(env->spec().num_actions)));
+        env->Step(previous, r);
+      }
+    }
+    return out;
+  };
+  const auto saved = make();
+  Rng rng(8);
+  encode(*saved, 0, 2, rng);
+  StateWriter state;
+  saved->SaveState(state);
+  const auto resumed = make();
+  resumed->LoadState(ReaderOf(state));
+  Rng again = rng;
+  const std::vector<float> expected = encode(*saved, 2, 4, rng);
+  EXPECT_EQ(encode(*resumed, 2, 4, again), expected);
 }
 
 INSTANTIATE_TEST_SUITE_P(
@@ -291,13 +420,6 @@ TEST_P(EveryAgent, RunsEpisodesDeterministically) {
   EXPECT_EQ(once, run(2));
 }
 
-bool Declares(const std::string& plugin, const std::string& param) {
-  for (const ParamSpec& p : TheRegistry().Find(plugin)->descriptor->params) {
-    if (p.name == param) return true;
-  }
-  return false;
-}
-
 TEST_P(EveryAgent, SaveAndLoadRoundTrip) {
   const auto& [agent_name, env_name] = GetParam();
   TrialConfig config = MakeTrial(agent_name, env_name);
@@ -328,6 +450,183 @@ TEST_P(EveryAgent, SaveAndLoadRoundTrip) {
   const std::vector<int> saved = greedy(objects);
   if (objects.agent().ActionValues().empty()) return;
   EXPECT_EQ(saved, greedy(fresh));
+}
+
+// --- resuming a trial: SaveState / LoadState ------------------------------------
+
+// What an episode produced, bit for bit: its episodes.csv row (agent metrics
+// included) and every action with the action values behind it.
+struct EpisodeRecord {
+  std::string row;
+  std::vector<int> actions;
+  std::vector<uint32_t> values;
+  bool operator==(const EpisodeRecord&) const = default;
+};
+
+// One trial driven as the runner drives it (RunTrial): BeginPhase when a
+// phase starts, RunEpisode with the runner's reset seeds; and saved and
+// resumed as the runner does: the agent into section "agent" and the
+// environment of every phase N into "env.N" of a StateFile at an episode
+// boundary; on resume, objects built afresh, BeginPhase for the phase of the
+// last saved episode, then LoadState.
+class TrialRun {
+ public:
+  TrialRun(const ResolvedTrial& trial, int threads)
+      : trial_(trial), objects_(TheRegistry(), trial, threads) {}
+
+  void Start() { BeginPhase(objects_, trial_, 0, nullptr); }
+
+  // Continues after a save made when episodes [0, next) were done.
+  void Resume(const StateFile& file, int next) {
+    phase_ = PhaseOf(next - 1);
+    BeginPhase(objects_, trial_, phase_, phase_ > 0 ? &trial_.phases[phase_ - 1] : nullptr);
+    objects_.agent().LoadState(file.Reader("agent"));
+    for (size_t k = 0; k < trial_.phases.size(); ++k) {
+      objects_.SetPhase(k);
+      objects_.env().LoadState(file.Reader(fmt::format("env.{}", k)));
+    }
+    objects_.SetPhase(phase_);
+  }
+
+  EpisodeRecord Episode(int k) {
+    while (phase_ + 1 < trial_.phases.size() && k >= trial_.phases[phase_ + 1].first_episode) {
+      ++phase_;
+      BeginPhase(objects_, trial_, phase_, &trial_.phases[phase_ - 1]);
+    }
+    EpisodeRecord record;
+    const EpisodeStats stats = RunEpisode(
+        objects_, k, DeriveSeed(trial_.config.seed, "env.episode", static_cast<uint64_t>(k)),
+        nullptr, [&](const StepView& step) {
+          record.actions.push_back(step.action);
+          for (float v : step.action_values) record.values.push_back(std::bit_cast<uint32_t>(v));
+        });
+    record.row = EpisodesCsvRow(stats);
+    stats_.push_back(stats);
+    return record;
+  }
+
+  // Saves the trial into `path` and reads it back, as a resumed run does.
+  StateFile Save(const std::filesystem::path& path) {
+    StateFile file;
+    objects_.agent().SaveState(file.Section("agent"));
+    for (size_t k = 0; k < trial_.phases.size(); ++k) {
+      objects_.SetPhase(k);
+      objects_.env().SaveState(file.Section(fmt::format("env.{}", k)));
+    }
+    objects_.SetPhase(phase_);
+    file.Save(path);
+    return StateFile::Load(path);
+  }
+
+  // The agent's state entries now, for comparing whole states.
+  std::vector<StateWriter::Entry> AgentState() {
+    StateWriter w;
+    objects_.agent().SaveState(w);
+    return w.entries();
+  }
+
+  // What Agent::Save writes (model.safetensors), or "" for an agent that
+  // saves nothing.
+  std::string Model(const std::filesystem::path& dir) {
+    std::filesystem::create_directories(dir);
+    objects_.agent().Save(dir);
+    std::ifstream in(dir / "model.safetensors", std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+
+  Agent& agent() { return objects_.agent(); }
+  const std::vector<EpisodeStats>& stats() const { return stats_; }
+
+ private:
+  size_t PhaseOf(int episode) const {
+    size_t p = 0;
+    while (p + 1 < trial_.phases.size() && episode >= trial_.phases[p + 1].first_episode) ++p;
+    return p;
+  }
+
+  const ResolvedTrial& trial_;
+  TrialObjects objects_;
+  size_t phase_ = 0;
+  std::vector<EpisodeStats> stats_;
+};
+
+// The first entry in which two states differ, "" if none.
+std::string FirstDifference(const std::vector<StateWriter::Entry>& a,
+                            const std::vector<StateWriter::Entry>& b) {
+  for (size_t i = 0; i < std::min(a.size(), b.size()); ++i) {
+    if (a[i].name != b[i].name || a[i].bytes != b[i].bytes) return a[i].name;
+  }
+  return a.size() == b.size() ? "" : "(the entry count)";
+}
+
+using ResumePoints = std::function<std::vector<int>(const std::vector<EpisodeStats>&)>;
+
+// Runs `episodes` episodes of `trial`, saving after every episode; then,
+// for every k that `resume_at` picks from the episodes, resumes the state
+// saved after episode k - 1 in fresh objects and runs the rest (the last k
+// also with two agent threads when `two_threads`): every episode, action,
+// action value and metric, the final model file and the final agent state
+// must be those of the run that never stopped. Returns that run's episodes.
+std::vector<EpisodeStats> ExpectResumesBitForBit(const ResolvedTrial& trial, int episodes,
+                                                 const ResumePoints& resume_at,
+                                                 const std::string& name,
+                                                 bool two_threads = false) {
+  const std::filesystem::path dir = TempDir(name);
+  TrialRun reference(trial, 1);
+  reference.Start();
+  std::vector<EpisodeRecord> records;
+  std::vector<StateFile> saved;  // saved[k]: after episodes [0, k)
+  saved.emplace_back();
+  for (int k = 0; k < episodes; ++k) {
+    records.push_back(reference.Episode(k));
+    saved.push_back(reference.Save(dir / fmt::format("state_{}", k + 1)));
+  }
+  const std::string model = reference.Model(dir / "reference");
+  const auto final_state = reference.AgentState();
+  std::vector<std::pair<int, int>> runs;  // (k, threads)
+  for (const int k : resume_at(reference.stats())) runs.emplace_back(k, 1);
+  EXPECT_FALSE(runs.empty());
+  if (two_threads && !runs.empty()) runs.emplace_back(runs.back().first, 2);
+  for (const auto& [k, threads] : runs) {
+    SCOPED_TRACE(fmt::format("resumed after episode {} with {} thread(s)", k - 1, threads));
+    if (k <= 0 || k >= episodes) {
+      ADD_FAILURE() << "no episode boundary " << k;
+      continue;
+    }
+    TrialRun resumed(trial, threads);
+    resumed.Resume(saved[static_cast<size_t>(k)], k);
+    for (int e = k; e < episodes; ++e) {
+      const EpisodeRecord r = resumed.Episode(e);
+      EXPECT_EQ(r.row, records[static_cast<size_t>(e)].row) << "episode " << e;
+      EXPECT_TRUE(r == records[static_cast<size_t>(e)]) << "episode " << e;
+    }
+    EXPECT_TRUE(resumed.Model(dir / fmt::format("resumed_{}_{}", k, threads)) == model)
+        << "Save() wrote other bytes";
+    EXPECT_EQ(FirstDifference(resumed.AgentState(), final_state), "")
+        << "the final agent state differs";
+  }
+  std::filesystem::remove_all(dir);
+  return reference.stats();
+}
+
+// Every agent over every environment, with the suite's usual trial (the
+// tiny preset where there is one): saved after the first episode.
+TEST_P(EveryAgent, ResumesBitForBit) {
+  const auto& [agent_name, env_name] = GetParam();
+  TrialConfig config = MakeTrial(agent_name, env_name);
+  const ResolvedTrial trial = ResolveTrial(TheRegistry(), config);
+  {
+    TrialObjects probe(TheRegistry(), trial);
+    StateWriter w;
+    try {
+      probe.agent().SaveState(w);
+    } catch (const NotResumableError& e) {
+      GTEST_SKIP() << agent_name << " is not resumable (its trials rerun from the start): "
+                   << e.what();
+    }
+  }
+  ExpectResumesBitForBit(trial, 3, [](const auto&) { return std::vector<int>{1}; },
+                         agent_name + "_" + env_name);
 }
 
 // --- every DQN agent (those declaring the shared training parameters) -----------
@@ -366,6 +665,180 @@ TEST_P(EveryDqnAgent, RefusesActingWindowsThatNoTrainingWindowMatches) {
   t.agent.params["clear_context_on_reset"] = UserValue{true, {}};
   const ResolvedTrial trial = ResolveTrial(TheRegistry(), t);
   EXPECT_NO_THROW(TrialObjects(TheRegistry(), trial));
+}
+
+// A trial for the resume checks of a DQN agent: a water maze (an
+// environment offering start = "sequence") with short episodes and its
+// release sequence running over them; the agent's tiny preset learning
+// within a few episodes, dropout everywhere.
+TrialConfig DqnResumeTrial(const std::string& agent) {
+  std::string env = Names(PluginKind::kEnv).front();
+  for (const std::string& e : Names(PluginKind::kEnv)) {
+    if (Offers(e, "start", "sequence") && Declares(e, "max_steps")) {
+      env = e;
+      break;
+    }
+  }
+  TrialConfig t = MakeTrial(agent, env);
+  if (Offers(env, "start", "sequence")) {
+    t.env.params["start"] = UserValue{std::string("sequence"), {}};
+  }
+  if (Declares(env, "max_steps")) t.env.params["max_steps"] = UserValue{int64_t{40}, {}};
+  auto set = [&](const char* key, ParamValue v) {
+    t.agent.params[key] = UserValue{std::move(v), {}};
+  };
+  set("min_replay", int64_t{60});
+  set("train_every", int64_t{2});
+  set("target_update_every", int64_t{50});
+  set("dropout_acting", true);
+  set("dropout_target", true);
+  set("eval_dropout", true);
+  if (Declares(agent, "dropout")) set("dropout", 0.1);
+  return t;
+}
+
+// Counted environment steps (past the pre-fill) after each episode of a
+// trial in training mode, as DqnAgent counts them: step i of the trial (from
+// 0) counts when the replay holds more than min_replay transitions.
+std::vector<int64_t> CountedSteps(const std::vector<EpisodeStats>& stats, int64_t min_replay) {
+  std::vector<int64_t> out;
+  int64_t total = 0;
+  for (const EpisodeStats& s : stats) {
+    total += s.steps;
+    out.push_back(std::max<int64_t>(0, total - (min_replay + 1)));
+  }
+  return out;
+}
+
+// In training mode, over flat replay with the context kept across episodes
+// and over episodic replay with double DQN and clipping: saved before the
+// replay's pre-fill ends, after it but before the first target update, and
+// after that, with epsilon mid-schedule all along; the last resumed with a
+// second agent thread (the bits must not depend on it).
+TEST_P(EveryDqnAgent, ResumesBitForBitAcrossTheTrainingSchedule) {
+  const std::string& agent = GetParam();
+  for (const bool episodic : {false, true}) {
+    SCOPED_TRACE(episodic ? "episodic replay" : "flat replay");
+    TrialConfig config = DqnResumeTrial(agent);
+    config.experiment.episodes = 9;
+    auto set = [&](const char* key, ParamValue v) {
+      config.agent.params[key] = UserValue{std::move(v), {}};
+    };
+    set("replay", std::string(episodic ? "episodic" : "flat"));
+    set("clear_context_on_reset", episodic);
+    set("double_dqn", episodic);
+    set("max_grad_norm", episodic ? 1.0 : 0.0);
+    const ResolvedTrial trial = ResolveTrial(TheRegistry(), config);
+    const int64_t min_replay = trial.agent.params.GetInt("min_replay");
+    const int64_t target_every = trial.agent.params.GetInt("target_update_every");
+    const auto stats = ExpectResumesBitForBit(
+        trial, 9,
+        [&](const std::vector<EpisodeStats>& s) {
+          const std::vector<int64_t> counted = CountedSteps(s, min_replay);
+          std::vector<int> at;
+          // before: nothing counted yet
+          if (counted[0] == 0) at.push_back(1);
+          // between the pre-fill's end and the first target update
+          for (size_t k = 0; k + 2 < s.size(); ++k) {
+            if (counted[k] > 0 && counted[k] <= target_every) {
+              at.push_back(static_cast<int>(k) + 1);
+              break;
+            }
+          }
+          // past the first target update, a few episodes before the end
+          for (size_t k = 0; k + 2 < s.size(); ++k) {
+            if (counted[k] > target_every + 10) {
+              at.push_back(static_cast<int>(k) + 1);
+              break;
+            }
+          }
+          EXPECT_EQ(at.size(), 3u) << "the trial misses a save point; its counted steps: "
+                                   << ::testing::PrintToString(counted);
+          return at;
+        },
+        fmt::format("{}_schedule_{}", agent, episodic ? "episodic" : "flat"),
+        /*two_threads=*/true);
+    // learning all along, and the schedule mid-way at the end: epsilon still
+    // well above where it decays to
+    const std::vector<std::string> metrics = TrialObjects(TheRegistry(), trial).metric_names();
+    const auto column = [&](const char* metric) {
+      return static_cast<size_t>(std::find(metrics.begin(), metrics.end(), metric) -
+                                 metrics.begin());
+    };
+    ASSERT_LT(column("updates"), metrics.size());
+    ASSERT_LT(column("epsilon"), metrics.size());
+    double updates = 0.0;
+    for (const EpisodeStats& e : stats) updates += e.agent_metrics[column("updates")];
+    EXPECT_GT(updates, 20.0);
+    EXPECT_GT(stats.back().agent_metrics[column("epsilon")],
+              trial.agent.params.GetFloat("epsilon_end") + 0.1);
+  }
+}
+
+// A protocol with a probe: training; a frozen phase with another exploration
+// rate and without the platform; training again at that rate (so resuming
+// there, BeginPhase has no new value to hand over: the rate in force comes
+// from the state). The acting context runs across episodes and phases.
+// Saved at the end of the first phase (the probe begins after the resume),
+// inside the probe, at its end, and inside the last phase.
+TEST_P(EveryDqnAgent, ResumesBitForBitAroundAFrozenPhase) {
+  const std::string& agent = GetParam();
+  TrialConfig config = DqnResumeTrial(agent);
+  config.agent.params["clear_context_on_reset"] = UserValue{false, {}};
+  PhaseConfig train, probe, again;
+  train.name = "train";
+  train.episodes = 3;
+  probe.name = "probe";
+  probe.episodes = 2;
+  probe.learn = false;
+  for (PhaseConfig* p : {&probe, &again}) {
+    p->agent["epsilon_end"] = UserValue{0.3, {}};
+    p->agent["epsilon_start"] = UserValue{0.3, {}};
+  }
+  if (Declares(config.env.plugin, "platform_present")) {
+    probe.env["platform_present"] = UserValue{false, {}};
+  }
+  again.name = "again";
+  again.episodes = 3;
+  config.phases = {train, probe, again};
+  config.experiment.episodes = 8;
+  const ResolvedTrial trial = ResolveTrial(TheRegistry(), config);
+  const auto stats = ExpectResumesBitForBit(
+      trial, 8, [](const auto&) { return std::vector<int>{3, 4, 5, 6}; },
+      agent + "_frozen");
+  // frozen episodes made no update; the others did
+  const std::vector<std::string> metrics = TrialObjects(TheRegistry(), trial).metric_names();
+  const size_t updates = static_cast<size_t>(
+      std::find(metrics.begin(), metrics.end(), "updates") - metrics.begin());
+  ASSERT_LT(updates, metrics.size());
+  EXPECT_EQ(stats[3].agent_metrics[updates] + stats[4].agent_metrics[updates], 0.0);
+  EXPECT_GT(stats[5].agent_metrics[updates] + stats[6].agent_metrics[updates], 0.0);
+}
+
+// A state saved with other training parameters (here a longer context) is
+// refused with an error naming the state and the parameter.
+TEST_P(EveryDqnAgent, LoadStateRefusesAStateOfOtherTrainingParameters) {
+  const std::string& agent = GetParam();
+  TrialConfig config = DqnResumeTrial(agent);
+  const ResolvedTrial trial = ResolveTrial(TheRegistry(), config);
+  TrialObjects saved(TheRegistry(), trial);
+  BeginPhase(saved, trial, 0, nullptr);
+  RunEpisode(saved, 0, 0, nullptr);
+  StateWriter state;
+  saved.agent().SaveState(state);
+  config.agent.params["context_length"] =
+      UserValue{trial.agent.params.GetInt("context_length") + 1, {}};
+  const ResolvedTrial other = ResolveTrial(TheRegistry(), config);
+  TrialObjects fresh(TheRegistry(), other);
+  try {
+    fresh.agent().LoadState(ReaderOf(state, "state.bin agent"));
+    FAIL() << "accepted";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("state.bin agent"), std::string::npos) << what;
+    EXPECT_NE(what.find("context_length"), std::string::npos) << what;
+    EXPECT_NE(what.find("hint:"), std::string::npos) << what;
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(All, EveryDqnAgent, ::testing::ValuesIn([] {

@@ -1,6 +1,6 @@
 // The replay memory (navlab/rl/replay.h): window layout in both sampling
 // modes, uniform offsets, ring eviction, episode bookkeeping, padding and
-// masks, bootstrap flags, determinism and errors.
+// masks, bootstrap flags, determinism and errors; the saved state.
 #include "navlab/rl/replay.h"
 
 #include <gtest/gtest.h>
@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "navlab/error.h"
+#include "navlab/state.h"
 
 namespace navlab::rl {
 namespace {
@@ -470,6 +471,135 @@ TEST(ReplayTest, WindowsTellWhetherTheirFirstStepStartedAContext) {
       }
     }
     EXPECT_GT(flagged, 0);
+  }
+}
+
+// A stream of transitions as the runner hands them over: o_{t+1} of one step
+// is o_t of the next, episodes of 5 to 11 steps end terminated, truncated or
+// stopped by EndEpisode, and some steps start an acting context.
+class Stream {
+ public:
+  explicit Stream(uint64_t seed) : rng_(seed) { Draw(obs_); }
+
+  void Add(ReplayBuffer& buffer, int steps) {
+    for (int i = 0; i < steps; ++i) {
+      Draw(next_);
+      Transition t;
+      t.observation = obs_;
+      t.next_observation = next_;
+      t.action = static_cast<int>(rng_.UniformInt(4));
+      t.reward = rng_.Uniform() - 0.5;
+      const bool end = ++t_ == length_;
+      const uint64_t how = rng_.UniformInt(3);
+      t.terminated = end && how == 0;
+      t.truncated = end && how == 1;
+      buffer.Add(t, t_ == 1);
+      obs_ = next_;
+      if (end) {
+        if (how == 2) buffer.EndEpisode();
+        Draw(obs_);  // the next episode starts elsewhere
+        t_ = 0;
+        length_ = 5 + static_cast<int>(rng_.UniformInt(7));
+      }
+    }
+  }
+
+ private:
+  void Draw(std::vector<float>& o) {
+    o.resize(kObsDim);
+    for (float& x : o) x = rng_.UniformFloat();
+  }
+  Rng rng_;
+  std::vector<float> obs_, next_;
+  int t_ = 0;
+  int length_ = 7;
+};
+
+StateReader ReaderOf(const StateWriter& w) { return StateReader("test state", w.entries()); }
+
+void ExpectSameBatches(const ReplayBuffer& a, const ReplayBuffer& b) {
+  for (const ReplayMode mode : {ReplayMode::kFlat, ReplayMode::kEpisodic}) {
+    Rng ra(3), rb(3);
+    SequenceBatch x, y;
+    for (int k = 0; k < 5; ++k) {
+      a.Sample(mode, 8, 6, k % 2 == 0, ra, x);
+      b.Sample(mode, 8, 6, k % 2 == 0, rb, y);
+      EXPECT_EQ(x.obs, y.obs);
+      EXPECT_EQ(x.next_obs, y.next_obs);
+      EXPECT_EQ(x.action, y.action);
+      EXPECT_EQ(x.reward, y.reward);
+      EXPECT_EQ(x.bootstrap, y.bootstrap);
+      EXPECT_EQ(x.mask, y.mask);
+      EXPECT_EQ(x.starts_context, y.starts_context);
+    }
+  }
+}
+
+void ExpectSameState(const ReplayBuffer& a, const ReplayBuffer& b) {
+  StateWriter wa, wb;
+  a.Save(wa, "r.");
+  b.Save(wb, "r.");
+  ASSERT_EQ(wa.entries().size(), wb.entries().size());
+  for (size_t i = 0; i < wa.entries().size(); ++i) {
+    EXPECT_EQ(wa.entries()[i].name, wb.entries()[i].name);
+    EXPECT_TRUE(wa.entries()[i].bytes == wb.entries()[i].bytes) << wa.entries()[i].name;
+  }
+}
+
+// Saved part-filled, just full and wrapped, with an episode open or closed:
+// the restored buffer samples and continues as the original does.
+TEST(ReplayStateTest, LoadRestoresABufferThatContinuesIdentically) {
+  for (const int steps : {0, 1, 37, 60, 61, 173}) {
+    SCOPED_TRACE(steps);
+    ReplayBuffer a(60, kObsDim), b(60, kObsDim);
+    Stream stream(steps);
+    stream.Add(a, steps);
+    StateWriter saved;
+    a.Save(saved, "replay.");
+    b.Load(ReaderOf(saved), "replay.");
+    EXPECT_EQ(b.size(), a.size());
+    EXPECT_EQ(b.num_episodes(), a.num_episodes());
+    ExpectSameState(a, b);
+    if (a.size() >= 6) ExpectSameBatches(a, b);
+    Stream more(99), same(99);
+    more.Add(a, 45);
+    same.Add(b, 45);
+    ExpectSameBatches(a, b);
+    ExpectSameState(a, b);
+  }
+}
+
+// A next observation that is the following transition's observation is not
+// stored again: the state holds one per episode end (and the newest).
+TEST(ReplayStateTest, NextObservationsThatFollowAreStoredOnce) {
+  ReplayBuffer buffer(50, kObsDim);
+  Stream stream(5);
+  stream.Add(buffer, 200);
+  StateWriter w;
+  buffer.Save(w, "");
+  const StateReader r = ReaderOf(w);
+  EXPECT_EQ(r.Bytes("obs").size(), 50u * kObsDim * sizeof(float));
+  const size_t stored = r.Bytes("next_obs.rows").size() / (kObsDim * sizeof(float));
+  EXPECT_GE(stored, 1u);
+  EXPECT_LE(stored, 1u + 50u / 5u);
+}
+
+TEST(ReplayStateTest, AStateOfAnotherSizeIsRefused) {
+  ReplayBuffer a(60, kObsDim);
+  Stream(1).Add(a, 30);
+  StateWriter w;
+  a.Save(w, "replay.");
+  for (auto [capacity, obs_dim] : {std::pair{61, kObsDim}, std::pair{60, kObsDim + 1}}) {
+    ReplayBuffer b(capacity, obs_dim);
+    try {
+      b.Load(ReaderOf(w), "replay.");
+      ADD_FAILURE() << "accepted";
+    } catch (const Error& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find("test state"), std::string::npos) << what;
+      EXPECT_NE(what.find("capacity 60 and 3 observation values"), std::string::npos) << what;
+    }
+    EXPECT_EQ(b.size(), 0);
   }
 }
 

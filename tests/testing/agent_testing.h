@@ -4,13 +4,23 @@
 #ifndef NAVLAB_TESTS_TESTING_AGENT_TESTING_H_
 #define NAVLAB_TESTS_TESTING_AGENT_TESTING_H_
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <iterator>
 #include <map>
 #include <memory>
 #include <span>
 #include <string>
 #include <vector>
+
+#include <gtest/gtest.h>
 
 #include "navlab/agent.h"
 #include "navlab/environment.h"
@@ -19,6 +29,7 @@
 #include "navlab/plugin.h"
 #include "navlab/random.h"
 #include "navlab/rl/dqn.h"
+#include "navlab/state.h"
 
 namespace navlab::test_support {
 
@@ -299,6 +310,119 @@ inline void CheckReconfigure(rl::DqnAgent& agent, const ParamSet& zero_lr,
   EXPECT_GT(agent.updates(), updates);
   EXPECT_EQ(OnlineValues(agent), values) << "lr = 0 did not reach Adam";
   EXPECT_THROW(agent.Reconfigure(other), Error);
+}
+
+// --- resuming (Agent::SaveState / LoadState) -----------------------------------
+
+// What an agent did, bit for bit: every action, the bits of every action value
+// and of every metric after every episode.
+struct AgentTrace {
+  std::vector<int> actions;
+  std::vector<uint32_t> values;
+  std::vector<uint64_t> metrics;
+  bool operator==(const AgentTrace&) const = default;
+};
+
+// Plays episodes [first, last) of the fake world, each starting from a fresh
+// observation of `world`'s stream, as the runner drives an agent: Act,
+// Observe, EndEpisode after the last step, then Metrics.
+inline AgentTrace PlayEpisodes(Agent& agent, int first, int last, Rng& world,
+                               const FakeWorld& def = {}) {
+  AgentTrace out;
+  std::vector<float> obs(6), next(6);
+  std::vector<double> metrics(agent.MetricNames().size());
+  for (int k = first; k < last; ++k) {
+    for (float& x : obs) x = world.UniformFloat();
+    agent.BeginEpisode(k);
+    for (int t = 0; t < def.episode_length; ++t) {
+      const int a = agent.Act(obs, StepInfo{});
+      out.actions.push_back(a);
+      for (float v : agent.ActionValues()) out.values.push_back(std::bit_cast<uint32_t>(v));
+      for (float& x : next) x = world.UniformFloat();
+      Transition tr;
+      tr.observation = obs;
+      tr.action = a;
+      tr.reward = a == def.rewarded_action ? 1.0 : def.other_reward;
+      tr.next_observation = next;
+      const bool end = t + 1 == def.episode_length;
+      (def.truncate ? tr.truncated : tr.terminated) = end;
+      agent.Observe(tr);
+      obs = next;
+    }
+    agent.EndEpisode();
+    agent.Metrics(metrics);
+    for (double m : metrics) out.metrics.push_back(std::bit_cast<uint64_t>(m));
+  }
+  return out;
+}
+
+// What agent.Save writes into model.safetensors.
+inline std::string SavedModel(const Agent& agent, const std::string& tag) {
+  const auto dir = std::filesystem::temp_directory_path() /
+                   ("navlab_resume_" + tag + "_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  agent.Save(dir);
+  std::ifstream in(dir / "model.safetensors", std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::filesystem::remove_all(dir);
+  return bytes;
+}
+
+// Resuming: `make()` builds the same agent (parameters and seeds) each time.
+// One plays `before` episodes of the fake world and saves its state; a
+// fresh one is set to training mode (as the runner's BeginPhase does) and
+// loads it; both play `after` more episodes: the same actions, action values
+// and metrics, bit for bit, the same model.safetensors and the same state.
+// Returns the state's size in bytes.
+inline size_t CheckResume(const std::function<std::unique_ptr<Agent>()>& make, int before,
+                          int after, const FakeWorld& def = {}) {
+  const auto saved = make();
+  Rng world(def.seed);
+  PlayEpisodes(*saved, 0, before, world, def);
+  StateWriter state;
+  saved->SaveState(state);
+  size_t bytes = 0;
+  for (const auto& e : state.entries()) bytes += e.bytes.size();
+  const auto resumed = make();
+  resumed->SetMode(Agent::Mode::kTrain);
+  resumed->LoadState(StateReader("test state", state.entries()));
+  Rng world_resumed = world;
+  const AgentTrace expected = PlayEpisodes(*saved, before, before + after, world, def);
+  EXPECT_TRUE(PlayEpisodes(*resumed, before, before + after, world_resumed, def) == expected);
+  EXPECT_TRUE(SavedModel(*resumed, "resumed") == SavedModel(*saved, "saved"));
+  StateWriter a, b;
+  saved->SaveState(a);
+  resumed->SaveState(b);
+  EXPECT_EQ(a.entries().size(), b.entries().size());
+  for (size_t i = 0; i < std::min(a.entries().size(), b.entries().size()); ++i) {
+    EXPECT_TRUE(a.entries()[i].bytes == b.entries()[i].bytes) << a.entries()[i].name;
+  }
+  return bytes;
+}
+
+// LoadState refuses the state of `saved` in `other`, an agent whose network
+// has other shapes, with an error naming the state, the first tensor that
+// differs (`tensor`, as its line in the message: "name [d0, d1]") and a hint,
+// and leaves `other` as it was.
+inline void ExpectRefusesTheStateOf(const Agent& saved, Agent& other, const std::string& tensor) {
+  StateWriter state, before, after;
+  saved.SaveState(state);
+  other.SaveState(before);
+  try {
+    other.LoadState(StateReader("run/state.bin agent", state.entries()));
+    ADD_FAILURE() << "accepted the state of another network";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("run/state.bin agent"), std::string::npos) << what;
+    EXPECT_NE(what.find(tensor), std::string::npos) << what;
+    EXPECT_NE(what.find("hint:"), std::string::npos) << what;
+  }
+  other.SaveState(after);
+  ASSERT_EQ(before.entries().size(), after.entries().size());
+  for (size_t i = 0; i < before.entries().size(); ++i) {
+    EXPECT_TRUE(before.entries()[i].bytes == after.entries()[i].bytes)
+        << before.entries()[i].name << " changed";
+  }
 }
 
 }  // namespace navlab::test_support

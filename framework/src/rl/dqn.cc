@@ -3,8 +3,12 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <string_view>
+#include <tuple>
+#include <utility>
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include "navlab/error.h"
 #include "navlab/nn/adam.h"
@@ -21,6 +25,24 @@ void QNetwork::Act(const nn::ConstMatrixRef<float>& window, bool dropout,
   nn::MatrixMap<float> out = act_q_.Get(n, num_actions());
   Forward(window, 1, n, dropout, rng, out);
   for (int a = 0; a < num_actions(); ++a) q[static_cast<size_t>(a)] = out(n - 1, a);
+}
+
+void QNetwork::SaveActingState(StateWriter& out) const {
+  (void)out;
+  if (!acting_is_stateless()) {
+    throw NotResumableError(
+        "the network carries state between Act calls and does not implement "
+        "SaveActingState/LoadActingState (navlab/rl/dqn.h)");
+  }
+}
+
+void QNetwork::LoadActingState(const StateReader& in) {
+  (void)in;
+  if (!acting_is_stateless()) {
+    throw NotResumableError(
+        "the network carries state between Act calls and does not implement "
+        "SaveActingState/LoadActingState (navlab/rl/dqn.h)");
+  }
 }
 
 namespace {
@@ -42,6 +64,78 @@ int64_t CountDraws(Rng before, const Rng& after) {
     before.Next();
   }
   throw Error("DqnAgent: the target network's forward pass drew more than 2^20 random numbers");
+}
+
+// Every field of DqnConfig under its parameter's name, for the saved state.
+constexpr auto kConfigFields = std::make_tuple(
+    std::pair{"context_length", &DqnConfig::context_length},
+    std::pair{"burn_in", &DqnConfig::burn_in},
+    std::pair{"batch_size", &DqnConfig::batch_size},
+    std::pair{"lr", &DqnConfig::lr},
+    std::pair{"adam_eps", &DqnConfig::adam_eps},
+    std::pair{"gamma", &DqnConfig::gamma},
+    std::pair{"train_every", &DqnConfig::train_every},
+    std::pair{"target_update_every", &DqnConfig::target_update_every},
+    std::pair{"min_replay", &DqnConfig::min_replay},
+    std::pair{"replay_capacity", &DqnConfig::replay_capacity},
+    std::pair{"replay", &DqnConfig::replay},
+    std::pair{"epsilon_schedule", &DqnConfig::epsilon_schedule},
+    std::pair{"epsilon_start", &DqnConfig::epsilon_start},
+    std::pair{"epsilon_end", &DqnConfig::epsilon_end},
+    std::pair{"epsilon_decay", &DqnConfig::epsilon_decay},
+    std::pair{"double_dqn", &DqnConfig::double_dqn},
+    std::pair{"loss", &DqnConfig::loss},
+    std::pair{"loss_reduction", &DqnConfig::loss_reduction},
+    std::pair{"huber_delta", &DqnConfig::huber_delta},
+    std::pair{"max_grad_norm", &DqnConfig::max_grad_norm},
+    std::pair{"dropout_acting", &DqnConfig::dropout_acting},
+    std::pair{"dropout_target", &DqnConfig::dropout_target},
+    std::pair{"clear_context_on_reset", &DqnConfig::clear_context_on_reset},
+    std::pair{"bootstrap_truncated", &DqnConfig::bootstrap_truncated},
+    std::pair{"eval_epsilon", &DqnConfig::eval_epsilon},
+    std::pair{"eval_dropout", &DqnConfig::eval_dropout},
+    std::pair{"precision", &DqnConfig::precision});
+
+// f(name, member pointer) for every field.
+template <typename F>
+void ForEachConfigField(F&& f) {
+  std::apply([&](const auto&... field) { (f(field.first, field.second), ...); }, kConfigFields);
+}
+
+std::string ConfigEntry(std::string_view field) { return std::string("config.").append(field); }
+
+// One line per tensor, "name [d0, d1, ...]", in the parameters' order.
+std::string TensorLayout(const nn::ParameterList<float>& params) {
+  std::string out;
+  for (const nn::Parameter<float>* p : params) {
+    out += fmt::format("{} [{}]\n", p->name, fmt::join(p->shape, ", "));
+  }
+  return out;
+}
+
+std::vector<std::string_view> Lines(std::string_view s) {
+  std::vector<std::string_view> out;
+  while (!s.empty()) {
+    const size_t end = s.find('\n');
+    out.push_back(s.substr(0, end));
+    s.remove_prefix(end == std::string_view::npos ? s.size() : end + 1);
+  }
+  return out;
+}
+
+void PutValues(StateWriter& out, std::string_view prefix, const nn::ParameterList<float>& params) {
+  for (const nn::Parameter<float>* p : params) {
+    out.PutArray(std::string(prefix).append(p->name), p->value.data(),
+                 static_cast<size_t>(p->value.size()));
+  }
+}
+
+void GetValues(const StateReader& in, std::string_view prefix,
+               const nn::ParameterList<float>& params) {
+  for (nn::Parameter<float>* p : params) {
+    in.GetArray(std::string(prefix).append(p->name), p->value.data(),
+                static_cast<size_t>(p->value.size()));
+  }
 }
 
 }  // namespace
@@ -561,6 +655,138 @@ void DqnAgent::Save(const std::filesystem::path& dir) const {
                       {"navlab.num_actions", std::to_string(num_actions_)},
                       {"navlab.env_steps", std::to_string(steps_)},
                       {"navlab.updates", std::to_string(updates_)}});
+}
+
+void DqnAgent::SaveState(StateWriter& out) const {
+  // first, so that a network that cannot save its acting state fails
+  // before anything is written
+  online_->SaveActingState(out);
+  ForEachConfigField(
+      [&](const char* name, auto field) { out.Put(ConfigEntry(name), config_.*field); });
+  out.PutString("tensors", TensorLayout(online_params_));
+  PutValues(out, "online/", online_params_);
+  PutValues(out, "target/", target_params_);
+  const nn::Adam<float>& adam = optimizer_->adam;
+  for (size_t k = 0; k < online_params_.size(); ++k) {
+    const std::string& name = online_params_[k]->name;
+    out.PutArray("adam.m/" + name, adam.first_moment(k).data(),
+                 static_cast<size_t>(adam.first_moment(k).size()));
+    out.PutArray("adam.v/" + name, adam.second_moment(k).data(),
+                 static_cast<size_t>(adam.second_moment(k).size()));
+  }
+  out.Put("adam.steps", adam.steps());
+  replay_.Save(out, "replay.");
+  out.PutRng("rng.explore", explore_rng_);
+  out.PutRng("rng.dropout", dropout_rng_);
+  out.PutRng("rng.replay", replay_rng_);
+  // Not saved: target_rng_, a copy of dropout_rng_ made before each use, and
+  // target_draws_, which a resumed agent with a helper thread measures again
+  // on its first training step (on one thread: the same bits). So the state
+  // does not depend on the thread count either.
+  out.Put("mode", mode_);
+  out.PutArray("window", window_.data(), static_cast<size_t>(window_.size()));
+  out.Put("window_size", window_size_);
+  out.PutArray("train_window", train_window_.data(), static_cast<size_t>(train_window_.size()));
+  out.Put("train_window_size", train_window_size_);
+  out.PutVector("q", q_);
+  out.Put("q_valid", q_valid_);
+  out.Put("step_counted", step_counted_);
+  out.Put("context_started", context_started_);
+  out.Put("steps", steps_);
+  out.Put("updates", updates_);
+  out.Put("steps_since_train", steps_since_train_);
+  out.Put("steps_since_target", steps_since_target_);
+  out.Put("episode_loss_sum", episode_loss_sum_);
+  out.Put("episode_updates", episode_updates_);
+}
+
+void DqnAgent::LoadState(const StateReader& in) {
+  const std::string hint =
+      "\n  hint: resume with the experiment file (and build) that started the run";
+  // The refusals first, before anything changes. The per-phase training
+  // parameters are the saved agent's (those of the phase it was saved in);
+  // every other one must be this agent's.
+  DqnConfig saved = config_;
+  ForEachConfigField(
+      [&](const char* name, auto field) { in.Get(ConfigEntry(name), saved.*field); });
+  const DqnConfig kept = config_.WithPerPhaseFrom(saved);
+  if (!(kept == saved)) {
+    std::vector<std::string> differing;
+    ForEachConfigField([&](const char* name, auto field) {
+      if (!(kept.*field == saved.*field)) differing.emplace_back(name);
+    });
+    throw Error(fmt::format("{}: the state was saved by a {} agent with other training "
+                            "parameters ({} differ){}",
+                            in.source(), plugin_, fmt::join(differing, ", "), hint));
+  }
+  const std::string layout = TensorLayout(online_params_);
+  const std::string& saved_layout = in.Bytes("tensors");
+  if (saved_layout != layout) {
+    const auto ours = Lines(layout), theirs = Lines(saved_layout);
+    std::string what =
+        fmt::format("{} tensors in the state, {} in this agent", theirs.size(), ours.size());
+    for (size_t k = 0; k < std::min(ours.size(), theirs.size()); ++k) {
+      if (ours[k] != theirs[k]) {
+        what = fmt::format("tensor {} in the state, {} in this agent", theirs[k], ours[k]);
+        break;
+      }
+    }
+    throw Error(fmt::format("{}: the state holds another {} network ({}): it was saved "
+                            "with other network parameters{}",
+                            in.source(), plugin_, what, hint));
+  }
+  const Mode mode = in.Get<Mode>("mode");
+  if (mode != Mode::kTrain && mode != Mode::kEval && mode != Mode::kFrozen) {
+    throw Error(fmt::format("{}: entry `mode` holds no mode{}", in.source(), hint));
+  }
+  const int L = config_.window_length();
+  const int window_size = in.Get<int>("window_size");
+  const int train_window_size = in.Get<int>("train_window_size");
+  if (window_size < 0 || window_size > L || train_window_size < 0 || train_window_size > L) {
+    throw Error(fmt::format("{}: the acting window holds more than {} observations{}",
+                            in.source(), L, hint));
+  }
+  replay_.Load(in, "replay.");
+
+  GetValues(in, "online/", online_params_);
+  GetValues(in, "target/", target_params_);
+  nn::Adam<float>& adam = optimizer_->adam;
+  for (size_t k = 0; k < online_params_.size(); ++k) {
+    const std::string& name = online_params_[k]->name;
+    in.GetArray("adam.m/" + name, adam.first_moment(k).data(),
+                static_cast<size_t>(adam.first_moment(k).size()));
+    in.GetArray("adam.v/" + name, adam.second_moment(k).data(),
+                static_cast<size_t>(adam.second_moment(k).size()));
+  }
+  adam.set_steps(in.Get<long>("adam.steps"));
+  in.GetRng("rng.explore", explore_rng_);
+  in.GetRng("rng.dropout", dropout_rng_);
+  in.GetRng("rng.replay", replay_rng_);
+  mode_ = mode;
+  in.GetArray("window", window_.data(), static_cast<size_t>(window_.size()));
+  window_size_ = window_size;
+  // empty until the agent first left training mode
+  if (in.Bytes("train_window").empty()) {
+    train_window_.resize(0, 0);
+  } else {
+    train_window_.resize(L, obs_dim_);
+  }
+  in.GetArray("train_window", train_window_.data(), static_cast<size_t>(train_window_.size()));
+  train_window_size_ = train_window_size;
+  in.GetArray("q", q_.data(), q_.size());
+  in.Get("q_valid", q_valid_);
+  in.Get("step_counted", step_counted_);
+  in.Get("context_started", context_started_);
+  in.Get("steps", steps_);
+  in.Get("updates", updates_);
+  in.Get("steps_since_train", steps_since_train_);
+  in.Get("steps_since_target", steps_since_target_);
+  target_draws_ = -1;
+  in.Get("episode_loss_sum", episode_loss_sum_);
+  in.Get("episode_updates", episode_updates_);
+  config_ = saved;
+  adam.set_lr(config_.lr);
+  online_->LoadActingState(in);
 }
 
 void DqnAgent::Load(const std::filesystem::path& dir) {

@@ -2,6 +2,9 @@
 
 #include <algorithm>
 #include <cstring>
+#include <string>
+
+#include <fmt/format.h>
 
 #include "navlab/error.h"
 
@@ -134,6 +137,101 @@ void ReplayBuffer::Sample(ReplayMode mode, int batch, int length,
       out.mask[r] = 0.0f;
     }
   }
+}
+
+// Slots [0, size_) hold the stored transitions, whether or not the ring has
+// wrapped: the logical indices [total_ - size_, total_) map onto them.
+void ReplayBuffer::Save(StateWriter& out, std::string_view prefix) const {
+  const auto name = [&](std::string_view n) { return std::string(prefix).append(n); };
+  const size_t n = static_cast<size_t>(size_);
+  const size_t d = static_cast<size_t>(obs_dim_);
+  out.Put(name("capacity"), capacity_);
+  out.Put(name("obs_dim"), obs_dim_);
+  out.Put(name("total"), total_);
+  out.Put(name("episode_open"), episode_open_);
+  out.PutArray(name("obs"), obs_.data(), n * d);
+  out.PutArray(name("reward"), reward_.data(), n);
+  out.PutArray(name("action"), action_.data(), n);
+  out.PutArray(name("terminated"), terminated_.data(), n);
+  out.PutArray(name("truncated"), truncated_.data(), n);
+  out.PutArray(name("starts_context"), starts_context_.data(), n);
+  // per slot, 1: its next observation is the next transition's observation
+  // (bit for bit); the others' next observations in logical order
+  std::vector<uint8_t> follows(n, 0);
+  std::vector<float> rows;
+  for (int64_t j = total_ - size_; j < total_; ++j) {
+    const size_t slot = static_cast<size_t>(Slot(j));
+    const float* next = &next_obs_[slot * d];
+    if (j + 1 < total_ &&
+        std::memcmp(next, &obs_[static_cast<size_t>(Slot(j + 1)) * d], d * sizeof(float)) == 0) {
+      follows[slot] = 1;
+    } else {
+      rows.insert(rows.end(), next, next + d);
+    }
+  }
+  out.PutVector(name("next_obs.follows"), follows);
+  out.PutVector(name("next_obs.rows"), rows);
+  out.PutVector(name("episodes"), std::vector<Episode>(episodes_.begin(), episodes_.end()));
+}
+
+void ReplayBuffer::Load(const StateReader& in, std::string_view prefix) {
+  const auto name = [&](std::string_view n) { return std::string(prefix).append(n); };
+  const auto corrupt = [&](std::string_view what) {
+    return Error(fmt::format("{}: the replay buffer's state is inconsistent ({})\n  hint: "
+                             "remove the state file to start the trial again",
+                             in.source(), what));
+  };
+  const int capacity = in.Get<int>(name("capacity"));
+  const int obs_dim = in.Get<int>(name("obs_dim"));
+  if (capacity != capacity_ || obs_dim != obs_dim_) {
+    throw Error(fmt::format(
+        "{}: the replay buffer was saved with capacity {} and {} observation values; "
+        "this one has {} and {} (the state comes from another experiment, or the "
+        "encoders changed)\n  hint: resume with the experiment file that started the run",
+        in.source(), capacity, obs_dim, capacity_, obs_dim_));
+  }
+  const int64_t total = in.Get<int64_t>(name("total"));
+  if (total < 0) throw corrupt("a negative transition count");
+  total_ = total;
+  size_ = static_cast<int>(std::min<int64_t>(total_, capacity_));
+  in.Get(name("episode_open"), episode_open_);
+  const size_t n = static_cast<size_t>(size_);
+  const size_t d = static_cast<size_t>(obs_dim_);
+  in.GetArray(name("obs"), obs_.data(), n * d);
+  in.GetArray(name("reward"), reward_.data(), n);
+  in.GetArray(name("action"), action_.data(), n);
+  in.GetArray(name("terminated"), terminated_.data(), n);
+  in.GetArray(name("truncated"), truncated_.data(), n);
+  in.GetArray(name("starts_context"), starts_context_.data(), n);
+  std::vector<uint8_t> follows(n);
+  in.GetArray(name("next_obs.follows"), follows.data(), n);
+  std::vector<float> rows;
+  in.GetVector(name("next_obs.rows"), rows);
+  size_t row = 0;
+  for (int64_t j = total_ - size_; j < total_; ++j) {
+    const size_t slot = static_cast<size_t>(Slot(j));
+    float* next = &next_obs_[slot * d];
+    if (follows[slot] != 0) {
+      if (j + 1 >= total_) throw corrupt("the newest transition has no successor");
+      std::memcpy(next, &obs_[static_cast<size_t>(Slot(j + 1)) * d], d * sizeof(float));
+    } else {
+      if ((row + 1) * d > rows.size()) throw corrupt("too few next observations");
+      std::memcpy(next, &rows[row * d], d * sizeof(float));
+      ++row;
+    }
+  }
+  if (row * d != rows.size()) throw corrupt("too many next observations");
+  std::vector<Episode> episodes;
+  in.GetVector(name("episodes"), episodes);
+  // what Sample relies on: episodes in order, inside the stored range
+  int64_t next_first = total_ - size_;
+  for (const Episode& e : episodes) {
+    if (e.first < next_first || e.length < 1 || e.first + e.length > total_) {
+      throw corrupt("an episode outside the stored transitions");
+    }
+    next_first = e.first + e.length;
+  }
+  episodes_.assign(episodes.begin(), episodes.end());
 }
 
 }  // namespace navlab::rl

@@ -33,6 +33,18 @@ void DrqnNetwork::Act(const nn::ConstMatrixRef<float>& window, bool dropout,
 
 void DrqnNetwork::ResetActingState() { state_.setZero(); }
 
+void DrqnNetwork::SaveActingState(StateWriter& out) const {
+  if (carried_) {
+    out.PutArray("network.state", state_.data(), static_cast<size_t>(state_.size()));
+  }
+}
+
+void DrqnNetwork::LoadActingState(const StateReader& in) {
+  if (carried_) {
+    in.GetArray("network.state", state_.data(), static_cast<size_t>(state_.size()));
+  }
+}
+
 std::vector<ParamSpec> Params() {
   std::vector<ParamSpec> s;
   s.push_back(StringParam("preset", "none")

@@ -30,6 +30,9 @@ class DrqnNetwork : public rl::QNetwork {
            std::span<float> q) override;
   void ResetActingState() override;
   bool acting_is_stateless() const override { return !carried_; }
+  // The carried state (nothing with acting = "window").
+  void SaveActingState(StateWriter& out) const override;
+  void LoadActingState(const StateReader& in) override;
 
   Model<float>& model() { return model_; }
 

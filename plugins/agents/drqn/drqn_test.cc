@@ -6,6 +6,7 @@
 #include <iostream>
 #include <map>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "navlab/error.h"
@@ -448,6 +449,35 @@ TEST(DrqnAgentTest, ReconfigureTakesPerPhaseValuesAndKeepsWhatWasLearned) {
                                   {"train_every", {int64_t{2}, {}}},
                                   {"gamma", {0.5, {}}}});
   test_support::CheckReconfigure(dynamic_cast<rl::DqnAgent&>(*agent), zero_lr, other, 100);
+}
+
+// Resuming (Agent::SaveState / LoadState) over both acting rules and both
+// cells. The context runs across episodes, and so does a carried state,
+// which the state must hold.
+TEST(DrqnStateTest, ResumesBitForBit) {
+  const EnvSpec env = Spec();
+  for (const auto& [acting, cell] : {std::pair{"window", "gru"}, std::pair{"carried", "gru"},
+                                     std::pair{"carried", "lstm"}}) {
+    SCOPED_TRACE(std::string(acting) + " " + cell);
+    const std::map<std::string, UserValue> user = {{"acting", {std::string(acting), {}}},
+                                                   {"cell", {std::string(cell), {}}},
+                                                   {"clear_context_on_reset", {false, {}}},
+                                                   {"burn_in", {int64_t{2}, {}}},
+                                                   {"target_update_every", {int64_t{15}, {}}}};
+    test_support::CheckResume(
+        [&] { return MakeAgent(env, user); }, 4, 4,
+        {.rewarded_action = 1, .other_reward = 0.0, .episode_length = 10, .truncate = true});
+  }
+}
+
+TEST(DrqnStateTest, LoadStateRefusesTheStateOfAnotherNetwork) {
+  const EnvSpec env = Spec();
+  const auto saved = MakeAgent(env, {});
+  Play(*saved, 30);
+  const auto other = MakeAgent(env, {{"hidden", {int64_t{32}, {}}}});
+  test_support::ExpectRefusesTheStateOf(
+      *saved, *other,
+      "tensor gru.weight_ih_l0 [48, 16] in the state, gru.weight_ih_l0 [96, 16] in this agent");
 }
 
 // The README's parameter table and preset listing are what `navlab

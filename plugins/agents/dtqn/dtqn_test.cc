@@ -1,7 +1,9 @@
 #include "dtqn.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -13,6 +15,7 @@
 #include "navlab/error.h"
 #include "navlab/nn/gemm.h"
 #include "navlab/params.h"
+#include "navlab/state.h"
 #include "testing/agent_testing.h"
 #include "testing/allocation_counter.h"
 #include "testing/dqn_agent_tests.h"
@@ -380,6 +383,107 @@ TEST(DtqnParamsTest, PresetsSetTheirValuesAndKeysOverrideThem) {
   EXPECT_EQ(dtqn.GetInt("batch_size"), 16);
   const ParamSet seven = resolve({{"heads", {int64_t{7}, {}}}});
   EXPECT_THROW(ModelConfigFromParams(seven, 24, 4), ConfigError);
+}
+
+// Resuming (Agent::SaveState / LoadState) with dropout everywhere and double
+// DQN, over both replays: saved after training and target updates began,
+// with epsilon mid-way.
+TEST(DtqnStateTest, ResumesBitForBit) {
+  const EnvSpec env = Spec();
+  for (const std::string replay : {"flat", "episodic"}) {
+    SCOPED_TRACE(replay);
+    auto user = SmallAgent();
+    user["dropout"] = {0.2, {}};
+    user["replay"] = {replay, {}};
+    user["clear_context_on_reset"] = {replay == "episodic", {}};
+    user["double_dqn"] = {true, {}};
+    test_support::CheckResume([&] { return MakeAgent(env, user); }, 4, 4);
+  }
+}
+
+TEST(DtqnStateTest, LoadStateRefusesTheStateOfAnotherNetwork) {
+  const EnvSpec env = Spec();
+  const auto saved = MakeAgent(env);
+  Play(*saved, 30);
+  auto wider = SmallAgent();
+  wider["d_model"] = {int64_t{32}, {}};
+  const auto other = MakeAgent(env, wider);
+  test_support::ExpectRefusesTheStateOf(
+      *saved, *other, "tensor embed.weight [16, 6] in the state, embed.weight [32, 6] in this agent");
+}
+
+// The state of the paper's DTQN trial (preset paper-code, L = 45, the maze's
+// 24 observation values and 4 actions) once its replay is full (50,000
+// transitions, episodes of 100 steps): its size, checked against the raw
+// content, and the time of SaveState, StateFile::Save (with its fsync) and
+// the way back, printed for docs/PERFORMANCE.md (a measurement, not a check).
+TEST(DtqnStateTest, PaperTrialStateWithAFullReplay) {
+  EnvSpec env;
+  env.name = "paper maze";
+  env.num_actions = 4;
+  env.max_episode_steps = 500;
+  for (int i = 0; i < 24; ++i) env.observation.elements.push_back({"o" + std::to_string(i)});
+  // the pre-fill never ends, so the replay fills without training; then one
+  // training step: the tensors and moments of the paper's trial
+  const std::map<std::string, UserValue> user = {{"preset", {std::string("paper-code"), {}}},
+                                                 {"context_length", {int64_t{45}, {}}},
+                                                 {"min_replay", {int64_t{60000}, {}}}};
+  const auto agent = test_support::MakeAgentFrom(Describe(), env, user, 3);
+  auto& dqn = dynamic_cast<rl::DqnAgent&>(*agent);
+  Rng world(1);
+  std::vector<float> obs(24), next(24);
+  for (int k = 0; k < 500; ++k) {
+    for (float& x : obs) x = 20.0f * world.UniformFloat();
+    agent->BeginEpisode(k);
+    for (int t = 0; t < 100; ++t) {
+      Transition tr;
+      tr.observation = obs;
+      tr.action = agent->Act(obs, StepInfo{});
+      for (float& x : next) x = 20.0f * world.UniformFloat();
+      tr.next_observation = next;
+      tr.terminated = t == 99;
+      agent->Observe(tr);
+      obs = next;
+    }
+    agent->EndEpisode();
+  }
+  dqn.TrainStep();
+  ASSERT_EQ(dqn.replay().size(), 50000);
+
+  using Clock = std::chrono::steady_clock;
+  const auto ms = [](Clock::duration d) {
+    return std::chrono::duration<double, std::milli>(d).count();
+  };
+  const auto path = std::filesystem::temp_directory_path() /
+                    ("navlab_dtqn_paper_state_" + std::to_string(::getpid()) + ".bin");
+  StateFile file;
+  const auto t0 = Clock::now();
+  agent->SaveState(file.Section("agent"));
+  const auto t1 = Clock::now();
+  file.Save(path);
+  const auto t2 = Clock::now();
+  const uint64_t size = StateFile::SizeOf(path);
+  const StateFile loaded = StateFile::Load(path);
+  const auto t3 = Clock::now();
+  const auto fresh = test_support::MakeAgentFrom(Describe(), env, user, 3);
+  const auto t4 = Clock::now();
+  fresh->LoadState(loaded.Reader("agent"));
+  const auto t5 = Clock::now();
+  std::filesystem::remove(path);
+
+  // compact: the raw content (online and target values, Adam's two moments;
+  // per transition its observation, reward, action, three flags and one
+  // byte for whether its next observation is the next one's, plus the
+  // episodes' last next observations) and names and counts on top
+  int64_t parameters = 0;
+  for (const nn::Parameter<float>* p : dqn.online().Parameters()) parameters += p->size();
+  const int64_t payload = 4 * 4 * parameters + 50000 * (24 * 4 + 4 + 4 + 3 + 1) + 500 * 24 * 4;
+  EXPECT_GT(static_cast<int64_t>(size), payload);
+  EXPECT_LT(static_cast<double>(size), 1.005 * static_cast<double>(payload));
+  std::cout << "paper DTQN trial state, full replay: " << size << " bytes (" << parameters
+            << " parameters per network); SaveState " << ms(t1 - t0) << " ms, StateFile::Save "
+            << ms(t2 - t1) << " ms; StateFile::Load " << ms(t3 - t2) << " ms, LoadState "
+            << ms(t5 - t4) << " ms\n";
 }
 
 // The acting rule, frozen mode, Reconfigure and the README

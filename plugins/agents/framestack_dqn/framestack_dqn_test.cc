@@ -468,6 +468,31 @@ TEST(FramestackParamsTest, BadValuesAreRejected) {
   EXPECT_TRUE(ModelConfigFromParams(linear, 24, 4).hidden.empty());
 }
 
+// Resuming (Agent::SaveState / LoadState) with dropout, over both replays:
+// saved after training and target updates began, with epsilon mid-way.
+TEST(FramestackStateTest, ResumesBitForBit) {
+  const EnvSpec env = Spec();
+  for (const std::string replay : {"flat", "episodic"}) {
+    SCOPED_TRACE(replay);
+    auto user = SmallAgent();
+    user["dropout"] = {0.2, {}};
+    user["replay"] = {replay, {}};
+    user["clear_context_on_reset"] = {replay == "episodic", {}};
+    test_support::CheckResume([&] { return MakeAgent(env, user); }, 4, 4);
+  }
+}
+
+TEST(FramestackStateTest, LoadStateRefusesTheStateOfAnotherNetwork) {
+  const EnvSpec env = Spec();
+  const auto saved = MakeAgent(env);
+  Play(*saved, 30);
+  auto wider = SmallAgent();
+  wider["hidden"] = {std::vector<int64_t>{64, 32}, {}};
+  const auto other = MakeAgent(env, wider);
+  test_support::ExpectRefusesTheStateOf(
+      *saved, *other, "tensor mlp.0.weight [32, 24] in the state, mlp.0.weight [64, 24] in this agent");
+}
+
 // The acting rule, frozen mode, Reconfigure and the README
 // (tests/testing/dqn_agent_tests.h); the acting pass computes only what
 // acting needs, so it agrees with the full pass up to float rounding (a

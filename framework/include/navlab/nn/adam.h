@@ -39,6 +39,15 @@ class Adam {
   void set_lr(double lr) { options_.lr = lr; }
   long steps() const { return t_; }
 
+  // The whole state, for saving a trial (navlab/state.h): the first and
+  // second moment estimates of parameter k (the shape of its value) and the
+  // step count.
+  Matrix<T>& first_moment(size_t k) { return m_[k]; }
+  Matrix<T>& second_moment(size_t k) { return v_[k]; }
+  const Matrix<T>& first_moment(size_t k) const { return m_[k]; }
+  const Matrix<T>& second_moment(size_t k) const { return v_[k]; }
+  void set_steps(long t) { t_ = t; }
+
   // The global L2 norm of the gradients.
   double GradNorm() const {
     double sum = 0.0;

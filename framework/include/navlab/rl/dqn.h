@@ -87,6 +87,14 @@ class NAVLAB_API QNetwork {
   // need not call Act). A network carrying a hidden state returns false.
   virtual bool acting_is_stateless() const { return true; }
 
+  // Resuming a trial (navlab/state.h): the state carried between Act calls
+  // (what ResetActingState clears), in entries named "network.*" (the
+  // agent's own names never start so). Parameters are saved by the agent.
+  // The defaults save nothing and throw NotResumableError for a network
+  // whose acting is not stateless, which must override both.
+  virtual void SaveActingState(StateWriter& out) const;
+  virtual void LoadActingState(const StateReader& in);
+
  private:
   nn::Workspace<float> act_q_;
 };
@@ -184,6 +192,15 @@ class NAVLAB_API DqnAgent : public Agent {
   // model.safetensors: the online network's tensors under their names.
   void Save(const std::filesystem::path& dir) const override;
   void Load(const std::filesystem::path& dir) override;
+  // Everything: both networks' parameters, Adam's moments and step count,
+  // the replay, every random stream, the counters, the acting windows and
+  // mode, the per-phase training parameters in force, the episode's metrics
+  // and the online network's acting state. LoadState takes back the mode
+  // and the per-phase parameters too, whatever SetMode and Reconfigure did
+  // before, and refuses (Error naming the state, before changing anything)
+  // a state of another network layout or of other training parameters.
+  void SaveState(StateWriter& out) const override;
+  void LoadState(const StateReader& in) override;
 
   const DqnConfig& config() const { return config_; }
   QNetwork& online() { return *online_; }

@@ -15,12 +15,14 @@
 
 #include <cstdint>
 #include <deque>
+#include <string_view>
 #include <vector>
 
 #include "navlab/agent.h"
 #include "navlab/export.h"
 #include "navlab/nn/tensor.h"
 #include "navlab/random.h"
+#include "navlab/state.h"
 
 namespace navlab::rl {
 
@@ -70,6 +72,15 @@ class NAVLAB_API ReplayBuffer {
   // bootstraps only if `bootstrap_truncated`.
   void Sample(ReplayMode mode, int batch, int length, bool bootstrap_truncated,
               Rng& rng, SequenceBatch& out) const;
+
+  // A trial's saved state (navlab/state.h): every stored transition and the
+  // episode bookkeeping, in entries named `prefix` + a name of its own.
+  // A next observation that is the following transition's observation (every
+  // step but an episode's last) is stored once. Load restores a buffer of
+  // the same capacity and observation size exactly, and refuses any other
+  // (Error naming the state).
+  void Save(StateWriter& out, std::string_view prefix) const;
+  void Load(const StateReader& in, std::string_view prefix);
 
  private:
   struct Episode {
