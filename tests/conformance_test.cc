@@ -505,8 +505,7 @@ class TrialRun {
     return record;
   }
 
-  // Saves the trial into `path` and reads it back, as a resumed run does.
-  StateFile Save(const std::filesystem::path& path) {
+  StateFile Save() {
     StateFile file;
     objects_.agent().SaveState(file.Section("agent"));
     for (size_t k = 0; k < trial_.phases.size(); ++k) {
@@ -514,8 +513,7 @@ class TrialRun {
       objects_.env().SaveState(file.Section(fmt::format("env.{}", k)));
     }
     objects_.SetPhase(phase_);
-    file.Save(path);
-    return StateFile::Load(path);
+    return file;
   }
 
   // The agent's state entries now, for comparing whole states.
@@ -579,7 +577,7 @@ std::vector<EpisodeStats> ExpectResumesBitForBit(const ResolvedTrial& trial, int
   saved.emplace_back();
   for (int k = 0; k < episodes; ++k) {
     records.push_back(reference.Episode(k));
-    saved.push_back(reference.Save(dir / fmt::format("state_{}", k + 1)));
+    saved.push_back(reference.Save());
   }
   const std::string model = reference.Model(dir / "reference");
   const auto final_state = reference.AgentState();
@@ -593,8 +591,11 @@ std::vector<EpisodeStats> ExpectResumesBitForBit(const ResolvedTrial& trial, int
       ADD_FAILURE() << "no episode boundary " << k;
       continue;
     }
+    // through the file, as a resumed run reads it
+    const std::filesystem::path path = dir / fmt::format("state_{}_{}", k, threads);
+    saved[static_cast<size_t>(k)].Save(path);
     TrialRun resumed(trial, threads);
-    resumed.Resume(saved[static_cast<size_t>(k)], k);
+    resumed.Resume(StateFile::Load(path), k);
     for (int e = k; e < episodes; ++e) {
       const EpisodeRecord r = resumed.Episode(e);
       EXPECT_EQ(r.row, records[static_cast<size_t>(e)].row) << "episode " << e;

@@ -90,8 +90,8 @@ class NAVLAB_API QNetwork {
   // Resuming a trial (navlab/state.h): the state carried between Act calls
   // (what ResetActingState clears), in entries named "network.*" (the
   // agent's own names never start so). Parameters are saved by the agent.
-  // The defaults save nothing and throw NotResumableError for a network
-  // whose acting is not stateless, which must override both.
+  // The defaults save nothing for a network whose acting is stateless and
+  // throw NotResumableError for any other, which must override both.
   virtual void SaveActingState(StateWriter& out) const;
   virtual void LoadActingState(const StateReader& in);
 
