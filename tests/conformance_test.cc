@@ -709,6 +709,7 @@ TEST_P(EveryDqnAgent, ARefusedModelFileLeavesTheAgentAsItWas) {
     return q;
   };
   EXPECT_EQ(greedy_values(untouched), greedy_values(refused));
+}
 
 // A trial for the resume checks of a DQN agent: a water maze (an
 // environment offering start = "sequence") with short episodes and its
