@@ -44,11 +44,11 @@ constexpr double kSlowdown = 6.0;  // ASan + UBSan
 constexpr double kSlowdown = 1.0;
 #endif
 
-// The CI run: 2,000 inputs take a few seconds in Release (docs/testing.md).
+// The CI run (its time: docs/testing.md).
 constexpr uint64_t kIterations = 2000;
-// No input may take longer than this to load and validate. The largest
-// inputs below (100,000 array elements, 30,000 levels of nesting) take well
-// under a second; a quadratic or exponential path takes minutes.
+// No input may take longer than this to load and validate: the largest
+// inputs below (100,000 array elements, 30,000 levels of nesting) are
+// linear work, a quadratic or exponential path takes minutes.
 constexpr double kSecondsPerInput = 10.0 * kSlowdown;
 // Building a trial's objects costs up to a few tens of milliseconds (the
 // paper's transformer): inputs are validated with their objects built one

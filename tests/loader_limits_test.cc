@@ -377,9 +377,8 @@ TEST_F(LoaderLimitsTest, AMillionSeedsValidateInSecondsAndLittleMemory) {
     ValidateTrials(registry, e);
     CheckOutputFolder(e, dir_ / "out", true);
   });
-  // Release: about 2 s and 330 MB, most of it the parsed file
   EXPECT_LT(seconds, 20.0 * kSlowdown);
-  EXPECT_LT(PeakMb() - before, 800.0 * kMemoryFactor);
+  EXPECT_LT(PeakMb() - before, 600.0 * kMemoryFactor);
 }
 
 TEST_F(LoaderLimitsTest, AMillionAndOneSweepValuesAreCheckedInLinearTime) {

@@ -13,6 +13,8 @@
 #include <unordered_map>
 #include <unordered_set>
 
+#include "navlab/random.h"
+
 namespace navlab {
 
 namespace fs = std::filesystem;
@@ -1545,13 +1547,8 @@ struct SweepAxis {
   std::vector<ParamValue> values;
 };
 
-uint64_t Mix(uint64_t h, uint64_t v) {
-  // splitmix64's finaliser over the running hash and the next value
-  uint64_t z = h ^ (v + 0x9e3779b97f4a7c15ULL + (h << 6) + (h >> 2));
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
+// The running hash `h` with the next value `v`.
+uint64_t Mix(uint64_t h, uint64_t v) { return Mix64(h ^ Mix64(v)); }
 
 // A hash of `value` that agrees with ParamValue's ==: 0.0 and -0.0 hash
 // alike. False for a value holding a NaN, which equals no value.
