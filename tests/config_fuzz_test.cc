@@ -10,7 +10,8 @@
 //
 //   NAVLAB_FUZZ_ITERATIONS=100000 NAVLAB_FUZZ_SEED=7 bin/config_fuzz_test
 //   NAVLAB_FUZZ_SEED=7 NAVLAB_FUZZ_FIRST=4711 NAVLAB_FUZZ_ITERATIONS=1
-//       NAVLAB_FUZZ_KEEP=1 bin/config_fuzz_test    (input 4711 alone, kept)
+//       NAVLAB_FUZZ_KEEP=1 bin/config_fuzz_test    (input 4711 alone, kept
+//       as input_4711.toml and .sets in the working folder)
 //
 // A failure prints the input's number and writes it (and its --set
 // arguments) into the working folder, which the test names on stderr.
@@ -192,11 +193,12 @@ class Mutator {
         what = "delete-line@" + std::to_string(at);
         break;
       }
-      case 4: {  // duplication of a line, up to 1000 times
+      case 4: {  // duplication of a line, up to 1000 times or 4 MB
         const size_t at = RandomLineStart(t);
         std::string line = Line(t, at);
         if (line.empty() || line.back() != '\n') line += "\n";
-        const size_t n = Size(1000);
+        const size_t n = std::max<size_t>(
+            1, std::min(Size(1000), (size_t{4} << 20) / line.size()));
         t.insert(at, Repeat(line, n));
         what = "duplicate-line@" + std::to_string(at) + "x" + std::to_string(n);
         break;
@@ -380,6 +382,12 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
     Mutator(rng, corpus, names).Mutate(in);
     const fs::path& path = paths[in.file];
     WriteFile(path, in.text);
+    if (keep) {
+      std::string sets;
+      for (const auto& s : in.sets) sets += s + "\n";
+      WriteFile(work / ("input_" + std::to_string(k) + ".toml"), in.text);
+      WriteFile(work / ("input_" + std::to_string(k) + ".sets"), sets);
+    }
 
     std::string failure, outcome = "ok";
     const auto start = std::chrono::steady_clock::now();

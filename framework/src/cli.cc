@@ -468,6 +468,7 @@ int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
   out << fmt::format("{}: ok, experiment \"{}\": {} trial(s), {} episodes each\n",
                      e.file, experiment.settings.name, experiment.trial_count,
                      experiment.settings.episodes);
+  // written in pieces: a million trials make tens of megabytes of text
   std::string lines;
   for (const TrialGroup& group : experiment.groups) {
     const TrialConfig& t = group.first;

@@ -117,7 +117,8 @@ std::string Describe(const Node& n) {
 // its nesting before toml++ sees it (CheckNesting), and Convert checks the
 // depth of every node again, exactly: the scan does not see the level that an
 // earlier [[header]] adds to a later [header.sub], so it may count fewer
-// levels (at most half), never more, which toml++ survives.
+// levels than there are (never fewer than half), never more; toml++ survives
+// twice the limit.
 //
 // Depth counts the levels of the tree: a top-level key is level 1, each
 // header or key segment adds one, an array of tables one more (the array,
@@ -760,7 +761,7 @@ Node& LoadTree(const fs::path& path, FileLoader& loader,
         "check the file's permissions");
   }
 
-  const std::string text = content.str();
+  const std::string text = std::move(content).str();  // no copy
   CheckNesting(text, display, true);
   Node doc;
   {
