@@ -132,12 +132,18 @@ class Mutator {
   }
   std::string Number() {
     switch (Below(6)) {
-      case 0: return std::to_string(Below(10));
-      case 1: return "-" + std::to_string(Below(1000));
-      case 2: return std::to_string(rng_.Uniform(-2.0, 12.0));
-      case 3: return "1e308";
-      case 4: return "nan";
-      default: return std::to_string(rng_.Next());
+      case 0:
+        return std::to_string(Below(10));
+      case 1:
+        return "-" + std::to_string(Below(1000));
+      case 2:
+        return std::to_string(rng_.Uniform(-2.0, 12.0));
+      case 3:
+        return "1e308";
+      case 4:
+        return "nan";
+      default:
+        return std::to_string(rng_.Next());
     }
   }
   std::string HugeArray() {
@@ -147,10 +153,18 @@ class Mutator {
     for (size_t k = 0; k < n; ++k) {
       if (k) out += ",";
       switch (kind) {
-        case 0: out += std::to_string(k); break;                       // distinct
-        case 1: out += std::to_string(Below(n)); break;                // repeats
-        case 2: out += std::to_string(0.001 * static_cast<double>(k)); break;
-        default: out += "\"s" + std::to_string(k) + "\""; break;
+        case 0:
+          out += std::to_string(k);
+          break;  // distinct
+        case 1:
+          out += std::to_string(Below(n));
+          break;  // repeats
+        case 2:
+          out += std::to_string(0.001 * static_cast<double>(k));
+          break;
+        default:
+          out += "\"s" + std::to_string(k) + "\"";
+          break;
       }
     }
     return out + "]";
@@ -249,7 +263,8 @@ class Mutator {
         const char* keys[] = {"seeds", "\"env.platform_radius\"",
                               "\"agent.lr\"", "start_angles", "extends"};
         const std::string key = keys[Below(5)];
-        what = "huge-array:" + key + "@" + Insert(in, key + " = " + array + "\n");
+        what =
+            "huge-array:" + key + "@" + Insert(in, key + " = " + array + "\n");
         break;
       }
       case 10: {  // a long name
@@ -271,7 +286,7 @@ class Mutator {
       case 12: {  // extends: another file, itself, nothing, a folder
         const std::string targets[] = {
             names_[Below(names_.size())], names_[in.file], "missing.toml", ".",
-            "../examples/base.toml", "/dev/null"};
+            "../examples/base.toml",      "/dev/null"};
         const std::string target = targets[Below(6)];
         std::string value = "\"" + target + "\"";
         if (Below(3) == 0) value = "[" + value + ", " + value + "]";
@@ -317,18 +332,25 @@ class Mutator {
 
   std::string RandomSet() {
     switch (Below(8)) {
-      case 0: return "experiment.seeds=" + HugeArray();
-      case 1: return "env.radius=" + Number();
+      case 0:
+        return "experiment.seeds=" + HugeArray();
+      case 1:
+        return "env.radius=" + Number();
       case 2: {
         std::string key = "a";
         for (size_t k = Size(30000); k > 1; --k) key += ".a";
         return key + "=1";
       }
-      case 3: return "x=" + std::string(Size(3000), '[');
-      case 4: return "env={" + Repeat("a.", Size(30000)) + "b=1}";
-      case 5: return "agent.plugin=" + std::string(Below(2) ? "oracle" : "dtqn");
-      case 6: return "sweep.\"env.platform_radius\"=[0.5,0.6]";
-      default: return "experiment.episodes=" + Number();
+      case 3:
+        return "x=" + std::string(Size(3000), '[');
+      case 4:
+        return "env={" + Repeat("a.", Size(30000)) + "b=1}";
+      case 5:
+        return "agent.plugin=" + std::string(Below(2) ? "oracle" : "dtqn");
+      case 6:
+        return "sweep.\"env.platform_radius\"=[0.5,0.6]";
+      default:
+        return "experiment.episodes=" + Number();
     }
   }
 
@@ -409,8 +431,9 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
       ++refused;
       outcome = e.what();
     } catch (const std::exception& e) {
-      failure = std::string("an exception other than ConfigError and "
-                            "UsageError: ") +
+      failure = std::string(
+                    "an exception other than ConfigError and "
+                    "UsageError: ") +
                 e.what();
     } catch (...) {
       failure = "an exception of unknown type";
@@ -426,8 +449,8 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
       failure = "took " + std::to_string(seconds) + " s";
     }
     if (verbose) {
-      std::cerr << k << " " << names[in.file] << " " << seconds << " s: "
-                << outcome.substr(0, 120) << "\n";
+      std::cerr << k << " " << names[in.file] << " " << seconds
+                << " s: " << outcome.substr(0, 120) << "\n";
     }
     if (!failure.empty()) {
       const fs::path kept = work / ("failed_" + std::to_string(k) + ".toml");

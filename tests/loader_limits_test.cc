@@ -158,9 +158,11 @@ void ExpectTooDeep(const ConfigError& e) {
   EXPECT_THAT(e.hint(), HasSubstr("at most 64 levels"));
 }
 
-// --- nesting depth ------------------------------------------------------------
+// --- nesting depth
+// ------------------------------------------------------------
 
-TEST_F(LoaderLimitsTest, TwentyThousandLevelTableHeaderIsRefusedWithItsLocation) {
+TEST_F(LoaderLimitsTest,
+       TwentyThousandLevelTableHeaderIsRefusedWithItsLocation) {
   // once a stack overflow in toml++ and in Convert (40 KB)
   const ConfigError e =
       Catch([&] { Load(kHead + "[" + Dotted(20000) + "]\nx = 1\n"); });
@@ -171,22 +173,21 @@ TEST_F(LoaderLimitsTest, TwentyThousandLevelTableHeaderIsRefusedWithItsLocation)
   EXPECT_THAT(e.key(), StartsWith("a.a.a.a"));
   EXPECT_LE(e.key().size(), 60u);
 
-  const ConfigError array = Catch(
-      [&] { Load(kHead + "[[" + Dotted(20000) + "]]\nx = 1\n"); });
+  const ConfigError array =
+      Catch([&] { Load(kHead + "[[" + Dotted(20000) + "]]\nx = 1\n"); });
   ExpectTooDeep(array);
   EXPECT_EQ(array.where().line, 7);
 }
 
 TEST_F(LoaderLimitsTest, TwentyThousandLevelDottedKeyIsRefusedWithItsLocation) {
-  const ConfigError e = Catch(
-      [&] { Load(kHead + "[arena]\n" + Dotted(20000) + " = 1\n"); });
+  const ConfigError e =
+      Catch([&] { Load(kHead + "[arena]\n" + Dotted(20000) + " = 1\n"); });
   ExpectTooDeep(e);
   EXPECT_EQ(e.where().line, 8);
   EXPECT_EQ(e.where().column, 1);
   // inside an inline table
-  const ConfigError inline_key = Catch([&] {
-    Load(kHead + "[arena]\nx = { " + Dotted(20000) + " = 1 }\n");
-  });
+  const ConfigError inline_key = Catch(
+      [&] { Load(kHead + "[arena]\nx = { " + Dotted(20000) + " = 1 }\n"); });
   ExpectTooDeep(inline_key);
   EXPECT_EQ(inline_key.key(), "x");
 }
@@ -194,8 +195,8 @@ TEST_F(LoaderLimitsTest, TwentyThousandLevelDottedKeyIsRefusedWithItsLocation) {
 TEST_F(LoaderLimitsTest, DeepInlineArraysAndTablesAreRefused) {
   // toml++ itself stops at 256 levels; ours is 64
   for (const std::string& value :
-       {Repeat("[", 300) + Repeat("]", 300), Repeat("{ a = ", 300) + "1" +
-                                                 Repeat(" }", 300),
+       {Repeat("[", 300) + Repeat("]", 300),
+        Repeat("{ a = ", 300) + "1" + Repeat(" }", 300),
         "[\n" + Repeat("[\n", 100) + Repeat("]\n", 100) + "]"}) {
     const ConfigError e =
         Catch([&] { Load(kHead + "[arena]\nx = " + value + "\n"); });
@@ -227,14 +228,12 @@ TEST_F(LoaderLimitsTest, TheNestingLimitIsExact) {
        Repeat("]", under - 1) + "\n");
   Load(kHead + "[arena]\nx = " + Repeat("[", under - 1) + "1" +
        Repeat("]", under - 1) + "\n");
-  Load(kHead + "[arena]\nx = " + Repeat("{ a = ", under - 1) +
-       "1" + Repeat(" }", under - 1) + "\n");
-  ExpectTooDeep(Catch([&] {
-    Load(kHead + "[arena]\n" + Dotted(under + 1) + " = 1\n");
-  }));
-  ExpectTooDeep(Catch([&] {
-    Load(kHead + "[arena." + Dotted(under) + "]\nx = 1\n");
-  }));
+  Load(kHead + "[arena]\nx = " + Repeat("{ a = ", under - 1) + "1" +
+       Repeat(" }", under - 1) + "\n");
+  ExpectTooDeep(
+      Catch([&] { Load(kHead + "[arena]\n" + Dotted(under + 1) + " = 1\n"); }));
+  ExpectTooDeep(
+      Catch([&] { Load(kHead + "[arena." + Dotted(under) + "]\nx = 1\n"); }));
   ExpectTooDeep(Catch([&] {
     Load(kHead + "[arena]\nx = " + Repeat("[", under) + "1" +
          Repeat("]", under) + "\n");
@@ -244,8 +243,8 @@ TEST_F(LoaderLimitsTest, TheNestingLimitIsExact) {
   // a --set key is as deep as its parts
   const std::string file = Write("exp.toml", kHead).string();
   LoadExperiment(file, {"arena." + Dotted(under) + "=1"});
-  ExpectTooDeep(
-      Catch([&] { LoadExperiment(file, {"arena." + Dotted(under + 1) + "=1"}); }));
+  ExpectTooDeep(Catch(
+      [&] { LoadExperiment(file, {"arena." + Dotted(under + 1) + "=1"}); }));
 }
 
 TEST_F(LoaderLimitsTest, ArraysOfTablesAddTheirLevel) {
@@ -265,14 +264,12 @@ TEST_F(LoaderLimitsTest, ArraysOfTablesAddTheirLevel) {
 
 TEST_F(LoaderLimitsTest, BracketsAndDotsInStringsAndCommentsDoNotNest) {
   const std::string deep = Repeat("[{.", 200);
-  Load(kHead + "# " + deep + "\n[arena]\n" +
-       "a = \"" + deep + "\\\"" + deep + "\"  # " + deep + "\n" +
-       "b = '" + deep + "\\'\n" +
-       "c = \"\"\"\n" + deep + "\n\\\"\"\"" + deep + "\"\"\"\n" +
-       "d = '''" + deep + "\n" + deep + "''''\n" +
-       "\"" + Repeat("k.", 200) + "\" = 1\n" +
-       "e = [\"" + deep + "\", '" + deep + "', # " + deep + "\n  1]\n" +
-       "f = { \"" + Repeat("x.", 100) + "\" = \"" + deep + "\" }\n");
+  Load(kHead + "# " + deep + "\n[arena]\n" + "a = \"" + deep + "\\\"" + deep +
+       "\"  # " + deep + "\n" + "b = '" + deep + "\\'\n" + "c = \"\"\"\n" +
+       deep + "\n\\\"\"\"" + deep + "\"\"\"\n" + "d = '''" + deep + "\n" +
+       deep + "''''\n" + "\"" + Repeat("k.", 200) + "\" = 1\n" + "e = [\"" +
+       deep + "\", '" + deep + "', # " + deep + "\n  1]\n" + "f = { \"" +
+       Repeat("x.", 100) + "\" = \"" + deep + "\" }\n");
 }
 
 // --- extends -----------------------------------------------------------------
@@ -287,11 +284,9 @@ TEST_F(LoaderLimitsTest, ExtendsNamingEachFileTwiceIsLinear) {
                       "v{1} = {1}\nlast = {1}\n",
                       k + 1, k));
   }
-  Write(fmt::format("f{}.toml", levels - 1),
-        kHead + "[arena]\nlast = 99\n");
+  Write(fmt::format("f{}.toml", levels - 1), kHead + "[arena]\nlast = 99\n");
   Experiment e;
-  const double seconds =
-      Seconds([&] { e = LoadExperiment(dir_ / "f0.toml"); });
+  const double seconds = Seconds([&] { e = LoadExperiment(dir_ / "f0.toml"); });
   EXPECT_LT(seconds, 5.0 * kSlowdown);
   // f0's own values come last and win
   EXPECT_THAT(e.merged_toml, HasSubstr("v0 = 0\n"));
@@ -302,10 +297,12 @@ TEST_F(LoaderLimitsTest, ExtendsNamingEachFileTwiceIsLinear) {
 TEST_F(LoaderLimitsTest, ADiamondMergesAsBefore) {
   // a extends [b, c]; b and c extend d: d, then b over it, then d again and
   // c over that, then a.
-  Write("d.toml", Head("", "radius = 8.0\nmax_steps = 100\nplatform_radius = 0.5\n"));
+  Write("d.toml",
+        Head("", "radius = 8.0\nmax_steps = 100\nplatform_radius = 0.5\n"));
   Write("b.toml", "extends = \"d.toml\"\n[env]\nmax_steps = 200\n");
   Write("c.toml", "extends = \"d.toml\"\n[env]\nplatform_radius = 0.6\n");
-  const Experiment e = Load("extends = [\"b.toml\", \"c.toml\"]\n[env]\nradius = 9.0\n");
+  const Experiment e =
+      Load("extends = [\"b.toml\", \"c.toml\"]\n[env]\nradius = 9.0\n");
   ASSERT_EQ(e.trials.size(), 1u);
   const auto& params = e.trials[0].env.params;
   EXPECT_EQ(params.at("radius").value, ParamValue(9.0));
@@ -314,7 +311,8 @@ TEST_F(LoaderLimitsTest, ADiamondMergesAsBefore) {
   EXPECT_EQ(params.at("max_steps").value, ParamValue(int64_t{100}));
   EXPECT_EQ(params.at("max_steps").where.file, (dir_ / "d.toml").string());
   EXPECT_EQ(params.at("platform_radius").value, ParamValue(0.6));
-  EXPECT_EQ(params.at("platform_radius").where.file, (dir_ / "c.toml").string());
+  EXPECT_EQ(params.at("platform_radius").where.file,
+            (dir_ / "c.toml").string());
 }
 
 TEST_F(LoaderLimitsTest, CyclesAreFoundThroughADiamond) {
@@ -339,19 +337,21 @@ TEST_F(LoaderLimitsTest, ExtendsChainsAndListsAreBounded) {
   LoadExperiment(dir_ / "g7.toml");  // 64 files
 
   std::string names;
-  for (int k = 0; k < 65; ++k) names += (k ? ", " : "") + std::string("\"g70.toml\"");
+  for (int k = 0; k < 65; ++k)
+    names += (k ? ", " : "") + std::string("\"g70.toml\"");
   const ConfigError wide = Catch([&] { Load("extends = [" + names + "]\n"); });
   EXPECT_THAT(wide.message(), HasSubstr("names 65 files, more than 64"));
 }
 
-// --- linear in the input -------------------------------------------------------
+// --- linear in the input
+// -------------------------------------------------------
 
 TEST_F(LoaderLimitsTest, TwentyThousandSeedsDoNotCopyTheSeedList) {
   // Each trial held a copy of the whole seed list: 20,000 seeds took 3.2 GB.
   const double before = ResidentMb();
-  const Experiment e =
-      Load("[experiment]\nname = \"s\"\nseeds = " + Numbers(20000) +
-           "\n[env]\nplugin = \"circular_mwm\"\n[agent]\nplugin = \"random\"\n");
+  const Experiment e = Load(
+      "[experiment]\nname = \"s\"\nseeds = " + Numbers(20000) +
+      "\n[env]\nplugin = \"circular_mwm\"\n[agent]\nplugin = \"random\"\n");
   ASSERT_EQ(e.trials.size(), 20000u);
   for (const TrialConfig& t : e.trials) {
     ASSERT_EQ(t.experiment.seeds, std::vector<uint64_t>{t.seed});
@@ -365,10 +365,10 @@ TEST_F(LoaderLimitsTest, TwentyThousandSeedsDoNotCopyTheSeedList) {
 
 TEST_F(LoaderLimitsTest, AMillionSeedsValidateInSecondsAndLittleMemory) {
   const Registry registry = Registry::LoadDefault();
-  const fs::path file =
-      Write("exp.toml", "[experiment]\nname = \"s\"\nseeds = " +
-                            Numbers(1000000) + "\n[env]\nplugin = "
-                            "\"circular_mwm\"\n[agent]\nplugin = \"random\"\n");
+  const fs::path file = Write(
+      "exp.toml", "[experiment]\nname = \"s\"\nseeds = " + Numbers(1000000) +
+                      "\n[env]\nplugin = "
+                      "\"circular_mwm\"\n[agent]\nplugin = \"random\"\n");
   const double before = ResidentMb();
   const double seconds = Seconds([&] {
     const Experiment e = LoadExperiment(file, {}, /*expand=*/false);
@@ -385,9 +385,8 @@ TEST_F(LoaderLimitsTest, AMillionAndOneSweepValuesAreCheckedInLinearTime) {
   // The repeat check compared every value with every other: minutes.
   const std::string head = kHead + "[sweep]\n\"env.max_steps\" = ";
   ConfigError e({}, "", "");
-  double seconds = Seconds([&] {
-    e = Catch([&] { Load(head + Numbers(1000001, 1) + "\n"); });
-  });
+  double seconds = Seconds(
+      [&] { e = Catch([&] { Load(head + Numbers(1000001, 1) + "\n"); }); });
   EXPECT_THAT(e.message(), HasSubstr("more than 1000000 points"));
   EXPECT_LT(seconds, 30.0 * kSlowdown);
   // a repeat at the very end is found, at its location
@@ -405,7 +404,8 @@ TEST_F(LoaderLimitsTest, AMillionAndOneSweepValuesAreCheckedInLinearTime) {
     e = Catch([&] { Load(head + "[" + Repeat("7,", 1000000) + "7]\n"); });
   });
   EXPECT_THAT(e.message(), HasSubstr("lists 7 twice"));
-  EXPECT_EQ(e.where().column, static_cast<int>(head.size() - head.rfind('\n')) + 3);
+  EXPECT_EQ(e.where().column,
+            static_cast<int>(head.size() - head.rfind('\n')) + 3);
   EXPECT_LT(seconds, 30.0 * kSlowdown);
   // 0.0 and -0.0 are one value; NaNs equal nothing, so their folders clash
   e = Catch([&] { Load(kHead + "[sweep]\n\"env.x\" = [0.0, -0.0]\n"); });
@@ -441,8 +441,9 @@ TEST_F(LoaderLimitsTest, ALongSetValueIsNotCopiedIntoEveryElement) {
   EXPECT_EQ(e.trial_count, 100000u);
   EXPECT_LT(seconds, 5.0 * kSlowdown);
   const ConfigError bad = Catch([&] {
-    LoadExperiment(file, {"experiment.seeds=" + seeds.substr(0, seeds.size() - 1) +
-                              ",-1]"});
+    LoadExperiment(
+        file,
+        {"experiment.seeds=" + seeds.substr(0, seeds.size() - 1) + ",-1]"});
   });
   EXPECT_THAT(bad.where().file, StartsWith("--set experiment.seeds=[0,1,2"));
   EXPECT_LE(bad.where().file.size(), 70u);
@@ -454,7 +455,8 @@ TEST_F(LoaderLimitsTest, VariantsThatReplaceSeedsDoNotCopyTheFilesSeeds) {
                      "\n[env]\nplugin = \"circular_mwm\"\n[agent]\nplugin = "
                      "\"random\"\n";
   for (int k = 0; k < 2000; ++k) {
-    text += fmt::format("[[variant]]\nname = \"v{}\"\nexperiment.seeds = [{}]\n", k, k);
+    text += fmt::format(
+        "[[variant]]\nname = \"v{}\"\nexperiment.seeds = [{}]\n", k, k);
   }
   Experiment e;
   const double seconds = Seconds([&] { e = Load(text); });
@@ -463,14 +465,17 @@ TEST_F(LoaderLimitsTest, VariantsThatReplaceSeedsDoNotCopyTheFilesSeeds) {
   EXPECT_LT(seconds, 10.0 * kSlowdown);
 }
 
-// --- names and folders -------------------------------------------------------------
+// --- names and folders
+// -------------------------------------------------------------
 
 TEST_F(LoaderLimitsTest, A300CharacterVariantNameIsRefusedAtItsLine) {
   // validate accepted it; run failed on it after writing files
   const std::string name(300, 'v');
-  const fs::path file = Write(
-      "exp.toml", kHead + "[[variant]]\nname = \"ok\"\n[[variant]]\n"
-                                       "name = \"" + name + "\"\n");
+  const fs::path file =
+      Write("exp.toml", kHead +
+                            "[[variant]]\nname = \"ok\"\n[[variant]]\n"
+                            "name = \"" +
+                            name + "\"\n");
   const ConfigError e = Catch([&] { LoadExperiment(file); });
   EXPECT_EQ(e.where().line, 10);
   EXPECT_EQ(e.where().column, 8);
@@ -480,8 +485,10 @@ TEST_F(LoaderLimitsTest, A300CharacterVariantNameIsRefusedAtItsLine) {
 
   const Result validate = Cli({"validate", file.string()});
   EXPECT_EQ(validate.code, 2);
-  EXPECT_THAT(validate.err, HasSubstr(file.string() + ":10:8: error: variant name"));
-  const Result run = Cli({"run", file.string(), "--out", (dir_ / "out").string()});
+  EXPECT_THAT(validate.err,
+              HasSubstr(file.string() + ":10:8: error: variant name"));
+  const Result run =
+      Cli({"run", file.string(), "--out", (dir_ / "out").string()});
   EXPECT_EQ(run.code, 2);
   EXPECT_FALSE(fs::exists(dir_ / "out"));
 
@@ -493,9 +500,9 @@ TEST_F(LoaderLimitsTest, A300CharacterVariantNameIsRefusedAtItsLine) {
 }
 
 TEST_F(LoaderLimitsTest, A255ByteVariantNameRuns) {
-  const fs::path file = Write("exp.toml", Head("episodes = 1\n") +
-                                              "[[variant]]\nname = \"" +
-                                              std::string(255, 'v') + "\"\n");
+  const fs::path file =
+      Write("exp.toml", Head("episodes = 1\n") + "[[variant]]\nname = \"" +
+                            std::string(255, 'v') + "\"\n");
   const std::string kOut = (dir_ / "out").string();
   EXPECT_EQ(Cli({"validate", file.string(), "--out", kOut}).code, 0);
   const Result run = Cli({"run", file.string(), "--out", kOut, "--quiet"});
@@ -507,7 +514,8 @@ TEST_F(LoaderLimitsTest, A255ByteVariantNameRuns) {
 TEST_F(LoaderLimitsTest, ValidateChecksTheOutputFolder) {
   const fs::path file = Write("exp.toml", kHead);
   const fs::path plain = Write("plain.txt", "not a folder");
-  Result r = Cli({"validate", file.string(), "--out", (plain / "sub").string()});
+  Result r =
+      Cli({"validate", file.string(), "--out", (plain / "sub").string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, AllOf(HasSubstr("--out"), HasSubstr("is not a folder")));
   r = Cli({"validate", file.string(), "--out", plain.string()});
@@ -515,9 +523,11 @@ TEST_F(LoaderLimitsTest, ValidateChecksTheOutputFolder) {
   EXPECT_THAT(r.err, HasSubstr("exists and is not a folder"));
 
   // a folder name longer than NAME_MAX, a path longer than PATH_MAX
-  r = Cli({"validate", file.string(), "--out", (dir_ / std::string(300, 'n')).string()});
+  r = Cli({"validate", file.string(), "--out",
+           (dir_ / std::string(300, 'n')).string()});
   EXPECT_EQ(r.code, 2);
-  EXPECT_THAT(r.err, HasSubstr("300 bytes long, over the file system's limit of 255"));
+  EXPECT_THAT(r.err,
+              HasSubstr("300 bytes long, over the file system's limit of 255"));
   fs::path deep = dir_;
   for (int k = 0; k < 20; ++k) deep /= std::string(200, 'd');
   r = Cli({"validate", file.string(), "--out", deep.string()});
@@ -545,10 +555,14 @@ TEST_F(LoaderLimitsTest, ValidateChecksTheOutputFolder) {
     EXPECT_EQ(r.code, 2);
     EXPECT_THAT(r.err, HasSubstr("is not writable"));
   }
-  EXPECT_EQ(Cli({"validate", file.string(), "--out", (dir_ / "new/out").string()}).code, 0);
+  EXPECT_EQ(
+      Cli({"validate", file.string(), "--out", (dir_ / "new/out").string()})
+          .code,
+      0);
 }
 
-// --- validation ----------------------------------------------------------------------
+// --- validation
+// ----------------------------------------------------------------------
 
 TEST_F(LoaderLimitsTest, APlatformCrossCheckNamesItsValueAndSweepPoint) {
   // platform_max_distance is at its default; the swept radius makes it too
@@ -558,21 +572,24 @@ TEST_F(LoaderLimitsTest, APlatformCrossCheckNamesItsValueAndSweepPoint) {
                             "[sweep]\n\"env.radius\" = [10.0, 3.0]\n");
   const Result r = Cli({"validate", file.string()});
   EXPECT_EQ(r.code, 2);
-  EXPECT_THAT(r.err, AllOf(HasSubstr(file.string() + ":9:23: error: "
+  EXPECT_THAT(r.err, AllOf(HasSubstr(file.string() +
+                                     ":9:23: error: "
                                      "circular_mwm.platform_max_distance"),
                            HasSubstr("(sweep point env.radius=3.0, trial "
                                      "env.radius=3.0/seed_0)"),
                            HasSubstr("hint: ")));
   // with variants, and no swept value: at the plugin's name, naming the
   // variant
-  const fs::path variants = Write(
-      "variants.toml", kHead + "[[variant]]\nname = \"big\"\n"
-                               "[[variant]]\nname = \"small\"\n"
-                               "env.radius = 3.0\n");
+  const fs::path variants =
+      Write("variants.toml", kHead +
+                                 "[[variant]]\nname = \"big\"\n"
+                                 "[[variant]]\nname = \"small\"\n"
+                                 "env.radius = 3.0\n");
   const Result v = Cli({"validate", variants.string()});
   EXPECT_EQ(v.code, 2);
-  EXPECT_THAT(v.err, AllOf(HasSubstr(variants.string() + ":4:10:"),
-                           HasSubstr("(variant \"small\", trial small/seed_0)")));
+  EXPECT_THAT(v.err,
+              AllOf(HasSubstr(variants.string() + ":4:10:"),
+                    HasSubstr("(variant \"small\", trial small/seed_0)")));
 }
 
 TEST_F(LoaderLimitsTest, ValidateBuildsEachConfigurationOnce) {
@@ -608,7 +625,8 @@ TEST_F(LoaderLimitsTest, RunStillChecksEveryTrialBeforeWriting) {
   const fs::path file =
       Write("exp.toml", Head("episodes = 1\nseeds = [0, 1]\n") +
                             "[sweep]\n\"env.radius\" = [10.0, 3.0]\n");
-  const Result r = Cli({"run", file.string(), "--out", (dir_ / "out").string()});
+  const Result r =
+      Cli({"run", file.string(), "--out", (dir_ / "out").string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("sweep point env.radius=3.0"));
   EXPECT_FALSE(fs::exists(dir_ / "out"));
@@ -623,7 +641,8 @@ TEST_F(LoaderLimitsTest, ReplayRefusesAnEmptyActionList) {
   const fs::path empty = Write("actions.txt", " ,\n");
   r = Cli({"replay", "circular_mwm", "--actions", "@" + empty.string()});
   EXPECT_EQ(r.code, 2);
-  EXPECT_THAT(r.err, HasSubstr("actions file " + empty.string() + " lists no action"));
+  EXPECT_THAT(r.err,
+              HasSubstr("actions file " + empty.string() + " lists no action"));
 }
 
 }  // namespace

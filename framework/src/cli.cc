@@ -436,7 +436,8 @@ bool ReadSet(ArgReader& args, std::vector<std::string>& sets) {
 
 // The output folder of `run`: --out, else [experiment].output, else
 // runs/<name>.
-fs::path OutputFolder(const Experiment& experiment, const std::string& out_dir) {
+fs::path OutputFolder(const Experiment& experiment,
+                      const std::string& out_dir) {
   if (!out_dir.empty()) return out_dir;
   if (!experiment.settings.output.empty()) return experiment.settings.output;
   return fs::path("runs") / experiment.settings.name;
@@ -461,7 +462,8 @@ int CmdValidate(const Registry& registry, ArgReader& args, std::ostream& out) {
   if (e.file.empty()) throw UsageError("validate needs an experiment file");
   // The trials are checked group by group (trials that differ only in their
   // seed resolve alike), never copied per seed.
-  const Experiment experiment = LoadExperiment(e.file, e.sets, /*expand=*/false);
+  const Experiment experiment =
+      LoadExperiment(e.file, e.sets, /*expand=*/false);
   ValidateTrials(registry, experiment);
   CheckOutputFolder(experiment, OutputFolder(experiment, out_dir),
                     !out_dir.empty());

@@ -242,8 +242,8 @@ void CheckNesting(const std::string& text, const std::string& file,
   // inline table, a value, or the end of a value.
   enum class Expect { kLine, kKey, kValue, kNext };
   Expect expect = Expect::kLine;
-  int table_depth = 0;  // of the last [header]'s table; 0: the root
-  int value_depth = 0;  // of the value expected
+  int table_depth = 0;    // of the last [header]'s table; 0: the root
+  int value_depth = 0;    // of the value expected
   std::vector<int> open;  // the open inline arrays and tables: their depth
   std::vector<bool> open_table;
   while (i < n) {
@@ -800,11 +800,10 @@ Node& LoadTree(const fs::path& path, FileLoader& loader,
           "e.g. extends = [\"base.toml\"]");
     }
     if (names.size() > static_cast<size_t>(kMaxExtendsDepth)) {
-      throw ConfigError(
-          extends->where, "extends",
-          fmt::format("`extends` names {} files, more than {}", names.size(),
-                      kMaxExtendsDepth),
-          "merge some of the bases into one file");
+      throw ConfigError(extends->where, "extends",
+                        fmt::format("`extends` names {} files, more than {}",
+                                    names.size(), kMaxExtendsDepth),
+                        "merge some of the bases into one file");
     }
     loader.chain.push_back({canonical, display});
     for (const Node* name : names) {
@@ -952,8 +951,8 @@ Override ParseOverride(const std::string& arg) {
     }
     toml::table t = toml::parse(line, std::string(out.where.file));
     if (t.size() == 1 && t.contains("v")) {
-      out.value = Convert(*t.get("v"), &out.where,
-                          static_cast<int>(out.path.size()));
+      out.value =
+          Convert(*t.get("v"), &out.where, static_cast<int>(out.path.size()));
       parsed = true;
     }
   } catch (const toml::parse_error& e) {

@@ -26,7 +26,8 @@ SourceLocation SweptValue(const TrialConfig& trial, const ComponentConfig& c,
                           const std::vector<std::string>& sections) {
   for (const auto& [key, value] : trial.sweep_point) {
     for (const std::string& section : sections) {
-      if (key.size() <= section.size() + 1 || key.rfind(section + ".", 0) != 0) {
+      if (key.size() <= section.size() + 1 ||
+          key.rfind(section + ".", 0) != 0) {
         continue;
       }
       const std::string param = key.substr(section.size() + 1);
@@ -237,12 +238,12 @@ void CheckOutputFolder(const Experiment& experiment, const fs::path& out,
   const size_t path_max = PathConf(existing, _PC_PATH_MAX, PATH_MAX);
   for (const std::string& name : to_make) {
     if (name.size() > name_max) {
-      RefuseOutput(experiment, from_option,
-                   fmt::format("the folder name \"{}...\" in {} is {} bytes "
-                               "long, over the file system's limit of {}",
-                               name.substr(0, 40), shown, name.size(),
-                               name_max),
-                   "shorten the output folder's name");
+      RefuseOutput(
+          experiment, from_option,
+          fmt::format("the folder name \"{}...\" in {} is {} bytes "
+                      "long, over the file system's limit of {}",
+                      name.substr(0, 40), shown, name.size(), name_max),
+          "shorten the output folder's name");
     }
   }
   const size_t base = folder.string().size() + 1;
@@ -264,8 +265,8 @@ void CheckOutputFolder(const Experiment& experiment, const fs::path& out,
         throw ConfigError(group.variant_where, "variant.name", message,
                           "shorten the variant's name");
       }
-      throw ConfigError(SourceLocation{experiment.file.string(), 0, 0},
-                        "sweep", message, "sweep fewer keys");
+      throw ConfigError(SourceLocation{experiment.file.string(), 0, 0}, "sweep",
+                        message, "sweep fewer keys");
     }
     uint64_t largest = 0;
     for (uint64_t seed : group.seeds) largest = std::max(largest, seed);
