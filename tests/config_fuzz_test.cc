@@ -40,21 +40,28 @@ namespace {
 namespace fs = std::filesystem;
 
 #if defined(__SANITIZE_ADDRESS__)
-constexpr double kSlowdown = 6.0;  // ASan + UBSan
+// ASan + UBSan: resolving parameters (many small allocations) is 10-20
+// times slower
+constexpr double kSlowdown = 10.0;
 #else
 constexpr double kSlowdown = 1.0;
 #endif
 
 // The CI run (its time: docs/testing.md).
 constexpr uint64_t kIterations = 2000;
-// No input may take longer than this to load and validate: the largest
-// inputs below (100,000 array elements, 30,000 levels of nesting) are
-// linear work, a quadratic or exponential path takes minutes.
+// No input may take longer than this to load and validate, plus a share per
+// trial group (variant and sweep point), each of which validation resolves
+// against the plugins: work linear in the file and in the groups. The
+// largest inputs below (100,000 array elements, 30,000 levels of nesting)
+// fit; a quadratic or exponential path takes minutes.
 constexpr double kSecondsPerInput = 10.0 * kSlowdown;
+constexpr double kSecondsPerGroup = 0.002 * kSlowdown;
 // Building a trial's objects costs up to a few tens of milliseconds (the
 // paper's transformer): inputs are validated with their objects built one
-// time in this many; the others are resolved against the plugins only.
+// time in this many, when they have at most kBuildGroups groups; the others
+// are resolved against the plugins only.
 constexpr uint64_t kBuildEvery = 16;
+constexpr size_t kBuildGroups = 64;
 
 uint64_t EnvNumber(const char* name, uint64_t fallback) {
   const char* v = std::getenv(name);
@@ -413,9 +420,11 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
 
     std::string failure, outcome = "ok";
     const auto start = std::chrono::steady_clock::now();
+    size_t groups = 0;
     try {
       const Experiment e = LoadExperiment(path, in.sets, /*expand=*/false);
-      if (k % kBuildEvery == 0) {
+      groups = e.groups.size();
+      if (k % kBuildEvery == 0 && groups <= kBuildGroups) {
         ValidateTrials(registry, e);
         ++built;
       } else {
@@ -445,7 +454,9 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
       slowest = seconds;
       slowest_input = k;
     }
-    if (failure.empty() && seconds > kSecondsPerInput) {
+    if (failure.empty() &&
+        seconds > kSecondsPerInput + kSecondsPerGroup *
+                                         static_cast<double>(groups)) {
       failure = "took " + std::to_string(seconds) + " s";
     }
     if (verbose) {

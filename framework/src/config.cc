@@ -1924,6 +1924,22 @@ Experiment LoadExperiment(const std::filesystem::path& file,
       throw WithContext(e, vcontext);
     }
     const Node& vdoc = variant ? owned : common;
+    // The trials of this variant, counted before any is made (seeds cannot
+    // be swept): an experiment over the limit is refused at once.
+    size_t seeds = 1;
+    if (const Node* experiment = Find(vdoc, "experiment")) {
+      const Node* list = experiment->IsTable() ? Find(*experiment, "seeds")
+                                               : nullptr;
+      if (list && list->IsArray() && !list->items.empty()) {
+        seeds = list->items.size();
+      }
+    }
+    if (out.trial_count + points * seeds > kMaxTrials) {
+      throw ConfigError(
+          file_where, "",
+          fmt::format("the experiment has more than {} trials", kMaxTrials),
+          "sweep fewer values, or use fewer seeds or variants");
+    }
     std::vector<size_t> index(axes.size(), 0);
     for (size_t p = 0; p < points; ++p) {
       // Odometer: the last key varies fastest.
