@@ -10,7 +10,8 @@
 //
 //   NAVLAB_FUZZ_ITERATIONS=100000 NAVLAB_FUZZ_SEED=7 bin/config_fuzz_test
 //   NAVLAB_FUZZ_SEED=7 NAVLAB_FUZZ_FIRST=4711 NAVLAB_FUZZ_ITERATIONS=1
-//       NAVLAB_FUZZ_KEEP=1 bin/config_fuzz_test    (input 4711 alone, kept)
+//       NAVLAB_FUZZ_KEEP=1 bin/config_fuzz_test    (input 4711 alone, kept
+//       as input_4711.toml and .sets in the working folder)
 //
 // A failure prints the input's number and writes it (and its --set
 // arguments) into the working folder, which the test names on stderr.
@@ -39,21 +40,28 @@ namespace {
 namespace fs = std::filesystem;
 
 #if defined(__SANITIZE_ADDRESS__)
-constexpr double kSlowdown = 6.0;  // ASan + UBSan
+// ASan + UBSan: resolving parameters (many small allocations) is 10-20
+// times slower
+constexpr double kSlowdown = 10.0;
 #else
 constexpr double kSlowdown = 1.0;
 #endif
 
-// The CI run: 2,000 inputs take a few seconds in Release (docs/testing.md).
+// The CI run (its time: docs/testing.md).
 constexpr uint64_t kIterations = 2000;
-// No input may take longer than this to load and validate. The largest
-// inputs below (100,000 array elements, 30,000 levels of nesting) take well
-// under a second; a quadratic or exponential path takes minutes.
+// No input may take longer than this to load and validate, plus a share per
+// trial group (variant and sweep point), each of which validation resolves
+// against the plugins: work linear in the file and in the groups. The
+// largest inputs below (100,000 array elements, 30,000 levels of nesting)
+// fit; a quadratic or exponential path takes minutes.
 constexpr double kSecondsPerInput = 10.0 * kSlowdown;
+constexpr double kSecondsPerGroup = 0.002 * kSlowdown;
 // Building a trial's objects costs up to a few tens of milliseconds (the
 // paper's transformer): inputs are validated with their objects built one
-// time in this many; the others are resolved against the plugins only.
+// time in this many, when they have at most kBuildGroups groups; the others
+// are resolved against the plugins only.
 constexpr uint64_t kBuildEvery = 16;
+constexpr size_t kBuildGroups = 64;
 
 uint64_t EnvNumber(const char* name, uint64_t fallback) {
   const char* v = std::getenv(name);
@@ -131,12 +139,18 @@ class Mutator {
   }
   std::string Number() {
     switch (Below(6)) {
-      case 0: return std::to_string(Below(10));
-      case 1: return "-" + std::to_string(Below(1000));
-      case 2: return std::to_string(rng_.Uniform(-2.0, 12.0));
-      case 3: return "1e308";
-      case 4: return "nan";
-      default: return std::to_string(rng_.Next());
+      case 0:
+        return std::to_string(Below(10));
+      case 1:
+        return "-" + std::to_string(Below(1000));
+      case 2:
+        return std::to_string(rng_.Uniform(-2.0, 12.0));
+      case 3:
+        return "1e308";
+      case 4:
+        return "nan";
+      default:
+        return std::to_string(rng_.Next());
     }
   }
   std::string HugeArray() {
@@ -146,10 +160,18 @@ class Mutator {
     for (size_t k = 0; k < n; ++k) {
       if (k) out += ",";
       switch (kind) {
-        case 0: out += std::to_string(k); break;                       // distinct
-        case 1: out += std::to_string(Below(n)); break;                // repeats
-        case 2: out += std::to_string(0.001 * static_cast<double>(k)); break;
-        default: out += "\"s" + std::to_string(k) + "\""; break;
+        case 0:
+          out += std::to_string(k);
+          break;  // distinct
+        case 1:
+          out += std::to_string(Below(n));
+          break;  // repeats
+        case 2:
+          out += std::to_string(0.001 * static_cast<double>(k));
+          break;
+        default:
+          out += "\"s" + std::to_string(k) + "\"";
+          break;
       }
     }
     return out + "]";
@@ -192,11 +214,12 @@ class Mutator {
         what = "delete-line@" + std::to_string(at);
         break;
       }
-      case 4: {  // duplication of a line, up to 1000 times
+      case 4: {  // duplication of a line, up to 1000 times or 4 MB
         const size_t at = RandomLineStart(t);
         std::string line = Line(t, at);
         if (line.empty() || line.back() != '\n') line += "\n";
-        const size_t n = Size(1000);
+        const size_t n = std::max<size_t>(
+            1, std::min(Size(1000), (size_t{4} << 20) / line.size()));
         t.insert(at, Repeat(line, n));
         what = "duplicate-line@" + std::to_string(at) + "x" + std::to_string(n);
         break;
@@ -247,7 +270,8 @@ class Mutator {
         const char* keys[] = {"seeds", "\"env.platform_radius\"",
                               "\"agent.lr\"", "start_angles", "extends"};
         const std::string key = keys[Below(5)];
-        what = "huge-array:" + key + "@" + Insert(in, key + " = " + array + "\n");
+        what =
+            "huge-array:" + key + "@" + Insert(in, key + " = " + array + "\n");
         break;
       }
       case 10: {  // a long name
@@ -269,7 +293,7 @@ class Mutator {
       case 12: {  // extends: another file, itself, nothing, a folder
         const std::string targets[] = {
             names_[Below(names_.size())], names_[in.file], "missing.toml", ".",
-            "../examples/base.toml", "/dev/null"};
+            "../examples/base.toml",      "/dev/null"};
         const std::string target = targets[Below(6)];
         std::string value = "\"" + target + "\"";
         if (Below(3) == 0) value = "[" + value + ", " + value + "]";
@@ -315,18 +339,25 @@ class Mutator {
 
   std::string RandomSet() {
     switch (Below(8)) {
-      case 0: return "experiment.seeds=" + HugeArray();
-      case 1: return "env.radius=" + Number();
+      case 0:
+        return "experiment.seeds=" + HugeArray();
+      case 1:
+        return "env.radius=" + Number();
       case 2: {
         std::string key = "a";
         for (size_t k = Size(30000); k > 1; --k) key += ".a";
         return key + "=1";
       }
-      case 3: return "x=" + std::string(Size(3000), '[');
-      case 4: return "env={" + Repeat("a.", Size(30000)) + "b=1}";
-      case 5: return "agent.plugin=" + std::string(Below(2) ? "oracle" : "dtqn");
-      case 6: return "sweep.\"env.platform_radius\"=[0.5,0.6]";
-      default: return "experiment.episodes=" + Number();
+      case 3:
+        return "x=" + std::string(Size(3000), '[');
+      case 4:
+        return "env={" + Repeat("a.", Size(30000)) + "b=1}";
+      case 5:
+        return "agent.plugin=" + std::string(Below(2) ? "oracle" : "dtqn");
+      case 6:
+        return "sweep.\"env.platform_radius\"=[0.5,0.6]";
+      default:
+        return "experiment.episodes=" + Number();
     }
   }
 
@@ -380,12 +411,20 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
     Mutator(rng, corpus, names).Mutate(in);
     const fs::path& path = paths[in.file];
     WriteFile(path, in.text);
+    if (keep) {
+      std::string sets;
+      for (const auto& s : in.sets) sets += s + "\n";
+      WriteFile(work / ("input_" + std::to_string(k) + ".toml"), in.text);
+      WriteFile(work / ("input_" + std::to_string(k) + ".sets"), sets);
+    }
 
     std::string failure, outcome = "ok";
     const auto start = std::chrono::steady_clock::now();
+    size_t groups = 0;
     try {
       const Experiment e = LoadExperiment(path, in.sets, /*expand=*/false);
-      if (k % kBuildEvery == 0) {
+      groups = e.groups.size();
+      if (k % kBuildEvery == 0 && groups <= kBuildGroups) {
         ValidateTrials(registry, e);
         ++built;
       } else {
@@ -401,8 +440,9 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
       ++refused;
       outcome = e.what();
     } catch (const std::exception& e) {
-      failure = std::string("an exception other than ConfigError and "
-                            "UsageError: ") +
+      failure = std::string(
+                    "an exception other than ConfigError and "
+                    "UsageError: ") +
                 e.what();
     } catch (...) {
       failure = "an exception of unknown type";
@@ -414,12 +454,14 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
       slowest = seconds;
       slowest_input = k;
     }
-    if (failure.empty() && seconds > kSecondsPerInput) {
+    if (failure.empty() &&
+        seconds > kSecondsPerInput + kSecondsPerGroup *
+                                         static_cast<double>(groups)) {
       failure = "took " + std::to_string(seconds) + " s";
     }
     if (verbose) {
-      std::cerr << k << " " << names[in.file] << " " << seconds << " s: "
-                << outcome.substr(0, 120) << "\n";
+      std::cerr << k << " " << names[in.file] << " " << seconds
+                << " s: " << outcome.substr(0, 120) << "\n";
     }
     if (!failure.empty()) {
       const fs::path kept = work / ("failed_" + std::to_string(k) + ".toml");

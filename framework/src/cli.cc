@@ -511,7 +511,8 @@ bool ReadSet(ArgReader& args, std::vector<std::string>& sets) {
 
 // The output folder of `run`: --out, else [experiment].output, else
 // runs/<name>.
-fs::path OutputFolder(const Experiment& experiment, const std::string& out_dir) {
+fs::path OutputFolder(const Experiment& experiment,
+                      const std::string& out_dir) {
   if (!out_dir.empty()) return out_dir;
   if (!experiment.settings.output.empty()) return experiment.settings.output;
   return fs::path("runs") / experiment.settings.name;
@@ -544,6 +545,7 @@ int CmdValidate(Registry& registry, ArgReader& args, std::ostream& out) {
   out << fmt::format("{}: ok, experiment \"{}\": {} trial(s), {} episodes each\n",
                      e.file, experiment.settings.name, experiment.trial_count,
                      experiment.settings.episodes);
+  // written in pieces: a million trials make tens of megabytes of text
   std::string lines;
   for (const TrialGroup& group : experiment.groups) {
     const TrialConfig& t = group.first;

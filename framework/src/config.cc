@@ -13,6 +13,8 @@
 #include <unordered_map>
 #include <unordered_set>
 
+#include "navlab/random.h"
+
 namespace navlab {
 
 namespace fs = std::filesystem;
@@ -115,7 +117,8 @@ std::string Describe(const Node& n) {
 // its nesting before toml++ sees it (CheckNesting), and Convert checks the
 // depth of every node again, exactly: the scan does not see the level that an
 // earlier [[header]] adds to a later [header.sub], so it may count fewer
-// levels (at most half), never more, which toml++ survives.
+// levels than there are (never fewer than half), never more; toml++ survives
+// twice the limit.
 //
 // Depth counts the levels of the tree: a top-level key is level 1, each
 // header or key segment adds one, an array of tables one more (the array,
@@ -239,8 +242,8 @@ void CheckNesting(const std::string& text, const std::string& file,
   // inline table, a value, or the end of a value.
   enum class Expect { kLine, kKey, kValue, kNext };
   Expect expect = Expect::kLine;
-  int table_depth = 0;  // of the last [header]'s table; 0: the root
-  int value_depth = 0;  // of the value expected
+  int table_depth = 0;    // of the last [header]'s table; 0: the root
+  int value_depth = 0;    // of the value expected
   std::vector<int> open;  // the open inline arrays and tables: their depth
   std::vector<bool> open_table;
   while (i < n) {
@@ -758,7 +761,7 @@ Node& LoadTree(const fs::path& path, FileLoader& loader,
         "check the file's permissions");
   }
 
-  const std::string text = content.str();
+  const std::string text = std::move(content).str();  // no copy
   CheckNesting(text, display, true);
   Node doc;
   {
@@ -797,11 +800,10 @@ Node& LoadTree(const fs::path& path, FileLoader& loader,
           "e.g. extends = [\"base.toml\"]");
     }
     if (names.size() > static_cast<size_t>(kMaxExtendsDepth)) {
-      throw ConfigError(
-          extends->where, "extends",
-          fmt::format("`extends` names {} files, more than {}", names.size(),
-                      kMaxExtendsDepth),
-          "merge some of the bases into one file");
+      throw ConfigError(extends->where, "extends",
+                        fmt::format("`extends` names {} files, more than {}",
+                                    names.size(), kMaxExtendsDepth),
+                        "merge some of the bases into one file");
     }
     loader.chain.push_back({canonical, display});
     for (const Node* name : names) {
@@ -949,8 +951,8 @@ Override ParseOverride(const std::string& arg) {
     }
     toml::table t = toml::parse(line, std::string(out.where.file));
     if (t.size() == 1 && t.contains("v")) {
-      out.value = Convert(*t.get("v"), &out.where,
-                          static_cast<int>(out.path.size()));
+      out.value =
+          Convert(*t.get("v"), &out.where, static_cast<int>(out.path.size()));
       parsed = true;
     }
   } catch (const toml::parse_error& e) {
@@ -1545,13 +1547,8 @@ struct SweepAxis {
   std::vector<ParamValue> values;
 };
 
-uint64_t Mix(uint64_t h, uint64_t v) {
-  // splitmix64's finaliser over the running hash and the next value
-  uint64_t z = h ^ (v + 0x9e3779b97f4a7c15ULL + (h << 6) + (h >> 2));
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
+// The running hash `h` with the next value `v`.
+uint64_t Mix(uint64_t h, uint64_t v) { return Mix64(h ^ Mix64(v)); }
 
 // A hash of `value` that agrees with ParamValue's ==: 0.0 and -0.0 hash
 // alike. False for a value holding a NaN, which equals no value.
@@ -1927,6 +1924,22 @@ Experiment LoadExperiment(const std::filesystem::path& file,
       throw WithContext(e, vcontext);
     }
     const Node& vdoc = variant ? owned : common;
+    // The trials of this variant, counted before any is made (seeds cannot
+    // be swept): an experiment over the limit is refused at once.
+    size_t seeds = 1;
+    if (const Node* experiment = Find(vdoc, "experiment")) {
+      const Node* list = experiment->IsTable() ? Find(*experiment, "seeds")
+                                               : nullptr;
+      if (list && list->IsArray() && !list->items.empty()) {
+        seeds = list->items.size();
+      }
+    }
+    if (out.trial_count + points * seeds > kMaxTrials) {
+      throw ConfigError(
+          file_where, "",
+          fmt::format("the experiment has more than {} trials", kMaxTrials),
+          "sweep fewer values, or use fewer seeds or variants");
+    }
     std::vector<size_t> index(axes.size(), 0);
     for (size_t p = 0; p < points; ++p) {
       // Odometer: the last key varies fastest.
