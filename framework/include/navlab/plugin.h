@@ -44,7 +44,7 @@
 namespace navlab {
 
 // Bumped on every change of an interface in navlab/ that breaks plugins.
-inline constexpr uint32_t kApiVersion = 3;
+inline constexpr uint32_t kApiVersion = 4;
 // The symbol every plugin library exports.
 inline constexpr const char* kPluginEntryPoint = "navlab_plugin";
 
