@@ -19,9 +19,9 @@ namespace {
 // --- errors that name their trial
 // ------------------------------------------------------
 
-// The parameters of a trial's component `c`, named `section` in sweep keys
-// ("env", "agent", "encoder" or "encoder.<i>"): the location of the value
-// the trial's sweep point gives one of them, or an unknown location.
+// The location of the value that the trial's sweep point gives a parameter
+// of its component `c`, which sweep keys name by one of `sections` ("env",
+// "agent", "encoder" or "encoder.<i>"); unknown if it gives none.
 SourceLocation SweptValue(const TrialConfig& trial, const ComponentConfig& c,
                           const std::vector<std::string>& sections) {
   for (const auto& [key, value] : trial.sweep_point) {
