@@ -8,7 +8,6 @@
 #include <cerrno>
 #include <cstdio>
 #include <fstream>
-#include <iterator>
 
 namespace navlab {
 
@@ -197,10 +196,13 @@ StateFile StateFile::Load(const fs::path& path) {
   if (!S_ISREG(st.st_mode)) {
     throw Error(fmt::format("state file {} is not a regular file", path.string()));
   }
+  // one read of the whole file (a stream iterator reads byte by byte)
   std::ifstream in(path, std::ios::binary);
-  std::string data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (!in.good() && !in.eof()) {
-    throw Error(fmt::format("cannot read state file {}", path.string()));
+  std::string data(static_cast<size_t>(st.st_size), '\0');
+  in.read(data.data(), static_cast<std::streamsize>(data.size()));
+  if (!in || in.gcount() != static_cast<std::streamsize>(data.size())) {
+    throw Error(fmt::format("cannot read state file {}: {}", path.string(),
+                            std::strerror(errno)));
   }
   const std::string where = path.string();
   if (data.size() < kMagic.size() + 2 * sizeof(uint64_t) ||

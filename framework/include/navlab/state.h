@@ -20,7 +20,7 @@
 //     out.PutVector("weights", weights_);
 //     out.PutRng("rng", rng_);
 //   }
-//   void MyAgent::LoadState(StateReader& in) {
+//   void MyAgent::LoadState(const StateReader& in) {
 //     in.Get("steps", steps_);
 //     in.GetVector("weights", weights_);
 //     in.GetRng("rng", rng_);
