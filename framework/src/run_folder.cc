@@ -70,17 +70,6 @@ std::string Relative(const fs::path& p, const fs::path& base) {
   return p.lexically_relative(base).generic_string();
 }
 
-// True if `inner` is `outer` or lies inside it, both resolved. When a path
-// cannot be resolved `outer` counts as containing it: refusing is safe.
-bool IsWithin(const fs::path& inner, const fs::path& outer) {
-  std::error_code ec;
-  const fs::path o = fs::weakly_canonical(outer, ec);
-  if (ec) return true;
-  const fs::path i = fs::weakly_canonical(inner, ec);
-  if (ec) return true;
-  return std::mismatch(o.begin(), o.end(), i.begin(), i.end()).first == o.end();
-}
-
 // What may be deleted from a folder, found before anything is deleted.
 struct Plan {
   std::vector<fs::path> files;    // removed one by one
@@ -181,6 +170,15 @@ void Execute(const Plan& plan) {
 }
 
 }  // namespace
+
+bool IsWithin(const fs::path& inner, const fs::path& outer) {
+  std::error_code ec;
+  const fs::path o = fs::weakly_canonical(outer, ec);
+  if (ec) return true;
+  const fs::path i = fs::weakly_canonical(inner, ec);
+  if (ec) return true;
+  return std::mismatch(o.begin(), o.end(), i.begin(), i.end()).first == o.end();
+}
 
 std::string ExperimentIdentity(const std::string& merged_toml) {
   return fmt::format("{:016x}", HashName(merged_toml));

@@ -104,6 +104,11 @@ NAVLAB_API TrialStatus ReadTrialStatus(const std::filesystem::path& dir);
 NAVLAB_API void WriteTrialStatus(const std::filesystem::path& dir,
                                  const TrialStatus& status);
 
+// True if `inner` is `outer` or lies inside it, both resolved. When a path
+// cannot be resolved `outer` counts as containing it: refusing is safe.
+NAVLAB_API bool IsWithin(const std::filesystem::path& inner,
+                         const std::filesystem::path& outer);
+
 // Deletes every file navlab wrote into run folder `out` (the marker's trials'
 // files as their status lists them, navlab's temporary files, the experiment
 // files and .navlab/ except its lock), and the folders that are empty

@@ -748,16 +748,6 @@ std::string TrialsCsv(const Experiment& experiment) {
   return out;
 }
 
-// True if `inner` is `outer` or lies inside it, both resolved. When a path
-// cannot be resolved `outer` counts as containing it: refusing is safe.
-bool IsWithin(const fs::path& inner, const fs::path& outer) {
-  std::error_code ec;
-  const fs::path o = fs::weakly_canonical(outer, ec);
-  if (ec) return true;
-  const fs::path i = fs::weakly_canonical(inner, ec);
-  if (ec) return true;
-  return std::mismatch(o.begin(), o.end(), i.begin(), i.end()).first == o.end();
-}
 
 }  // namespace
 
@@ -779,13 +769,13 @@ void PrepareOutputFolder(const fs::path& out, bool overwrite,
           "folder",
           out.string(), policy.option));
     }
-    if (IsWithin(fs::current_path(ec), out)) {
+    if (run_folder::IsWithin(fs::current_path(ec), out)) {
       throw UsageError(fmt::format(
           "--overwrite refuses to delete {}: it contains the working folder",
           out.string()));
     }
     for (const fs::path& keep : policy.keep) {
-      if (IsWithin(keep, out)) {
+      if (run_folder::IsWithin(keep, out)) {
         throw UsageError(fmt::format(
             "--overwrite refuses to delete {}: it contains {}", out.string(),
             keep.string()));
