@@ -509,15 +509,6 @@ bool ReadSet(ArgReader& args, std::vector<std::string>& sets) {
   return false;
 }
 
-// The output folder of `run`: --out, else [experiment].output, else
-// runs/<name>.
-fs::path OutputFolder(const Experiment& experiment,
-                      const std::string& out_dir) {
-  if (!out_dir.empty()) return out_dir;
-  if (!experiment.settings.output.empty()) return experiment.settings.output;
-  return fs::path("runs") / experiment.settings.name;
-}
-
 int CmdValidate(Registry& registry, ArgReader& args, std::ostream& out) {
   ExperimentArgs e;
   std::string out_dir;

@@ -524,11 +524,7 @@ int RunSlurmCommand(Registry& registry, SlurmOptions o,
   job.trials = experiment.trials.size();
   job.file = AbsolutePath(o.file);
   // the output folder `navlab run` would use
-  if (o.output.empty()) {
-    o.output = !experiment.settings.output.empty()
-                   ? fs::path(experiment.settings.output)
-                   : fs::path("runs") / experiment.settings.name;
-  }
+  o.output = OutputFolder(experiment, o.output.string());
   job.output = AbsolutePath(o.output);
   if (o.shards == 0) o.shards = static_cast<int>(job.trials);
   if (static_cast<size_t>(o.shards) > job.trials) {

@@ -194,6 +194,12 @@ std::vector<ResolvedTrial> ResolveTrials(const Registry& registry,
   return out;
 }
 
+fs::path OutputFolder(const Experiment& experiment, const std::string& out_dir) {
+  if (!out_dir.empty()) return out_dir;
+  if (!experiment.settings.output.empty()) return experiment.settings.output;
+  return fs::path("runs") / experiment.settings.name;
+}
+
 void CheckOutputFolder(const Experiment& experiment, const fs::path& out,
                        bool from_option) {
   if (out.empty()) {

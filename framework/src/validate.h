@@ -45,6 +45,11 @@ NAVLAB_API std::vector<ResolvedTrial> ResolveTrials(
 // was given as --out (a UsageError then), else it comes from the file (a
 // ConfigError at [experiment].output, or at the variant whose name is too
 // long).
+// The output folder of `navlab run`: `out_dir` (--out) if given, else
+// [experiment].output, else runs/<name>.
+NAVLAB_API std::filesystem::path OutputFolder(const Experiment& experiment,
+                                              const std::string& out_dir);
+
 NAVLAB_API void CheckOutputFolder(const Experiment& experiment,
                                   const std::filesystem::path& out,
                                   bool from_option);
