@@ -43,6 +43,8 @@ def parse(argv):
                     "recorded of each learning phase, first of each other phase)")
     ap.add_argument("--no-eval", action="store_true",
                     help="skip the figures that need `navlab eval` (attention, hidden states)")
+    ap.add_argument("--no-figures", action="store_true",
+                    help="tables, statistics and the page only: draw no figure (fast)")
     ap.add_argument("--eval", default=None, metavar="NAME[,NAME...]",
                     help="evaluation folders inside the trials to tabulate (default: every "
                     "folder with eval.toml and episodes.csv)")

@@ -77,9 +77,11 @@ def curves_figure(curves, phases, x_label, title):
             if m not in series:
                 continue
             mean, half = series[m]
+            lo, hi = mean - np.nan_to_num(half), mean + np.nan_to_num(half)
+            if m == "success":  # a share: the band stays within [0, 1]
+                lo, hi = np.clip(lo, 0, 1), np.clip(hi, 0, 1)
             ax.plot(x, mean, color=colour(i), lw=1.2, label=g)
-            ax.fill_between(x, mean - np.nan_to_num(half), mean + np.nan_to_num(half),
-                            color=colour(i), alpha=0.2, lw=0)
+            ax.fill_between(x, lo, hi, color=colour(i), alpha=0.2, lw=0)
         for k, (name, start, end, learns) in enumerate(phases):
             if not learns:
                 ax.axvspan(start, end, color="#000000", alpha=0.06, lw=0)
@@ -125,7 +127,7 @@ def phase_figure(groups, measures, values, title, units):
         ax.set_xticklabels(groups, rotation=30 if len(groups) > 2 else 0, ha="right"
                            if len(groups) > 2 else "center")
         ax.set_xlim(-0.6, len(groups) - 0.3)
-        ax.set_title(m + (f" ({units[m]})" if units.get(m) else ""))
+        ax.set_title(m.replace("_", " ") + (f"\n({units[m]})" if units.get(m) else ""))
         ax.grid(axis="y", alpha=0.3, lw=0.5)
     for k in range(len(measures), nrows * ncols):
         axes[k // ncols][k % ncols].axis("off")
@@ -251,14 +253,25 @@ def occupancy_figure(panels, title):
     """panels: list of dicts group, arena, hist (2-D shares), extent, ref, probe
     (platform xy or None), radius, n (samples), rotated."""
     n = max(1, len(panels))
-    fig, axes = plt.subplots(1, n, figsize=(2.5 * n + 0.8, 2.6), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(3.0 * n + 1.0, 3.2), squeeze=False)
+    cmap = plt.get_cmap("magma").copy()
+    cmap.set_bad("white")
     vmax = max([float(np.nanmax(p["hist"])) for p in panels if np.isfinite(
         np.nanmax(p["hist"]))] + [1e-9])
     im = None
     for ax, p in zip(axes[0], panels):
-        im = ax.imshow(p["hist"].T, origin="lower", extent=p["extent"], cmap="magma",
-                       vmin=0, vmax=vmax, interpolation="nearest")
+        im = ax.imshow(p["hist"].T, origin="lower", extent=p["extent"], cmap=cmap,
+                       norm=matplotlib.colors.PowerNorm(0.5, vmin=0, vmax=vmax),
+                       interpolation="nearest")
         draw_arena(ax, p["arena"], landmark=not p["rotated"])
+        if p["ref"] is not None:  # the quadrant boundaries about the acquisition platform
+            c, R = p["arena"]["centre"], p["arena"]["radius"]
+            q = math.atan2(p["ref"][1] - c[1], p["ref"][0] - c[0])
+            for k in range(4):
+                a = q + math.pi / 4 + k * math.pi / 2
+                reach = R if p["arena"]["shape"] == "circle" else R * math.sqrt(2)
+                ax.plot([c[0], c[0] + reach * math.cos(a)], [c[1], c[1] + reach * math.sin(a)],
+                        lw=0.5, ls="--", color="#88ccee")
         if p["ref"] is not None:
             draw_platform(ax, p["ref"], p["radius"], style="old")
         if p["probe"] is not None:

@@ -56,8 +56,9 @@ def esc(s):
 
 
 class Document:
-    def __init__(self):
+    def __init__(self, figures=True):
         self.blocks = []
+        self.figures = figures
 
     def h(self, level, text, anchor, md=True):
         self.blocks.append(("h", level, text, anchor, md))
@@ -82,7 +83,8 @@ class Document:
         self.blocks.append(("table", list(header), [list(r) for r in rows], csv, md))
 
     def figure(self, name, caption):
-        self.blocks.append(("figure", name, caption))
+        if self.figures:
+            self.blocks.append(("figure", name, caption))
 
     def raw(self, html_text):
         self.blocks.append(("raw", html_text))

@@ -332,7 +332,7 @@ def gallery(run, options, notes):
     return rows, pd.DataFrame(table)
 
 
-def occupancy(run, phase, bins=40):
+def occupancy(run, phase, bins=24):
     panels, table = [], []
     for g in run.groups:
         trials = [t for t in run.complete if t.group == g and t.trajectories() is not None]
@@ -391,6 +391,13 @@ def occupancy(run, phase, bins=40):
 
 
 # ------------------------------------------------------------- introspection
+
+class Skip:
+    """Stands in for the figures module under --no-figures: draws nothing."""
+
+    def __getattr__(self, name):
+        return lambda *args, **kwargs: None
+
 
 def run_eval(navlab, trial, flag, out):
     """Runs navlab eval with the flag; (ok, message)."""
@@ -463,6 +470,7 @@ def hidden_pca(df):
 
 def introspection(run, options, w, doc, written):
     """Attention maps of a dtqn trial and hidden-state PCA of a drqn trial per group."""
+    F = figures if not options.no_figures else Skip()
     doc.h(2, "Inside the agents", "inside", md=False)
     todo = []
     for g in run.groups:
@@ -473,6 +481,9 @@ def introspection(run, options, w, doc, written):
     if not todo:
         doc.p("No group has a `dtqn` or `drqn` trial: no attention maps or hidden states.",
               md=False)
+        return
+    if options.no_figures:
+        doc.note("Skipped (`--no-figures`).")
         return
     if options.no_eval:
         doc.note("Skipped (`--no-eval`): attention maps of `dtqn` and hidden states of `drqn` "
@@ -491,6 +502,8 @@ def introspection(run, options, w, doc, written):
         os.makedirs(os.path.join(w.dir, "eval"), exist_ok=True)
         flag = "--attention" if t.agent == "dtqn" else "--hidden"
         ok, msg = run_eval(options.navlab, t, flag, out)
+        if os.path.isdir(out):
+            w.written.append(out_rel + "/")
         doc.h(3, f"`{g}`: {'attention' if t.agent == 'dtqn' else 'hidden states'} "
               f"(`{t.id}`)", f"inside-{slug(g)}", md=False)
         if not ok:
@@ -509,9 +522,9 @@ def introspection(run, options, w, doc, written):
             if trace is not None:
                 tt = trace[trace["episode"] == ep].sort_values("step", kind="stable")
                 tp = (tt["x"].to_numpy(), tt["y"].to_numpy())
-            fig = figures.attention_figure(maps, tp, t.arena(), plat,
+            fig = F.attention_figure(maps, tp, t.arena(), plat,
                                            f"{g}: attention of evaluation episode {ep}")
-            figures.save(fig, w.dir, name, written)
+            F.save(fig, w.dir, name, written)
             doc.figure(name, f"Attention of `{t.id}` in evaluation episode {ep}: per layer "
                        "and head, the acting query's softmax weights (colour) over the keys "
                        "of its window, by step (rows) and lag = step − key step (columns); "
@@ -527,15 +540,19 @@ def introspection(run, options, w, doc, written):
             if trace is not None and plat is not None:
                 m = hd[["episode", "step"]].merge(trace, on=["episode", "step"], how="left")
                 dist = np.hypot(m["x"].to_numpy() - plat[0], m["y"].to_numpy() - plat[1])
-            fig = figures.hidden_figure(proj, hd["episode"].to_numpy(), hd["step"].to_numpy(),
+            fig = F.hidden_figure(proj, hd["episode"].to_numpy(), hd["step"].to_numpy(),
                                         dist, explained,
                                         f"{g}: hidden states of {hd['episode'].nunique()} "
                                         "evaluation episodes")
-            figures.save(fig, w.dir, name, written)
+            F.save(fig, w.dir, name, written)
             doc.figure(name, f"The {width} hidden units of `{t.id}` over its evaluation "
                        "episodes, projected on their first two principal components (lines "
                        "join consecutive steps); colour: step (left), distance to the platform "
                        f"(right). Data: `{out_rel}/hidden.csv`.")
+    try:
+        os.rmdir(os.path.join(w.dir, "eval"))  # only when empty: no eval ran
+    except OSError:
+        pass
 
 
 # ------------------------------------------------------------- the page
@@ -549,7 +566,8 @@ def build(options):
     out_dir = options.out or os.path.join(options.runs[0], "report")
     w = Writer(out_dir)
     written = w.written
-    doc = html.Document()
+    doc = html.Document(figures=not options.no_figures)
+    F = figures if not options.no_figures else Skip()
     warnings = []
     name = " + ".join(i["name"] for i in run.infos)
     analyses, warnings_stats = analysis.analyse(run, options)
@@ -650,7 +668,7 @@ def build(options):
          cmeasures) = learning_curves(run, options)
         if ep_curves and cmeasures:
             w.csv("curves_episode.csv", ep_df)
-            figures.save(figures.curves_figure(
+            F.save(F.curves_figure(
                 ep_curves, phases, "episode",
                 f"{name}: EMA {options.smoothing} per trial, mean ± 95% CI over trials"),
                 w.dir, "curves_episode", written)
@@ -662,7 +680,7 @@ def build(options):
                        "phases that do not learn. Data: `curves_episode.csv`.")
             if st_curves:
                 w.csv("curves_step.csv", st_df)
-                figures.save(figures.curves_figure(
+                F.save(F.curves_figure(
                     st_curves, [], "environment steps (cumulative)",
                     f"{name}: against environment steps"), w.dir, "curves_step", written)
                 doc.figure("curves_step",
@@ -727,7 +745,7 @@ def build(options):
             for n in a.notes:
                 doc.p(n)
         if measures:
-            figures.save(figures.phase_figure(groups, measures, values,
+            F.save(F.phase_figure(groups, measures, values,
                                               f"{name}: phase {phase}", UNITS),
                          w.dir, fname, written)
             doc.figure(fname, f"Phase `{phase}`: one point per platform (seeds averaged), "
@@ -753,7 +771,7 @@ def build(options):
         blocks, strategies, sdf = strategy_blocks(run)
         if strategies:
             w.csv("strategies.csv", sdf)
-            figures.save(figures.strategy_figure(list(blocks), blocks, strategies,
+            F.save(F.strategy_figure(list(blocks), blocks, strategies,
                                                  "share of episodes per block, pooled over "
                                                  "the group's trials"),
                          w.dir, "strategies", written)
@@ -771,7 +789,7 @@ def build(options):
     grows, gdf = gallery(run, options, notes)
     if grows:
         w.csv("gallery.csv", gdf)
-        figures.save(figures.gallery_figure(grows, "recorded episodes"), w.dir, "gallery",
+        F.save(F.gallery_figure(grows, "recorded episodes"), w.dir, "gallery",
                      written)
         doc.figure("gallery", "Paths of the first complete trial with trajectories of each "
                    "group (rows): " + ("the episodes of `--episodes`" if options.episodes else
@@ -790,7 +808,7 @@ def build(options):
             continue
         fname = f"occupancy_{slug(phase)}"
         w.csv(f"{fname}.csv", odf)
-        figures.save(figures.occupancy_figure(panels, f"occupancy in phase {phase}"), w.dir,
+        F.save(F.occupancy_figure(panels, f"occupancy in phase {phase}"), w.dir,
                      fname, written)
         rot = any(p["rotated"] for p in panels)
         doc.figure(fname, f"Occupancy in phase `{phase}`: share of all recorded samples of "

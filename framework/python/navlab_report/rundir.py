@@ -341,7 +341,11 @@ class Run:
         for t in self.trials:
             t.stratum = tuple((k, t.row[k]) for k in self.strata_keys)
             t.group = t.arm + "".join(f", {k}={v}" for k, v in t.stratum)
-        self.groups = list(OrderedDict.fromkeys(t.group for t in self.trials))
+        # groups in the order of their arm, then of their stratum's first appearance
+        strata = list(OrderedDict.fromkeys(t.stratum for t in self.trials))
+        self.groups = list(OrderedDict.fromkeys(
+            t.group for t in sorted(self.trials, key=lambda t: (self.arms.index(t.arm),
+                                                                strata.index(t.stratum)))))
 
         self.complete = [t for t in self.trials if t.complete]
         self.incomplete = [t for t in self.trials if not t.complete]
