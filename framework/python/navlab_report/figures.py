@@ -109,7 +109,7 @@ def phase_figure(groups, measures, values, title, units):
     ncols = min(5, max(1, len(measures)))
     nrows = max(1, math.ceil(len(measures) / ncols))
     width = max(1.6, 0.55 * len(groups) + 0.9)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(width * ncols, 2.3 * nrows),
+    fig, axes = plt.subplots(nrows, ncols, figsize=(width * ncols, 2.4 * nrows + 0.6),
                              squeeze=False)
     for k, m in enumerate(measures):
         ax = axes[k // ncols][k % ncols]
@@ -119,7 +119,7 @@ def phase_figure(groups, measures, values, title, units):
             if not len(v):
                 continue
             offs = np.linspace(-0.18, 0.18, len(v)) if len(v) > 1 else np.zeros(1)
-            ax.scatter(i + offs, v, s=9, color=colour(i), alpha=0.65, lw=0)
+            ax.plot(i + offs, v, "o", ms=3, color=colour(i), alpha=0.65, mew=0)
             mean, half, _ = mean_ci(v.reshape(-1, 1))
             ax.errorbar([i + 0.32], mean, yerr=np.nan_to_num(half), fmt="o", ms=3.5,
                         color="black", capsize=2, lw=0.9)
@@ -131,8 +131,11 @@ def phase_figure(groups, measures, values, title, units):
         ax.grid(axis="y", alpha=0.3, lw=0.5)
     for k in range(len(measures), nrows * ncols):
         axes[k // ncols][k % ncols].axis("off")
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+    fig.suptitle(title, fontsize=9, y=1 - 0.08 / fig.get_figheight(), va="top")
+    # fixed margins (in inches): tight_layout costs as much as drawing this grid
+    height = fig.get_figheight()
+    fig.subplots_adjust(left=0.5 / fig.get_figwidth(), right=0.99, bottom=0.5 / height,
+                        top=1 - 0.65 / height, wspace=0.35, hspace=0.75)
     return fig
 
 

@@ -7,7 +7,6 @@ code as its id, unless a heading has it) and fenced code. Inline: code spans,
 import html
 import re
 
-_LINK = re.compile(r"\[([^\]]+)\]\(([^)\s]+)\)")
 _BOLD = re.compile(r"\*\*(.+?)\*\*")
 _ITALIC = re.compile(r"(?<![\w*])\*(?!\s)(.+?)(?<!\s)\*(?![\w*])")
 
@@ -19,26 +18,28 @@ def slugify(text):
     return t.replace(" ", "-")
 
 
+_TOKEN = re.compile(r"(`[^`]*`)|\[((?:`[^`]*`|[^\]`])+)\]\(([^)\s]+)\)")
+
+
+def _plain(s):
+    s = html.escape(s, quote=False).replace("\\|", "|")
+    s = _BOLD.sub(r"<strong>\1</strong>", s)
+    return _ITALIC.sub(r"<em>\1</em>", s)
+
+
 def inline(text, link_map=None):
-    """Inline Markdown to HTML. link_map(url) may rewrite link targets."""
-    parts = re.split(r"(`[^`]*`)", str(text))
-    out = []
-    for part in parts:
-        if len(part) >= 2 and part.startswith("`") and part.endswith("`"):
-            out.append("<code>" + html.escape(part[1:-1], quote=False) + "</code>")
-            continue
-        s = html.escape(part, quote=False).replace("\\|", "|")
-
-        def link(m):
-            url = m.group(2)
-            if link_map:
-                url = link_map(url)
-            return f'<a href="{html.escape(url)}">{m.group(1)}</a>'
-
-        s = _LINK.sub(link, s)
-        s = _BOLD.sub(r"<strong>\1</strong>", s)
-        s = _ITALIC.sub(r"<em>\1</em>", s)
-        out.append(s)
+    """Inline Markdown to HTML: code spans, links (whose text may hold code),
+    **bold**, *italic*. link_map(url) may rewrite link targets."""
+    text, out, pos = str(text), [], 0
+    for m in _TOKEN.finditer(text):
+        out.append(_plain(text[pos:m.start()]))
+        if m.group(1):
+            out.append("<code>" + html.escape(m.group(1)[1:-1], quote=False) + "</code>")
+        else:
+            url = link_map(m.group(3)) if link_map else m.group(3)
+            out.append(f'<a href="{html.escape(url)}">{inline(m.group(2))}</a>')
+        pos = m.end()
+    out.append(_plain(text[pos:]))
     return "".join(out)
 
 
