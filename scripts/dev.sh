@@ -15,9 +15,10 @@
 #                                                    the agents against the
 #                                                    PyTorch peer:
 #                                                    scripts/bench_vs_torch.sh
-#   scripts/dev.sh analyze RUN_DIR [options]         set up (plus matplotlib),
-#                                                    summarise and plot a run:
-#                                                    scripts/analyze.py
+#   scripts/dev.sh report RUN_DIR [options]          set up (plus matplotlib,
+#                                                    pandas, scipy), build, write
+#                                                    RUN_DIR/report/index.html:
+#                                                    framework/python/navlab_report
 #
 # Idempotent and fast when nothing changed: packages are installed only when
 # missing, the build is incremental. Build trees: build/ (Release) and
@@ -29,6 +30,9 @@ cd "$(dirname "$0")/.."
 # the fast GEMM backend of the neural networks (navlab/nn/gemm.h).
 # python3-numpy: for scripts/safetensors_torch.py and the test that checks
 # it against navlab.
+# The report's packages (framework/python/navlab_report); chromium only for
+# its browser test.
+report_packages=(python3-matplotlib python3-pandas python3-scipy)
 packages=(g++ cmake ninja-build pkg-config libeigen3-dev libboost-dev
           libtomlplusplus-dev libfmt-dev libgtest-dev libgmock-dev
           libdnnl-dev python3-numpy)
@@ -86,7 +90,7 @@ case "$cmd" in
     # slurm-wlm, munge: the test that runs an experiment as a SLURM job array
     # on a one-node cluster it starts (tests/slurm/run_slurm_test.sh); only
     # the tests need them
-    setup slurm-wlm munge
+    setup slurm-wlm munge "${report_packages[@]}" chromium
     release
     ctest --test-dir build --output-on-failure -j "$(nproc)"
     # -O1 -g1: line numbers in the reports at a fraction of -O2 -g's build time
@@ -103,12 +107,13 @@ case "$cmd" in
     release navlab_runtime
     exec scripts/bench_vs_torch.sh "$@"
     ;;
-  analyze)
-    setup python3-matplotlib
-    exec /usr/bin/python3 scripts/analyze.py "$@"
+  report)
+    setup "${report_packages[@]}"
+    release navlab_runtime
+    PYTHONPATH=framework/python exec /usr/bin/python3 -m navlab_report --navlab build/bin/navlab "$@"
     ;;
   *)
-    echo "usage: scripts/dev.sh run [FILE] [options] | test | build | bench [OUT_DIR] [options] | analyze RUN_DIR" >&2
+    echo "usage: scripts/dev.sh run [FILE] [options] | test | build | bench [OUT_DIR] [options] | report RUN_DIR" >&2
     exit 2
     ;;
 esac

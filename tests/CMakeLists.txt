@@ -120,15 +120,18 @@ else()
   message(STATUS "torch or the PyTorch peer not found: the torch cross-check is not registered")
 endif()
 
-# scripts/analyze.py (standard library only; matplotlib is optional).
-add_test(NAME analyze_script
-         COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/scripts/analyze_test.py)
-
-# scripts/compare.py (standard library and numpy): only where NAVLAB_PYTHON
-# imports numpy (the check above).
-if(navlab_numpy_status EQUAL 0)
-  add_test(NAME compare_script
-           COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/scripts/compare_test.py)
-else()
-  message(STATUS "${NAVLAB_PYTHON} cannot import numpy: compare_script is not registered")
-endif()
+# The report (framework/python/navlab_report; python3-matplotlib, -pandas,
+# -scipy and chromium, which scripts/dev.sh test installs; a missing one
+# fails the tests): its unit tests, an end-to-end report of a tiny run by the
+# navlab under test, and that report rendered in headless Chromium.
+add_test(NAME report_unit
+         COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_test.py)
+add_test(NAME report_e2e
+         COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_e2e_test.py
+                 --navlab $<TARGET_FILE:navlab> --work ${PROJECT_BINARY_DIR}/report_e2e)
+add_test(NAME report_browser
+         COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_browser_test.py
+                 --work ${PROJECT_BINARY_DIR}/report_e2e)
+set_tests_properties(report_e2e PROPERTIES FIXTURES_SETUP navlab_report_run)
+set_tests_properties(report_browser PROPERTIES FIXTURES_REQUIRED navlab_report_run)
+set_tests_properties(report_unit report_e2e report_browser PROPERTIES TIMEOUT 900)

@@ -288,7 +288,8 @@ class OldEvaluationStuckRule(unittest.TestCase):
 
 
 class Comparison(unittest.TestCase):
-    """compare.py's tested behaviour, on the report's stats.csv and tables."""
+    """The tested behaviour of the former scripts/compare.py, on the report's
+    stats.csv, phase_measures.csv and summary.md."""
 
     def setUp(self):
         self.tmp = tempfile.TemporaryDirectory()
@@ -590,7 +591,7 @@ class Comparison(unittest.TestCase):
         self.assertEqual(float(pair(out, "dtqn", "drqn", "latency")["mean_diff"]), -10.0)
 
     def test_two_run_folders_side_by_side(self):
-        # analyze.py's runs/paper_L5 runs/paper_L45: seeds are the platforms
+        # as the former analyze.py's runs/paper_L5 runs/paper_L45: seeds are the platforms
         a = write_run(self.root, [dict(arm="dtqn", platform=0.5, seed=s,
                                        rows=episodes(20, latency=v))
                                   for s, v in enumerate([100, 110, 120])],

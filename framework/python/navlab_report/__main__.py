@@ -48,6 +48,9 @@ def parse(argv):
     ap.add_argument("--eval", default=None, metavar="NAME[,NAME...]",
                     help="evaluation folders inside the trials to tabulate (default: every "
                     "folder with eval.toml and episodes.csv)")
+    ap.add_argument("--milestones", default=None, metavar="E1,E2,...",
+                    help="episode counts of the curve table (default 100, 250, 500, 1000, "
+                    "..., and the last)")
     ap.add_argument("--smoothing", type=float, default=0.99, metavar="S",
                     help="EMA smoothing of the learning curves, in [0, 1) (default 0.99)")
     ap.add_argument("--bootstrap", type=int, default=10000, metavar="B",
@@ -80,6 +83,13 @@ def parse(argv):
             args.episodes = [int(e) for e in args.episodes.split(",") if e.strip()]
         except ValueError:
             ap.error(f"--episodes {args.episodes}: expected episode numbers, e.g. 0,250,499")
+    if args.milestones is not None:
+        try:
+            args.milestones = sorted({int(e) for e in args.milestones.split(",") if e.strip()})
+        except ValueError:
+            ap.error(f"--milestones {args.milestones}: expected episode counts, e.g. 100,200")
+        if any(e < 1 for e in args.milestones):
+            ap.error("--milestones: counts must be >= 1")
     if args.eval is not None:
         args.eval = [e.strip() for e in args.eval.split(",") if e.strip()]
     return args

@@ -190,8 +190,11 @@ def learning_curves(run, options):
                 for m in measures:
                     r[f"{m}_mean"], r[f"{m}_ci"] = step_series[m][0][k], step_series[m][1][k]
                 st_rows.append(r)
-        marks = sorted({e for e in (100, 250, 500, 1000, 1500, 2000, 2500, 3000, 5000, 10000)
-                        if e <= n} | {n})
+        if options.milestones:
+            marks = [e for e in options.milestones if e <= n]
+        else:
+            marks = sorted({e for e in (100, 250, 500, 1000, 1500, 2000, 2500, 3000, 5000,
+                                        10000) if e <= n} | {n})
         for e in marks:
             r = OrderedDict(group=g, trials=len(dfs), episode=int(x[e - 1]),
                             phase=dfs[0]["phase"].iloc[e - 1])
