@@ -196,7 +196,7 @@ def learning_curves(run, options):
             marks = sorted({e for e in (100, 250, 500, 1000, 1500, 2000, 2500, 3000, 5000,
                                         10000) if e <= n} | {n})
         for e in marks:
-            r = OrderedDict(group=g, trials=len(dfs), episode=int(x[e - 1]),
+            r = OrderedDict(group=g, trials=len(dfs), episodes=e, episode=int(x[e - 1]),
                             phase=dfs[0]["phase"].iloc[e - 1])
             for m in measures:
                 r[f"{m}_mean"], r[f"{m}_ci"] = series[m][0][e - 1], series[m][1][e - 1]
@@ -693,9 +693,12 @@ def build(options):
                            "step, on a grid of 300 points up to the group's shortest trial. "
                            "Data: `curves_step.csv`.")
             w.csv("curves_milestones.csv", miles)
-            doc.p("The smoothed curves at milestone episodes (mean ± 95% CI over trials):")
-            doc.table(["group", "trials", "episode", "phase"] + [mlink(m) for m in cmeasures],
-                      [[f"`{r['group']}`", r["trials"], r["episode"], f"`{r['phase']}`"]
+            doc.p("The smoothed curves after the milestone numbers of episodes (mean ± 95% CI "
+                  "over trials; `episode`: the id of the last one, from 0):")
+            doc.table(["group", "trials", "episodes", "episode", "phase"]
+                      + [mlink(m) for m in cmeasures],
+                      [[f"`{r['group']}`", r["trials"], r["episodes"], r["episode"],
+                        f"`{r['phase']}`"]
                        + [fci(r[f"{m}_mean"], r[f"{m}_ci"]) for m in cmeasures]
                        for _, r in miles.iterrows()], "curves_milestones.csv")
     else:
