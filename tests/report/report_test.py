@@ -15,6 +15,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import tomllib
 import unittest
 from contextlib import redirect_stderr, redirect_stdout
 
@@ -793,14 +794,30 @@ class MarkdownAndPage(unittest.TestCase):
             out, _ = ok_report(run)
             # a file of an earlier report that this one does not write is removed;
             # a file the report never wrote is kept
-            with open(os.path.join(out, ".navlab-report"), "a") as f:
-                f.write("stale.csv\n")
+            marker = os.path.join(out, "navlab_report.toml")
+            with open(marker, encoding="utf-8") as f:
+                listed = f.read()
+            with open(marker, "w", encoding="utf-8") as f:
+                f.write(listed.replace('files = [', 'files = ["stale.csv", "eval/old/x.csv", '
+                                       '"../outside.txt", '))
+            os.makedirs(os.path.join(out, "eval", "old"))
+            with open(os.path.join(out, "eval", "old", "x.csv"), "w") as f:
+                f.write("x")
+            with open(os.path.join(root, "outside.txt"), "w") as f:
+                f.write("x")
             for name in ("stale.csv", "user.txt"):
                 with open(os.path.join(out, name), "w") as f:
                     f.write("x")
             ok_report(run)
             self.assertFalse(os.path.exists(os.path.join(out, "stale.csv")))
+            self.assertFalse(os.path.exists(os.path.join(out, "eval")))
             self.assertTrue(os.path.exists(os.path.join(out, "user.txt")))
+            self.assertTrue(os.path.exists(os.path.join(root, "outside.txt")))
+            with open(marker, "rb") as f:
+                data = tomllib.load(f)
+            self.assertEqual(data["run"], run)
+            self.assertIn("index.html", data["files"])
+            self.assertNotIn("stale.csv", data["files"])
 
 
 if __name__ == "__main__":

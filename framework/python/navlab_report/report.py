@@ -1,5 +1,6 @@
 """Builds the report: reads the run, computes the tables, draws the figures,
 runs `navlab eval` for the introspection figures, writes the page."""
+import json
 import math
 import os
 import subprocess
@@ -12,7 +13,7 @@ from . import analysis, figures, html, rundir, stats
 from .analysis import fci, fnum, fp
 from .rundir import InputError, slug
 
-MANIFEST = ".navlab-report"
+MARKER = "navlab_report.toml"
 UNITS = {
     "success": "share", "latency": "steps", "path_length": "world units",
     "mean_distance_to_platform": "world units",
@@ -61,34 +62,44 @@ def mlink(m):
 
 class Writer:
     """Files of the report folder: each written to a temporary name and
-    renamed; the list of them is kept in the manifest."""
+    renamed. The folder's marker, navlab_report.toml (the format `navlab
+    report` and `navlab run --overwrite` read), lists them: a folder without
+    it that holds files is refused, and a rerun removes only files an earlier
+    report listed."""
 
-    def __init__(self, out_dir):
+    def __init__(self, out_dir, run_dir):
         self.dir = out_dir
+        self.run_dir = run_dir
         self.written = []
         self.old = []
-        manifest = os.path.join(out_dir, MANIFEST)
+        marker = os.path.join(out_dir, MARKER)
         if os.path.isdir(out_dir):
-            entries = [e for e in os.listdir(out_dir) if e != MANIFEST]
-            if os.path.exists(manifest):
-                with open(manifest) as f:
-                    self.old = [line.strip() for line in f if line.strip()
-                                and not line.startswith("#")]
-            elif entries:
+            if os.path.exists(marker):
+                data, err = rundir.read_toml(marker)
+                files = (data or {}).get("files")
+                if err or not isinstance(files, list):
+                    raise InputError(f"{marker}: not a report marker ({err or 'no files list'})"
+                                     ": move the folder away or choose another with --out")
+                self.old = [str(f) for f in files]
+            elif os.listdir(out_dir):
                 raise InputError(f"{out_dir} exists and was not written by navlab report (no "
-                                 f"{MANIFEST}): choose another folder with --out")
+                                 f"{MARKER}): choose another folder with --out")
         elif os.path.exists(out_dir):
             raise InputError(f"{out_dir} exists and is not a folder: choose another with --out")
         os.makedirs(out_dir, exist_ok=True)
         # claim the folder first, so that a report stopped half-way can be rerun
-        self._manifest(self.old)
+        self._marker(self.old)
 
-    def _manifest(self, names):
-        path = os.path.join(self.dir, MANIFEST)
-        tmp = path + ".tmp"
+    def _marker(self, names):
+        names = sorted(set(names) | {MARKER})
+        text = ("# Written by navlab report: the report of the run folder below, made of "
+                "these\n# files. navlab report and navlab run --overwrite replace or delete "
+                "only them.\n" f"run = {json.dumps(self.run_dir)}\n"
+                "files = [" + ", ".join(json.dumps(n) for n in names) + "]\n")
+        path = os.path.join(self.dir, MARKER)
+        tmp = os.path.join(self.dir, f".{MARKER}.tmp")
         with open(tmp, "w", encoding="utf-8", newline="\n") as f:
-            f.write("# Files navlab report wrote here; it rewrites or removes only these.\n"
-                    + "".join(n + "\n" for n in sorted(set(names))))
+            f.write(text)
         os.replace(tmp, path)
 
     def text(self, name, text):
@@ -103,17 +114,29 @@ class Writer:
         self.text(name, df.to_csv(index=False, lineterminator="\n"))
         return name
 
+    def folder(self, rel):
+        """Lists every file under the sub-folder rel (written by navlab eval)."""
+        for base, _, files in os.walk(os.path.join(self.dir, rel)):
+            for f in sorted(files):
+                self.written.append(os.path.relpath(os.path.join(base, f), self.dir)
+                                    .replace(os.sep, "/"))
+
     def finish(self):
-        """Removes files the previous report wrote and this one did not, then
-        writes the manifest."""
-        keep = set(self.written)
+        """Removes the files an earlier report listed that this one did not
+        write (and folders left empty), then writes the marker."""
+        keep = set(self.written) | {MARKER}
+        root = os.path.realpath(self.dir)
         for name in self.old:
-            if name in keep or "/" in name or name.startswith("."):
+            path = os.path.realpath(os.path.join(self.dir, name))
+            if name in keep or os.path.commonpath([root, path]) != root or path == root:
                 continue
-            path = os.path.join(self.dir, name)
             if os.path.isfile(path):
                 os.remove(path)
-        self._manifest(self.written)
+                parent = os.path.dirname(path)
+                while parent != root and not os.listdir(parent):
+                    os.rmdir(parent)
+                    parent = os.path.dirname(parent)
+        self._marker(self.written)
 
 
 # ------------------------------------------------------------- learning curves
@@ -506,7 +529,7 @@ def introspection(run, options, w, doc, written):
         flag = "--attention" if t.agent == "dtqn" else "--hidden"
         ok, msg = run_eval(options.navlab, t, flag, out)
         if os.path.isdir(out):
-            w.written.append(out_rel + "/")
+            w.folder(out_rel)
         doc.h(3, f"`{g}`: {'attention' if t.agent == 'dtqn' else 'hidden states'} "
               f"(`{t.id}`)", f"inside-{slug(g)}", md=False)
         if not ok:
@@ -567,7 +590,7 @@ def ci_cell(mean, half, n):
 def build(options):
     run = rundir.Run(options.runs, options.platform_key)
     out_dir = options.out or os.path.join(options.runs[0], "report")
-    w = Writer(out_dir)
+    w = Writer(out_dir, options.runs[0])
     written = w.written
     doc = html.Document(figures=not options.no_figures)
     F = figures if not options.no_figures else Skip()
