@@ -356,7 +356,7 @@ class Run:
         self.phase_order = []
         for t in self.complete:
             for name, p in t.phase_table().items():
-                if p.get("learn") is False:
+                if p.get("learn") is False or p.get("greedy") is True:
                     self.non_learning.add(name)
             for p in t.episodes["phase"].unique():
                 if p not in self.phase_order:
@@ -385,7 +385,8 @@ class Run:
         return seen
 
     def learns(self, phase):
-        """(learns, why) of a phase: resolved.toml's learn = false, else its name."""
+        """(learns, why) of a phase: resolved.toml's learn = false (or greedy =
+        true), else its name (probe*, eval*, test* do not learn)."""
         if phase in self.non_learning:
             return False, "resolved.toml"
         if phase.lower().startswith(NON_LEARNING_PREFIXES):
