@@ -461,8 +461,10 @@ def read_trace(out):
 
 
 def attention_maps(df):
-    """The first episode of attention.csv: ({(layer, head): [step, lag]}, episode)."""
-    ep = int(df["episode"].min())
+    """The longest episode of attention.csv (the first of equals):
+    ({(layer, head): [step, lag]}, episode)."""
+    lengths = df.groupby("episode", sort=True)["step"].max()
+    ep = int(lengths.idxmax())
     d = df[df["episode"] == ep]
     steps = int(d["step"].max()) + 1
     lags = int(d["lag"].max()) + 1
@@ -554,7 +556,8 @@ def introspection(run, options, w, doc, written):
             doc.figure(name, f"Attention of `{t.id}` in evaluation episode {ep}: per layer "
                        "and head, the acting query's softmax weights (colour) over the keys "
                        "of its window, by step (rows) and lag = step − key step (columns); "
-                       f"right: the episode's path. Data: `{out_rel}/attention.csv`.")
+                       "right: the episode's path (the longest of the three). Data: "
+                       f"`{out_rel}/attention.csv`.")
         else:
             path = os.path.join(out, "hidden.csv")
             if not os.path.exists(path):
