@@ -13,6 +13,7 @@ import argparse
 import csv
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -53,6 +54,11 @@ def main():
     args = ap.parse_args()
     os.makedirs(args.work, exist_ok=True)
     rundir = os.path.join(args.work, "run")
+    # the report of an earlier test run (by its marker), so that --overwrite,
+    # which leaves folders it does not know alone, can replace the run
+    earlier = os.path.join(rundir, "report")
+    if os.path.exists(os.path.join(earlier, "navlab_report.toml")):
+        shutil.rmtree(earlier)
     run([args.navlab, "run", os.path.join(HERE, "tiny.toml"), "--out", rundir, "--overwrite",
          "--jobs", "2"])
     out = os.path.join(rundir, "report")

@@ -207,6 +207,8 @@ def draw_arena(ax, arena, landmark=True):
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
+    for spine in ax.spines.values():  # the pool is the frame
+        spine.set_visible(False)
 
 
 def draw_platform(ax, xy, r, present=True, style="current"):
