@@ -10,9 +10,6 @@ import csv
 import io
 import math
 import os
-import re
-import shutil
-import subprocess
 import sys
 import tempfile
 import tomllib
@@ -692,7 +689,7 @@ class Reading(unittest.TestCase):
                             "--episodes", "0,5,33", figures=True)
         g = read_rows(os.path.join(out2, "gallery.csv"))
         self.assertEqual([int(r["episode"]) for r in g if r["group"] == "A"], [0, 33])
-        self.assertIn("episodes 5 are not recorded", summary_md(out2) + text(os.path.join(out2, "index.html")))
+        self.assertIn("episodes 5 are not recorded", text(os.path.join(out2, "index.html")))
 
 
 class Introspection(unittest.TestCase):

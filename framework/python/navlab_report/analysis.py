@@ -4,7 +4,6 @@ import math
 import os
 from collections import OrderedDict, defaultdict
 
-import numpy as np
 import pandas as pd
 
 from . import rundir, stats

@@ -292,8 +292,11 @@ def reference_platform(t):
 
 
 def platform_radius(t, row=None):
-    if row is not None and "platform_radius" in row and not math.isnan(float(row["platform_radius"])):
-        return float(row["platform_radius"])
+    """The episode's platform radius, else the arena's, else 0.5."""
+    if row is not None and "platform_radius" in row:
+        r = float(row["platform_radius"])
+        if not math.isnan(r):
+            return r
     a = (t.resolved or {}).get("arena", {})
     if isinstance(a, dict) and isinstance(a.get("platform_radius"), (int, float)):
         return float(a["platform_radius"])
@@ -622,7 +625,7 @@ def build(options):
                      + ", ".join(f"`{k}`" for k in run.strata_keys))
     items.append(f"Trials: {len(run.trials)} in trials.csv, {len(run.complete)} complete, "
                  f"{len(run.incomplete)} not complete (listed below, left out).")
-    items.append(f"Phases: " + ", ".join(
+    items.append("Phases: " + ", ".join(
         f"`{p}` ({'learns' if run.learns(p)[0] else 'does not learn'})"
         for p in run.phase_order))
     items += run.notes

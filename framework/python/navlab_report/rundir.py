@@ -128,13 +128,13 @@ def slug(text):
 class Trial:
     """One row of trials.csv with what its folder holds."""
 
-    def __init__(self, run, row):
-        self.run = run
+    def __init__(self, run_dir, run_name, row):
+        self.run_name = run_name
         self.row = row
         self.id = row["trial"]
-        self.dir = os.path.join(run.dir, self.id)
+        self.dir = os.path.join(run_dir, self.id)
         path = row.get("path") or os.path.join(self.id, "episodes.csv")
-        self.episodes_path = os.path.join(run.dir, path)
+        self.episodes_path = os.path.join(run_dir, path)
         self.arm = ""
         self.platform = ""
         self.stratum = ()
@@ -286,14 +286,10 @@ class Run:
         self.sweep_keys = [c for c in columns if c not in fixed]
         self.multi = len(self.dirs) > 1
         for info, rows in zip(self.infos, rows_by_run):
-            self.dir = info["dir"]
             for row in rows:
                 for c in columns:
                     row.setdefault(c, "")
-                t = Trial(self, row)
-                t.run_name = info["name"]
-                self.trials.append(t)
-        del self.dir
+                self.trials.append(Trial(info["dir"], info["name"], row))
 
         # Arms: variants, else agents, else one arm; run name first with several runs.
         if any(t.row.get("variant") for t in self.trials):
