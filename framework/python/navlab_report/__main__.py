@@ -15,7 +15,13 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DEFAULT_MEASURES = os.path.normpath(os.path.join(HERE, "..", "..", "..", "docs", "measures.md"))
+# docs/measures.md in the source tree (framework/python/navlab_report), or
+# installed beside the package (share/navlab/python/navlab_report ->
+# share/navlab/docs/measures.md)
+MEASURES_CANDIDATES = [os.path.normpath(os.path.join(HERE, *up, "docs", "measures.md"))
+                       for up in (("..", "..", ".."), ("..", ".."))]
+DEFAULT_MEASURES = next((p for p in MEASURES_CANDIDATES if os.path.exists(p)),
+                        MEASURES_CANDIDATES[0])
 
 
 def parse(argv):

@@ -940,20 +940,23 @@ def build(options):
     doc.p("Full definitions, zones and references: [measures.html](measures.html) (a copy of "
           "docs/measures.md). The statistics: docs/report.md.")
 
-    # ---- warnings box at the top
-    if warnings:
-        doc.blocks.insert(warn_index, ("warn", [w_ for w_ in OrderedDict.fromkeys(warnings)],
-                                       True))
-
     measures_md = options.measures_md
     if measures_md and os.path.exists(measures_md):
         with open(measures_md, encoding="utf-8") as f:
             page, ids = html.measures_page(f.read(), "Water-maze measures")
         w.text("measures.html", page)
     else:
+        warnings.append(f"{measures_md} not found: measures.html has no definitions (pass "
+                        "--measures docs/measures.md)")
         w.text("measures.html", "<!DOCTYPE html><html><head><meta charset=\"utf-8\">"
-               "<title>measures</title></head><body><p>docs/measures.md was not found next to "
-               "this navlab_report package.</p></body></html>\n")
+               "<title>measures</title></head><body><p>docs/measures.md was not found ("
+               + html.esc(measures_md or "") + "): the definitions are in navlab's "
+               "docs/measures.md.</p></body></html>\n")
+    # ---- warnings box at the top
+    if warnings:
+        doc.blocks.insert(warn_index, ("warn", [w_ for w_ in OrderedDict.fromkeys(warnings)],
+                                       True))
+
     w.text("summary.md", doc.render_md())
     w.text("index.html", doc.render_html(f"Report: {name}"))
     w.finish()
