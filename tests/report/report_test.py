@@ -612,6 +612,20 @@ class Comparison(unittest.TestCase):
         self.assertEqual((float(row["mean_diff"]), row["n"]), (60.0, "3"))
         self.assertEqual(float(row["p"]), 0.25)  # 2 / 2^3
 
+    def test_a_run_without_the_platform_column_pairs_by_seed(self):
+        a = write_run(self.root, [dict(arm="A", platform=p, seed=0, rows=episodes(5, latency=10))
+                                  for p in range(3)], name="swept")
+        b = write_run(self.root, [dict(arm="A", platform=0.5, seed=s,
+                                       rows=episodes(5, latency=20)) for s in range(3)],
+                      sweep=("agent.context_length",), name="seeds")
+        out = os.path.join(self.root, "both")
+        with redirect_stderr(io.StringIO()), redirect_stdout(io.StringIO()):
+            self.assertEqual(cli.main([a, b, "--out", out, "--no-figures", "--quiet"]), 0)
+        self.assertIn("`seeds` has no `env.platform_seed` column: its `seed` is the platform.",
+                      summary_md(out))
+        row = pair(out, "swept: A", "seeds: A", "latency")
+        self.assertEqual((row["design"], row["n"]), ("unpaired", "3+3"))
+
     def test_output_is_deterministic(self):
         trials = two_arms(range(7), lambda p, s: 50 + 3 * p + 5 * s,
                           lambda p, s: 52 + p * p % 5 + s)

@@ -270,7 +270,7 @@ class Run:
             columns += [c for c in cols if c not in columns]
             marker, err = read_toml(os.path.join(d, ".navlab", "run.toml"))
             info = dict(name=os.path.basename(os.path.normpath(d)) or d, dir=d,
-                        marker=marker, marker_error=err)
+                        marker=marker, marker_error=err, columns=cols)
             exp, _ = read_toml(os.path.join(d, "experiment.toml"))
             info["experiment"] = (exp or {}).get("experiment", {}) if exp else {}
             if marker is None:
@@ -320,8 +320,16 @@ class Run:
                 self.platform_key = "seed"
                 self.notes.append("No sweep key names a platform: the `seed` column is the "
                                   "platform (in the mazes the seed draws the platform).")
+        # a run folder without that column (reported beside one with it): its
+        # seed is the platform, as in the mazes the seed draws it
+        for info in self.infos:
+            if self.platform_key not in info["columns"]:
+                self.notes.append(f"`{info['name']}` has no `{self.platform_key}` column: its "
+                                  "`seed` is the platform.")
+        own = {i["name"]: self.platform_key in i["columns"] for i in self.infos}
         for t in self.trials:
-            t.platform = t.row.get(self.platform_key, "")
+            t.platform = (t.row.get(self.platform_key, "") if own[t.run_name]
+                          else f"seed {t.row.get('seed', '')}")
 
         self.arms = list(OrderedDict.fromkeys(t.arm for t in self.trials))
         # Sweep keys other than the platform split the analysis into strata
