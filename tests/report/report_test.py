@@ -21,6 +21,7 @@ ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
 sys.path.insert(0, os.path.join(ROOT, "framework", "python"))
 from navlab_report import __main__ as cli  # noqa: E402
 from navlab_report import analysis, markdown, stats  # noqa: E402
+from navlab_report import centre_scan  # noqa: E402
 
 import numpy as np  # noqa: E402
 from scipy import stats as sps  # noqa: E402
@@ -270,6 +271,101 @@ class Statistics(unittest.TestCase):
         self.assertEqual(stats.ema([1.0, 2.0], 0.0), [1.0, 2.0])
         e = stats.ema([1.0, math.nan, 3.0], 0.5)
         self.assertEqual(e[1], e[0])
+
+
+def paper_path():
+    """The paper's Fig. 1 path in the pool of radius 10: from the north wall
+    straight south to (0, 3), then left turns until the landmark arc [0, pi/4)
+    is in view (4 turns of 0.2 rad), then one more turn and straight to the
+    platform at (5, 1). Rows (x, y, heading, action), row 0 the start pose."""
+    x, y, h = 0.0, 9.9, -math.pi / 2
+    rows = [(x, y, h, -1)]
+    for _ in range(7):
+        y -= 1.0
+        rows.append((x, y, h, centre_scan.FORWARD))
+    for _ in range(4):
+        h += 0.2
+        rows.append((x, y, h, centre_scan.LEFT))
+    px, py = 5.0, 1.0
+    h = math.atan2(py - y, px - x)
+    rows.append((x, y, h, centre_scan.LEFT))
+    while math.hypot(px - x, py - y) > 0.75:
+        x += math.cos(h)
+        y += math.sin(h)
+        rows.append((x, y, h, centre_scan.FORWARD))
+    return rows, (px, py, 0.75)
+
+
+class CentreScanCue(unittest.TestCase):
+    """The paper's strategy label (navlab_report/centre_scan.py, docs/measures.md)."""
+
+    circle = centre_scan.Arena("circle", 10.0, 12, 1.0)
+    square = centre_scan.Arena("square", 10.0, 12, 1.0)
+
+    def test_the_cue_is_in_view_where_the_geometry_puts_it(self):
+        # From the centre the arc [0, pi/4) spans headings 0..0.785; the sight
+        # lines reach 0.5 rad either side of the heading.
+        self.assertTrue(centre_scan.cue_in_view(self.circle, 0, 0, 0.3))
+        self.assertTrue(centre_scan.cue_in_view(self.circle, 0, 0, -0.45))
+        self.assertFalse(centre_scan.cue_in_view(self.circle, 0, 0, -0.55))
+        self.assertFalse(centre_scan.cue_in_view(self.circle, 0, 0, math.pi))
+        self.assertTrue(centre_scan.cue_in_view(self.circle, 0, 0, math.pi / 4 + 0.45))
+        self.assertFalse(centre_scan.cue_in_view(self.circle, 0, 0, math.pi / 4 + 0.55))
+        # The square's poster: the middle sixth of the north wall, seen from
+        # the centre within atan(1/6 * 10 / 10) = 0.165 rad of north.
+        self.assertTrue(centre_scan.cue_in_view(self.square, 0, 0, math.pi / 2))
+        self.assertTrue(centre_scan.cue_in_view(self.square, 0, 0, math.pi / 2 + 0.6))
+        self.assertFalse(centre_scan.cue_in_view(self.square, 0, 0, math.pi / 2 + 0.7))
+        self.assertFalse(centre_scan.cue_in_view(self.square, 0, 0, 0.0))
+        east = centre_scan.Arena("square", 10.0, 1, 0.0, poster_wall="east",
+                                 poster_center=0.25, poster_width=0.1)
+        # poster_center 0.25 of the east wall from its north end: around (10, 5)
+        self.assertTrue(centre_scan.cue_in_view(east, 0, 0, math.atan2(5, 10)))
+        self.assertFalse(centre_scan.cue_in_view(east, 0, 0, math.atan2(-5, 10)))
+
+    def test_the_papers_path_is_labelled_and_each_part_can_fail(self):
+        rows, platform = paper_path()
+        label = centre_scan.label_episode(self.circle, rows, platform, True)
+        self.assertTrue(label.centre_scan_cue, label)
+        self.assertEqual(label.scan_start, 7)
+        # Not reached: no goal.
+        self.assertFalse(centre_scan.label_episode(self.circle, rows, platform, False).goal)
+        # The bout stops before the landmark is in view (two turns, then
+        # forward): no cue.
+        x, y, h = rows[7][0], rows[7][1], rows[7][2] + 0.4
+        short = rows[:8] + [(x, y, rows[7][2] + 0.2, centre_scan.LEFT),
+                            (x, y, h, centre_scan.LEFT)]
+        short += [(x + k * math.cos(h), y + k * math.sin(h), h, centre_scan.FORWARD)
+                  for k in range(1, 3)]
+        label = centre_scan.label_episode(self.circle, short, platform, False)
+        self.assertTrue(label.centre and label.scan)
+        self.assertEqual(label.scan_turns, 2)
+        self.assertFalse(label.cue)
+        # The same bout far from the centre: no centre.
+        far = [rows[0]] + rows[1:3] + [(0.0, 7.9, -math.pi / 2 + 0.2 * k, centre_scan.LEFT)
+                                      for k in range(1, 5)]
+        label = centre_scan.label_episode(self.circle, far, platform, False)
+        self.assertTrue(label.scan)
+        self.assertFalse(label.centre)
+        # A detour to the platform: no goal.
+        detour = rows[:12] + [(rows[11][0] + 0.5 * k, rows[11][1] - 3.0, 0.0,
+                               centre_scan.FORWARD) for k in range(40)] + rows[12:]
+        self.assertFalse(centre_scan.label_episode(self.circle, detour, platform, True).goal)
+        # Forward only: no bout at all.
+        straight = rows[:8]
+        label = centre_scan.label_episode(self.circle, straight, platform, False)
+        self.assertEqual(label.scan_start, -1)
+        self.assertFalse(label.scan or label.centre_scan_cue)
+
+    def test_shares_count_labelled_paths(self):
+        rows, platform = paper_path()
+        yes = centre_scan.label_episode(self.circle, rows, platform, True)
+        no = centre_scan.label_episode(self.circle, rows, platform, False)
+        sh = centre_scan.shares([yes, no, no, yes])
+        self.assertEqual(sh["all"], 0.5)
+        self.assertEqual(sh["centre"], 1.0)
+        self.assertEqual(sh["goal"], 0.5)
+        self.assertEqual(centre_scan.shares([]), {})
 
 
 class OldEvaluationStuckRule(unittest.TestCase):

@@ -3,6 +3,7 @@ SVG with fixed ids and no date, so the same run gives the same files."""
 import math
 import os
 import warnings
+from collections import OrderedDict
 
 import matplotlib
 
@@ -345,5 +346,48 @@ def hidden_figure(proj, episodes, steps, dist, explained, title):
         ax.set_ylabel(f"PC2 ({100 * explained[1]:.0f}%)")
         ax.grid(alpha=0.3, lw=0.5)
     fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------- the paper's strategy
+
+def centre_scan_figure(curves, evals, parts):
+    """curves[group] = [((phase, block, first, last), shares, n), ...];
+    evals[group] = {name: (shares, n)}. Left: the whole strategy's share over
+    training blocks; right: each part's share in the last block and in each
+    evaluation."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.6),
+                                      gridspec_kw=dict(width_ratios=(3, 2)))
+    groups = list(OrderedDict.fromkeys(list(curves) + list(evals)))
+    for i, g in enumerate(groups):
+        cur = curves.get(g, [])
+        if cur:
+            x = [(k[2] + k[3]) / 2 for k, _, _ in cur]
+            left.plot(x, [s["all"] for _, s, _ in cur], "o-", ms=3, color=colour(i), label=g)
+    left.set_xlabel("episode (middle of the block)")
+    left.set_ylabel("share of recorded episodes")
+    left.set_ylim(-0.02, 1.02)
+    left.set_title("centre-scan-cue while training", fontsize=9)
+    if any(curves.values()):
+        left.legend(fontsize=7, frameon=False)
+    keys = ("all",) + tuple(parts)
+    bars = []
+    for i, g in enumerate(groups):
+        if curves.get(g):
+            bars.append((f"{g}\nlast block", curves[g][-1][1], i))
+        for ev, (sh, _) in evals.get(g, {}).items():
+            bars.append((f"{g}\n{ev}", sh, i))
+    width = 0.8 / max(len(bars), 1)
+    for j, (label, sh, i) in enumerate(bars):
+        xs = np.arange(len(keys)) + (j - (len(bars) - 1) / 2) * width
+        right.bar(xs, [sh.get(k, 0.0) for k in keys], width=width * 0.95, color=colour(i),
+                  alpha=1.0 if "last block" in label else 0.55, label=label.replace("\n", ", "))
+    right.set_xticks(np.arange(len(keys)))
+    right.set_xticklabels(["centre-scan-cue" if k == "all" else k for k in keys], fontsize=7)
+    right.set_ylim(0, 1.02)
+    right.set_title("its parts", fontsize=9)
+    if bars:
+        right.legend(fontsize=6, frameon=False)
     fig.tight_layout()
     return fig

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from . import analysis, figures, html, rundir, stats
+from . import centre_scan as centre_scan_mod
 from .analysis import fci, fnum, fp
 from .rundir import InputError, slug
 
@@ -268,6 +269,75 @@ def strategy_blocks(run, blocks_per_phase=10):
     strategies = [s for s in rundir.STRATEGIES if s in seen]
     strategies += sorted(s for s in seen if s not in rundir.STRATEGIES)
     return out, strategies, pd.DataFrame(rows)
+
+
+# ------------------------------------------------------------- the paper's strategy
+
+def centre_scan(run, options):
+    """Shares of the paper's centre-scan-cue strategy (centre_scan.py) per
+    group: over blocks of each learning phase (trajectories.csv) and in each
+    evaluation (trace.csv). Returns (curves, evals, DataFrame, notes)."""
+    curves, evals, rows, notes = OrderedDict(), OrderedDict(), [], []
+    missing_columns = []
+    eval_names = analysis.find_evaluations(run, options.eval)
+    for g in run.groups:
+        trials = [t for t in run.complete if t.group == g]
+        per_block = OrderedDict()
+        per_eval = OrderedDict()
+        for t in trials:
+            env = (t.resolved or {}).get("env", {})
+            arena = centre_scan_mod.Arena.from_env(env, str(env.get("plugin", "")))
+            if arena is None:
+                continue
+            path = os.path.join(t.dir, "trajectories.csv")
+            if os.path.exists(path):
+                paths = centre_scan_mod.read_paths(path)
+                if paths is None:
+                    missing_columns.append(t.id)
+                else:
+                    labels = centre_scan_mod.label_paths(arena, paths, t.episodes)
+                    for p in run.learning_phases():
+                        eps = rundir.phase_rows(t.episodes, p)["episode"].tolist()
+                        n = len(eps)
+                        if not n:
+                            continue
+                        k = 10 if n >= 10 else 1
+                        for b in range(k):
+                            lo, hi = (b * n) // k, ((b + 1) * n) // k
+                            ids = eps[lo:hi]
+                            key = (p, b, int(ids[0]), int(ids[-1]))
+                            per_block.setdefault(key, []).extend(
+                                labels[e] for e in ids if e in labels)
+            for ev in eval_names:
+                d = os.path.join(t.dir, ev)
+                if not (os.path.exists(os.path.join(d, "trace.csv")) and
+                        os.path.exists(os.path.join(d, "episodes.csv"))):
+                    continue
+                paths = centre_scan_mod.read_paths(os.path.join(d, "trace.csv"))
+                if paths is None:
+                    continue
+                labels = centre_scan_mod.label_paths(
+                    arena, paths, rundir.read_episodes(os.path.join(d, "episodes.csv")))
+                per_eval.setdefault(ev, []).extend(labels.values())
+        if per_block:
+            curves[g] = [(key, centre_scan_mod.shares(ls), len(ls))
+                         for key, ls in per_block.items() if ls]
+            for (p, b, first, last), sh, n in curves[g]:
+                rows.append(OrderedDict(group=g, source="training", phase=p, block=b,
+                                        first_episode=first, last_episode=last,
+                                        episodes=n, **{f"share_{k}": v
+                                                       for k, v in sh.items()}))
+        if per_eval:
+            evals[g] = OrderedDict((ev, (centre_scan_mod.shares(ls), len(ls)))
+                                   for ev, ls in per_eval.items() if ls)
+            for ev, (sh, n) in evals[g].items():
+                rows.append(OrderedDict(group=g, source=ev, phase="", block="",
+                                        first_episode="", last_episode="", episodes=n,
+                                        **{f"share_{k}": v for k, v in sh.items()}))
+    if missing_columns:
+        notes.append("trajectories.csv without the heading and action columns (an older "
+                     "navlab), not labelled: " + ", ".join(f"`{t}`" for t in missing_columns))
+    return curves, evals, pd.DataFrame(rows), notes
 
 
 # ------------------------------------------------------------- trajectories
@@ -853,6 +923,40 @@ def build(options):
                       "(dotted) lies straight up (the landmark is then not drawn)" if rot
                       else "") + "; dashed: the probe's platform site when it differs. "
                    f"Data: `{fname}.csv`.")
+
+    # ---- the paper's strategy
+    doc.h(2, "The paper's strategy: centre, scan, cue", "centre-scan-cue")
+    ccurves, cevals, cdf, cnotes = centre_scan(run, options)
+    if ccurves or cevals:
+        w.csv("centre_scan.csv", cdf)
+        F.save(F.centre_scan_figure(ccurves, cevals, centre_scan_mod.PARTS),
+               w.dir, "centre_scan", written)
+        doc.figure("centre_scan", "The strategy Eggen & Strümke describe (swim straight "
+                   "towards the centre, turn until the landmark is in view, swim to the "
+                   "platform), labelled in every recorded path by the rules of "
+                   "[measures](measures.html#centre-scan-cue). Left: share of the recorded "
+                   "training episodes (`trajectories.csv`) that follow it, per tenth of each "
+                   "phase that learns, pooled over the group's trials. Right: share of each "
+                   "part (and of the whole) in the last such block and in each evaluation "
+                   "(`trace.csv` of `navlab eval`). Data: `centre_scan.csv`.")
+        last = OrderedDict()
+        for g, cur in ccurves.items():
+            last[g] = cur[-1]
+        trows = []
+        for g in run.groups:
+            if g in last:
+                (p, b, first, lst), sh, n = last[g]
+                trows.append([f"`{g}`", f"training, episodes {first}–{lst}", n]
+                             + [fnum(sh[k]) for k in ("all",) + centre_scan_mod.PARTS])
+            for ev, (sh, n) in cevals.get(g, {}).items():
+                trows.append([f"`{g}`", f"`{ev}`", n]
+                             + [fnum(sh[k]) for k in ("all",) + centre_scan_mod.PARTS])
+        doc.table(["group", "episodes from", "paths", "centre-scan-cue", "centre", "scan",
+                   "cue", "goal"], trows, "centre_scan.csv")
+    else:
+        doc.p("No complete trial of a water maze has recorded paths (`trajectory_every`) or "
+              "an evaluation's trace.csv: the strategy is not labelled.")
+    doc.ul(cnotes)
 
     # ---- introspection
     introspection(run, options, w, doc, written)
