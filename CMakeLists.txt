@@ -24,6 +24,9 @@ include(GNUInstallDirs)
 # plugins relative to its own location in both: bin/navlab and
 # lib/navlab/plugins/*.so.
 set(NAVLAB_PLUGIN_SUBDIR "${CMAKE_INSTALL_LIBDIR}/navlab/plugins")
+# The report's Python package (framework/python/navlab_report), found the
+# same way: share/navlab/python/navlab_report.
+set(NAVLAB_PYTHON_SUBDIR "${CMAKE_INSTALL_DATADIR}/navlab/python")
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_BINDIR}")
 set(CMAKE_LIBRARY_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_LIBDIR}")
 set(NAVLAB_PLUGIN_OUTPUT_DIR "${PROJECT_BINARY_DIR}/${NAVLAB_PLUGIN_SUBDIR}")
@@ -57,7 +60,8 @@ if(NAVLAB_BUILD_TESTS)
   find_package(GTest REQUIRED)
   include(GoogleTest)
   # Helpers shared by the tests of the framework and the plugins.
-  add_library(navlab_testing OBJECT tests/testing/allocation_counter.cc)
+  add_library(navlab_testing OBJECT tests/testing/allocation_counter.cc
+              tests/testing/no_report.cc)
   navlab_target_options(navlab_testing)
   target_include_directories(navlab_testing PUBLIC ${PROJECT_SOURCE_DIR}/tests)
 endif()

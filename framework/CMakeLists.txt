@@ -16,6 +16,9 @@ add_library(navlab_framework SHARED
   src/validate.cc
   src/output.cc
   src/eval.cc
+  src/csv_reader.cc
+  src/run_summary.cc
+  src/report.cc
   src/track_export.cc
   src/cli.cc
   src/slurm.cc
@@ -51,6 +54,7 @@ target_compile_definitions(navlab_framework PUBLIC EIGEN_STACK_ALLOCATION_LIMIT=
 target_compile_definitions(navlab_framework PRIVATE
   NAVLAB_VERSION="${PROJECT_VERSION}"
   NAVLAB_PLUGIN_SUBDIR="${NAVLAB_PLUGIN_SUBDIR}"
+  NAVLAB_PYTHON_SUBDIR="${NAVLAB_PYTHON_SUBDIR}"
   NAVLAB_BIN_SUBDIR="${CMAKE_INSTALL_BINDIR}")
 set_target_properties(navlab_framework PROPERTIES OUTPUT_NAME navlab)
 install(TARGETS navlab_framework LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
@@ -70,3 +74,15 @@ target_link_libraries(navlab PRIVATE navlab::framework navlab::internal)
 set_target_properties(navlab PROPERTIES
   INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 install(TARGETS navlab RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The report's Python package (`navlab report`): a link to the sources in the
+# build tree's share/navlab/python (so an edit needs no build), a copy once
+# installed. The host finds it relative to its own location, as the plugins.
+set(navlab_python_dir "${PROJECT_BINARY_DIR}/${NAVLAB_PYTHON_SUBDIR}")
+add_custom_target(navlab_report_package
+  COMMAND ${CMAKE_COMMAND} -E make_directory "${navlab_python_dir}"
+  COMMAND ${CMAKE_COMMAND} -E create_symlink
+          "${CMAKE_CURRENT_SOURCE_DIR}/python/navlab_report" "${navlab_python_dir}/navlab_report")
+add_dependencies(navlab navlab_report_package)
+install(DIRECTORY python/navlab_report DESTINATION "${NAVLAB_PYTHON_SUBDIR}"
+        PATTERN __pycache__ EXCLUDE)

@@ -331,7 +331,7 @@ TEST_F(SlurmTest, SubmitRunsSbatchForTheArrayThenTheCheckJob) {
   EXPECT_EQ(Read(calls),
             "--parsable " + script.string() + "\n" +
                 "--parsable --array=0 --dependency=afterany:101 "
-                "--job-name=navlab-small-check --cpus-per-task=1 --time=5 "
+                "--job-name=navlab-small-check --cpus-per-task=1 --time=30 "
                 "--no-requeue --output=" +
                 out.string() + "/.navlab/slurm/check_%A.log " +
                 script.string() + " check\n");
@@ -464,18 +464,28 @@ TEST_F(SlurmTaskTest, AFailedRunIsNotRequeued) {
                       (dir_ / "my runs" / "small.slurm.sh").string() + "'")));
 }
 
-TEST_F(SlurmTaskTest, TheCheckJobRunsNavlabStatus) {
-  const fs::path navlab =
-      Stub("navlab",
-           "printf '%s\\n' \"$@\" > " + Quote(args_.string()) + "\nexit 3\n");
-  SlurmJob job = Job(navlab);
-  fs::create_directories(job.options.script.parent_path());
-  std::ofstream(job.options.script) << SlurmScript(job);
-  EXPECT_EQ(
-      Shell("bash " + Quote(job.options.script.string()) + " check >/dev/null"),
-      3);
-  const std::vector<std::string> expected = {"status", job.output.string()};
-  EXPECT_EQ(NavlabArgs(), expected);
+// The check job: `navlab status`, and `navlab report` only when status says
+// every trial is complete; a failed report leaves the check job COMPLETED.
+TEST_F(SlurmTaskTest, TheCheckJobRunsNavlabStatusThenTheReport) {
+  for (const auto& [status_code, report_code] : {std::pair{3, 0}, std::pair{0, 0},
+                                                 std::pair{0, 2}}) {
+    SCOPED_TRACE(fmt::format("status {}, report {}", status_code, report_code));
+    fs::remove(args_);
+    const fs::path navlab =
+        Stub("navlab", fmt::format("printf '%s\\n' \"$@\" >> {}\n"
+                                   "[ \"$1\" = status ] && exit {}\nexit {}\n",
+                                   Quote(args_.string()), status_code, report_code));
+    SlurmJob job = Job(navlab);
+    fs::create_directories(job.options.script.parent_path());
+    std::ofstream(job.options.script) << SlurmScript(job);
+    EXPECT_EQ(Shell("bash " + Quote(job.options.script.string()) + " check >/dev/null 2>&1"),
+              status_code);
+    std::vector<std::string> expected = {"status", job.output.string()};
+    if (status_code == 0) {
+      expected.insert(expected.end(), {"report", job.output.string()});
+    }
+    EXPECT_EQ(NavlabArgs(), expected);
+  }
 }
 
 }  // namespace

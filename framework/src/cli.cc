@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <csignal>
+#include <cstdlib>
 #include <limits>
 #include <charconv>
 #include <fstream>
@@ -19,7 +20,9 @@
 #include "navlab/nn/gemm.h"
 #include "navlab/random.h"
 #include "registry.h"
+#include "report.h"
 #include "run_folder.h"
+#include "run_summary.h"
 #include "runner.h"
 #include "slurm.h"
 #include "track_export.h"
@@ -42,9 +45,12 @@ commands:
   validate FILE [--set KEY=VALUE]... [--out DIR]
                      check an experiment file against the plugins; run nothing
   run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--resume | --overwrite]
-      [--shard K/N] [--quiet]
-                     run every trial of an experiment file
+      [--shard K/N] [--no-report] [--quiet]
+                     run every trial of an experiment file; print a summary
+                     table and make the report
   status RUN_DIR     which trials of a run are complete, partial, not started
+  report RUN_DIR [--out DIR] [REPORT OPTIONS]
+                     the HTML report of a run (figures, tables, statistics)
   slurm FILE [--out DIR] [--script PATH] [--partition P] [--time T] [--cpus C]
         [--mem M] [--account A] [--shards N] [--array-max M] [--set KEY=VALUE]...
         [--submit]
@@ -106,7 +112,7 @@ message naming file, line and key on error.
                    trial folder's path must fit the file system's limits
 )";
 
-constexpr const char* kRunHelp = R"(usage: navlab run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--threads N] [--resume | --overwrite] [--shard K/N] [--state-every T] [--quiet]
+constexpr const char* kRunHelp = R"(usage: navlab run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--threads N] [--resume | --overwrite] [--shard K/N] [--state-every T] [--no-report] [--quiet]
 
 Runs every trial (variant x sweep point x seed) of experiment FILE.
   --set KEY=VALUE  override a value, e.g. --set env.platform_radius=1.0 or
@@ -132,7 +138,9 @@ Runs every trial (variant x sweep point x seed) of experiment FILE.
   --state-every T  save each trial's state for --resume every T of wall time
                    (e.g. 600s, 10m, 1h; default 10m) or every T episodes
                    (e.g. 50ep); also on SIGTERM/SIGINT
-  --quiet          no progress line (it is shown only on a terminal anyway)
+  --no-report      do not make the report at the end (NAVLAB_NO_REPORT=1
+                   does the same; the tests set it)
+  --quiet          no progress on stderr
 
 Writes DIR/experiment.toml, DIR/trials.csv and per trial DIR/<trial>/
 {resolved.toml, episodes.csv[, trajectories.csv], status.toml}, the agent's
@@ -140,6 +148,18 @@ saved model and, with experiment.checkpoint_every = k, checkpoints/episode_<n>/
 every k episodes. A trial's status.toml says whether it is complete; an
 unfinished one has episodes.partial.csv and state.navlab instead of
 episodes.csv. DIR is locked while a run writes into it.
+
+Progress goes to stderr: on a terminal one line redrawn in place; otherwise
+(a pipe, a log) plain lines, one per trial that ends and a progress line
+with an ETA once a minute. At the end stdout gets a summary table of DIR's
+complete trials, one row per variant and sweep point (seeds and sweep keys
+naming the platform pooled): the trials, their success and latency over the
+last 100 episodes of the last learning phase and the target quadrant share
+of the last phase that does not learn (a probe), each the mean +- the
+half-width of the 95% Student t interval over the trials. Then, when the
+run is not sharded and every trial is complete, `navlab report DIR` makes
+DIR/report/index.html; a report that fails prints a warning and the command
+to retry, and leaves the exit code alone.
 
 On SIGTERM or SIGINT (what a scheduler sends before it preempts a job) each
 running trial saves its state at its next episode boundary and the run exits
@@ -155,6 +175,24 @@ the folder now; and an estimate of the time left. Exit code 0 when every
 trial is complete, 3 otherwise.
 )";
 
+constexpr const char* kReportHelp = R"(usage: navlab report RUN_DIR [--out DIR] [REPORT OPTIONS]
+
+Makes the HTML report of the run in RUN_DIR with navlab's Python report
+package (learning curves, probe and comparison figures, tables, statistics):
+  python3 -m navlab_report RUN_DIR --out DIR --navlab <this navlab> [REPORT OPTIONS]
+with the package's folder (share/navlab/python beside this navlab's bin/)
+first on PYTHONPATH. The interpreter is NAVLAB_PYTHON, else /usr/bin/python3;
+it needs matplotlib, numpy, scipy and pandas (apt-get install
+python3-matplotlib python3-pandas python3-scipy; scripts/dev.sh run installs
+them). The report is written into a new folder and renamed over DIR when it
+is complete; an older report in DIR is replaced (only the files it lists in
+DIR/navlab_report.toml), anything else there is refused.
+  --out DIR        the report's folder (default RUN_DIR/report)
+  REPORT OPTIONS   any other argument after RUN_DIR goes to the package
+Exit code: the package's; 2 when the interpreter or its packages are missing.
+`navlab run` makes the report itself at the end of a complete run.
+)";
+
 constexpr const char* kSlurmHelp = R"(usage: navlab slurm FILE [--out DIR] [--script PATH] [--partition P] [--time T] [--cpus C] [--mem M] [--account A] [--shards N] [--array-max M] [--set KEY=VALUE]... [--submit]
 
 Checks experiment FILE as `navlab validate` does, then writes a bash script
@@ -165,7 +203,8 @@ with this navlab binary. 120 s before a task's time limit SLURM signals it
 the task requeues itself and resumes. On scancel, preemption or scontrol
 requeue navlab gets TERM and saves too; a requeued task resumes. Run with
 bash (or --submit), the script submits the array and a check job that runs
-`navlab status DIR` once every task has ended; with sbatch, the array only.
+`navlab status DIR` once every task has ended and, when every trial is
+complete, `navlab report DIR`; with sbatch, the array only.
   --out DIR        the run folder (default as for `navlab run`): new, empty or
                    a run of this experiment; task logs go to
                    DIR/.navlab/slurm/<array job>_<task>.log
@@ -618,10 +657,69 @@ extern "C" void OnStopSignal(int signal) {
   (void)ignored;
 }
 
-int CmdRun(Registry& registry, ArgReader& args, std::ostream& out) {
+// Whether NAVLAB_NO_REPORT asks `navlab run` for no report: set, and not
+// empty or "0".
+bool NoReportFromEnvironment() {
+  const char* v = std::getenv("NAVLAB_NO_REPORT");
+  return v && *v && std::string(v) != "0";
+}
+
+// The end of `navlab run`: the summary table of the run folder and, for a
+// complete unsharded run, the report; the last line says where the report
+// is, or how to make it. Never changes the run's exit code.
+void FinishRun(const RunOptions& options, const RunReport& report, bool make_report,
+               const std::vector<fs::path>& plugin_dirs, std::ostream& out,
+               std::ostream& err) {
+  const std::string dir = options.output.string();
+  try {
+    out << FormatRunSummary(SummarizeRun(options.output));
+  } catch (const std::exception& e) {
+    err << fmt::format("warning: no summary of {}: {}\n", dir, e.what());
+  }
+  const std::string retry = fmt::format("navlab report {}", dir);
+  if (options.shard_count > 1) {
+    out << fmt::format("report: not made by a shard; once every shard has ended: {}\n",
+                       retry);
+    return;
+  }
+  if (!report.all_complete()) {
+    out << fmt::format("report: not made, {} trial(s) not complete; once they are "
+                       "(or now, of the complete ones): {}\n",
+                       report.trials - report.completed - report.skipped, retry);
+    return;
+  }
+  if (!make_report) {
+    out << fmt::format("report: not made ({}); make it with: {}\n",
+                       NoReportFromEnvironment() ? "NAVLAB_NO_REPORT is set" : "--no-report",
+                       retry);
+    return;
+  }
+  ReportOptions r;
+  r.run_dir = options.output;
+  r.plugin_dirs = plugin_dirs;
+  std::string why;
+  try {
+    const int code = MakeReport(r, out, err);
+    if (code == 0) {
+      out << fmt::format("report: {}\n", (ReportOutput(r) / "index.html").string());
+      return;
+    }
+    why = fmt::format("the report package ended with exit code {}", code);
+  } catch (const std::exception& e) {
+    why = e.what();
+  }
+  err << fmt::format("warning: the report was not made (the run's results are "
+                     "complete): {}\n  retry: {}\n",
+                     why, retry);
+  out << fmt::format("report: not made (see the warning); retry: {}\n", retry);
+}
+
+int CmdRun(Registry& registry, ArgReader& args, const std::vector<fs::path>& plugin_dirs,
+           std::ostream& out, std::ostream& err) {
   ExperimentArgs e;
   RunOptions options;
   bool quiet = false;
+  bool make_report = !NoReportFromEnvironment();
   std::string out_dir;
   while (!args.Done()) {
     if (ReadSet(args, e.sets)) continue;
@@ -643,6 +741,8 @@ int CmdRun(Registry& registry, ArgReader& args, std::ostream& out) {
       options.resume = true;
     } else if (args.Flag("--quiet") || args.Flag("-q")) {
       quiet = true;
+    } else if (args.Flag("--no-report")) {
+      make_report = false;
     } else if (e.file.empty() && args.Peek().rfind("-", 0) != 0) {
       e.file = args.Next();
     } else {
@@ -659,7 +759,9 @@ int CmdRun(Registry& registry, ArgReader& args, std::ostream& out) {
   options.output = OutputFolder(experiment, out_dir);
   CheckOutputFolder(experiment, options.output, !out_dir.empty());
   options.keep = {fs::path(e.file)};
-  options.progress = !quiet && isatty(STDERR_FILENO);
+  options.progress = quiet                     ? ProgressOutput::kNone
+                     : isatty(STDERR_FILENO) != 0 ? ProgressOutput::kTerminal
+                                                  : ProgressOutput::kLog;
   struct sigaction action {};
   action.sa_handler = OnStopSignal;
   sigemptyset(&action.sa_mask);
@@ -688,12 +790,45 @@ int CmdRun(Registry& registry, ArgReader& args, std::ostream& out) {
         "started; results in {}\n  resume with: navlab run {} --out {} --resume\n",
         shard, report.completed + report.skipped, report.trials, kept, report.stopped,
         report.not_started, options.output.string(), e.file, options.output.string());
+    FinishRun(options, report, make_report, plugin_dirs, out, err);
     return report.failed > 0 ? 1 : 75;
   }
   out << fmt::format("{} of {} trial(s) completed{}{}; results in {}\n",
                      report.completed + report.skipped, report.trials, shard, kept,
                      options.output.string());
+  FinishRun(options, report, make_report, plugin_dirs, out, err);
   return report.failed == 0 ? 0 : 1;
+}
+
+// --- report -------------------------------------------------------------------------
+
+int CmdReport(ArgReader& args, const std::vector<fs::path>& plugin_dirs, std::ostream& out,
+              std::ostream& err) {
+  ReportOptions options;
+  options.plugin_dirs = plugin_dirs;
+  while (!args.Done()) {
+    if (auto o = args.Option("--out")) {
+      if (o->empty()) throw UsageError("--out needs a folder name");
+      options.output = *o;
+    } else if (options.run_dir.empty() && args.Peek().rfind("-", 0) != 0) {
+      options.run_dir = args.Next();
+    } else if (options.run_dir.empty()) {
+      throw UsageError(fmt::format(
+          "navlab report takes the run folder first, then the report's options "
+          "(got \"{}\" first)\n  hint: navlab report runs/quickstart {}",
+          args.Peek(), args.Peek()));
+    } else {
+      options.extra_args.push_back(args.Next());
+    }
+  }
+  if (options.run_dir.empty()) {
+    throw UsageError("report needs a run folder\n  hint: navlab report runs/quickstart");
+  }
+  const int code = MakeReport(options, out, err);
+  if (code == 0) {
+    out << fmt::format("report: {}\n", (ReportOutput(options) / "index.html").string());
+  }
+  return code;
 }
 
 // --- status ------------------------------------------------------------------------
@@ -1171,7 +1306,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
         {"validate", kValidateHelp}, {"run", kRunHelp},
         {"eval", kEvalHelp},         {"replay", kReplayHelp},
         {"bench", kBenchHelp},       {"export", kExportHelp},
-        {"status", kStatusHelp},     {"slurm", kSlurmHelp}};
+        {"status", kStatusHelp},     {"slurm", kSlurmHelp},
+        {"report", kReportHelp}};
     auto help = helps.find(command);
     if (help == helps.end()) {
       std::vector<std::string> names;
@@ -1185,6 +1321,7 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     for (const auto& a : argv) {
       if (IsHelp(a)) {
         out << help->second;
+        if (command == "report") out << ReportPackageHelp();
         return 0;
       }
     }
@@ -1199,6 +1336,7 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     }
     ArgReader command_args(rest);
     if (command == "status") return CmdStatus(command_args, out);
+    if (command == "report") return CmdReport(command_args, plugin_dirs, out, err);
     // The registry (and the plugin libraries) outlive the catch blocks
     // below, which may still refer to an exception a plugin threw. Each
     // command loads the plugins it needs; a file skipped on the way is a
@@ -1213,7 +1351,7 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     if (command == "plugins") return CmdPlugins(registry, command_args, out);
     if (command == "describe") return CmdDescribe(registry, command_args, out);
     if (command == "validate") return CmdValidate(registry, command_args, out);
-    if (command == "run") return CmdRun(registry, command_args, out);
+    if (command == "run") return CmdRun(registry, command_args, plugin_dirs, out, err);
     if (command == "eval") return CmdEval(registry, command_args, out);
     if (command == "bench") return CmdBench(registry, command_args, out, err);
     if (command == "export") return CmdExport(command_args, out);

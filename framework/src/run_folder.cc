@@ -136,6 +136,28 @@ void PlanTrial(const fs::path& dir, const fs::path& report_base, Plan& plan,
   plan.folders.push_back(dir);
 }
 
+// Plans the removal of report folder `dir`: the files its marker lists.
+void PlanReport(const fs::path& dir, const fs::path& report_base, Plan& plan) {
+  std::set<std::string> known = {kReportMarker};
+  if (auto files = ReadReportMarker(dir)) known.insert(files->begin(), files->end());
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    const fs::path& p = it->path();
+    if (it->is_directory() && !it->is_symlink()) {
+      plan.folders.push_back(p);
+    } else if (known.count(Relative(p, dir)) > 0 || IsNavlabTemp(p.filename().string())) {
+      plan.files.push_back(p);
+    } else {
+      plan.foreign.push_back(Relative(p, report_base));
+    }
+  }
+  if (ec) {
+    throw Error(fmt::format("cannot list {}: {}", dir.string(), ec.message()));
+  }
+  plan.folders.push_back(dir);
+}
+
 [[noreturn]] void RefuseForeign(const fs::path& out, const Plan& plan,
                                 const char* what) {
   const size_t shown = std::min<size_t>(plan.foreign.size(), 5);
@@ -414,6 +436,10 @@ void RemoveRunOutputs(const fs::path& out, const std::vector<fs::path>& keep) {
         plan.files.push_back(p);
       } else if (is_dir && trial_dirs.count(p) > 0) {
         PlanTrial(p, out, plan, legacy);
+      } else if (dir == out && is_dir && fs::is_regular_file(p / kReportMarker, ec)) {
+        PlanReport(p, out, plan);
+      } else if (dir == out && is_dir && IsNavlabTemp(name)) {
+        plan.trees.push_back(p);  // a report being made when its process died
       } else if (is_dir && ancestors.count(p) > 0) {
         plan.folders.push_back(p);
         pending.push_back(p);
@@ -425,6 +451,56 @@ void RemoveRunOutputs(const fs::path& out, const std::vector<fs::path>& keep) {
   }
   if (!plan.foreign.empty()) RefuseForeign(out, plan, "--overwrite");
   Execute(plan);
+}
+
+// --- report folders ---------------------------------------------------------------
+
+std::optional<std::vector<std::string>> ReadReportMarker(const fs::path& dir) {
+  const fs::path path = dir / kReportMarker;
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec)) return std::nullopt;
+  return StringList(ParseFile(path, "report marker"), "files");
+}
+
+void WriteReportMarker(const fs::path& dir, const fs::path& run_dir,
+                       const std::vector<std::string>& files) {
+  std::vector<std::string> sorted = files;
+  std::sort(sorted.begin(), sorted.end());
+  WriteFileAtomic(
+      dir / kReportMarker,
+      fmt::format("# Written by navlab report: the report of the run folder "
+                  "below, made of these\n# files. navlab report and navlab run "
+                  "--overwrite replace or delete only them.\nrun = {}\n"
+                  "files = {}\n",
+                  Quoted(run_dir.string()), QuotedList(sorted)));
+}
+
+namespace {
+
+// What deleting report folder `dir` would delete; refuses as RemoveReport.
+Plan PlanReportRemoval(const fs::path& dir, const char* what) {
+  std::error_code ec;
+  if (!fs::is_regular_file(dir / kReportMarker, ec)) {
+    throw UsageError(fmt::format(
+        "{} refuses to replace {}: it was not made by navlab report (no {}); "
+        "nothing was deleted\n  hint: move it away, or choose another folder "
+        "with --out DIR",
+        what, dir.string(), kReportMarker));
+  }
+  Plan plan;
+  PlanReport(dir, dir, plan);
+  if (!plan.foreign.empty()) RefuseForeign(dir, plan, what);
+  return plan;
+}
+
+}  // namespace
+
+void CheckReportRemovable(const fs::path& dir, const char* what) {
+  PlanReportRemoval(dir, what);
+}
+
+void RemoveReport(const fs::path& dir, const char* what) {
+  Execute(PlanReportRemoval(dir, what));
 }
 
 void RemoveTempFiles(const fs::path& dir) {

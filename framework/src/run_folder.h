@@ -15,6 +15,8 @@
 //   <out>/<trial>/.lock        the trial's lock, held by the process running it
 //   <out>/<trial>/state.navlab the saved state of an unfinished trial
 //                              (navlab/state.h), removed when it completes
+//   <out>/report/              what `navlab report` made (report.h), with
+//                              navlab_report.toml listing its files
 //
 // A trial folder without status.toml has not started. A complete trial's
 // status.toml and every other file it lists are the same bytes whether or not
@@ -39,6 +41,7 @@ inline constexpr const char* kStatusFile = "status.toml";
 inline constexpr const char* kStateFile = "state.navlab";
 inline constexpr const char* kPartialEpisodes = "episodes.partial.csv";
 inline constexpr const char* kPartialTrajectories = ".trajectories.csv.partial";
+inline constexpr const char* kReportMarker = "navlab_report.toml";
 
 // What marks a folder as a navlab run's output.
 struct NAVLAB_API Marker {
@@ -109,9 +112,27 @@ NAVLAB_API void WriteTrialStatus(const std::filesystem::path& dir,
 NAVLAB_API bool IsWithin(const std::filesystem::path& inner,
                          const std::filesystem::path& outer);
 
+// The files of a `navlab report` folder (paths relative to it, '/'-separated)
+// as its marker lists them; nothing when `dir` has no marker. Throws Error
+// for a marker that cannot be read.
+NAVLAB_API std::optional<std::vector<std::string>> ReadReportMarker(
+    const std::filesystem::path& dir);
+// Writes `dir`'s marker: the report of run folder `run_dir`, made of `files`.
+NAVLAB_API void WriteReportMarker(const std::filesystem::path& dir,
+                                  const std::filesystem::path& run_dir,
+                                  const std::vector<std::string>& files);
+// Deletes report folder `dir`: the files its marker lists, the marker, and
+// the folders that are empty afterwards. Refuses, deleting nothing, with
+// UsageError when `dir` has no marker or holds anything else; `what` names
+// the caller in the message.
+NAVLAB_API void RemoveReport(const std::filesystem::path& dir, const char* what);
+// Throws as RemoveReport would, deleting nothing.
+NAVLAB_API void CheckReportRemovable(const std::filesystem::path& dir, const char* what);
+
 // Deletes every file navlab wrote into run folder `out` (the marker's trials'
 // files as their status lists them, navlab's temporary files, the experiment
-// files and .navlab/ except its lock), and the folders that are empty
+// files, .navlab/ except its lock, and report folders as their markers list
+// them), and the folders that are empty
 // afterwards. Refuses, deleting nothing, with UsageError listing what is not
 // navlab's when the folder holds anything else, has no marker, or contains a
 // path of `keep` (the experiment file, the working folder).

@@ -461,6 +461,12 @@ std::vector<std::string> SplitLines(const std::string& text) {
 
 enum class TrialOutcome { kComplete, kStopped };
 
+// What starts a message printed while the run goes on: a line break after
+// the terminal's progress line, nothing in a log.
+const char* LineBreak(const RunOptions& options) {
+  return options.progress == ProgressOutput::kTerminal ? "\n" : "";
+}
+
 // Runs one trial into `dir` (which exists, is locked by this process and
 // holds nothing but what an earlier run of the same trial wrote), from its
 // saved state if there is one.
@@ -569,9 +575,9 @@ TrialOutcome RunTrial(const Registry& registry, const ResolvedTrial& trial,
     } catch (const NotResumableError& e) {
       resumable = false;
       std::cerr << fmt::format(
-          "\ntrial {}: cannot save its state for --resume ({}); if the run "
+          "{}trial {}: cannot save its state for --resume ({}); if the run "
           "stops, the trial starts again from its first episode\n",
-          trial.config.id, e.what());
+          LineBreak(options), trial.config.id, e.what());
       return false;
     }
     state.Save(state_path);
@@ -672,11 +678,18 @@ std::string FormatDuration(double seconds) {
   return fmt::format("{}s", s);
 }
 
-// Prints a one-line progress report on stderr every half second until
-// `stop` is set.
+// Reports the progress on stderr until it is destroyed: on a terminal one
+// line redrawn every half second, in a log a line every `log_every` seconds.
 class ProgressLine {
  public:
-  explicit ProgressLine(RunProgress& progress) : progress_(progress) {
+  ProgressLine(RunProgress& progress, ProgressOutput output, double log_every)
+      : progress_(progress), output_(output) {
+    if (output_ == ProgressOutput::kTerminal) {
+      interval_ = std::chrono::milliseconds(500);
+    } else {
+      interval_ = std::chrono::milliseconds(
+          static_cast<int64_t>(std::max(0.001, log_every) * 1000.0));
+    }
     thread_ = std::thread([this] { Loop(); });
   }
   ~ProgressLine() {
@@ -686,15 +699,16 @@ class ProgressLine {
     }
     cv_.notify_all();
     thread_.join();
-    Print();
-    std::fputc('\n', stderr);
+    if (output_ == ProgressOutput::kTerminal) {
+      Print();
+      std::fputc('\n', stderr);
+    }
   }
 
  private:
   void Loop() {
     std::unique_lock<std::mutex> lock(mutex_);
-    while (!cv_.wait_for(lock, std::chrono::milliseconds(500),
-                         [this] { return stop_; })) {
+    while (!cv_.wait_for(lock, interval_, [this] { return stop_; })) {
       Print();
     }
   }
@@ -707,17 +721,22 @@ class ProgressLine {
     const double rate = elapsed > 0 ? static_cast<double>(done) / elapsed : 0.0;
     const double eta =
         rate > 0 ? static_cast<double>(total - done) / rate : NAN;
-    std::fprintf(stderr,
-                 "\r\033[K[%d/%d trials] %lld/%lld episodes  %.1f ep/s  "
-                 "success %.0f%% (last 100)  ETA %s",
-                 progress_.trials_done.load(), progress_.trials_total,
-                 static_cast<long long>(done), static_cast<long long>(total),
-                 rate, static_cast<double>(progress_.recent_success_x1000.load()) / 10.0,
-                 FormatDuration(eta).c_str());
+    const std::string text = fmt::format(
+        "[{}/{} trials] {}/{} episodes  {:.1f} ep/s  success {:.0f}% (last 100)  ETA {}",
+        progress_.trials_done.load(), progress_.trials_total, done, total, rate,
+        static_cast<double>(progress_.recent_success_x1000.load()) / 10.0,
+        FormatDuration(eta));
+    if (output_ == ProgressOutput::kTerminal) {
+      std::fprintf(stderr, "\r\033[K%s", text.c_str());
+    } else {
+      std::fprintf(stderr, "progress: %s\n", text.c_str());
+    }
     std::fflush(stderr);
   }
 
   RunProgress& progress_;
+  const ProgressOutput output_;
+  std::chrono::milliseconds interval_{500};
   std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
   std::mutex mutex_;
   std::condition_variable cv_;
@@ -974,7 +993,10 @@ RunReport RunExperiment(const Registry& registry, const Experiment& experiment,
   progress.trials_total = static_cast<int>(todo.size());
   for (size_t i : todo) progress.episodes_total += trials[i].config.experiment.episodes;
   std::unique_ptr<ProgressLine> line;
-  if (options.progress) line = std::make_unique<ProgressLine>(progress);
+  if (options.progress != ProgressOutput::kNone) {
+    line = std::make_unique<ProgressLine>(progress, options.progress,
+                                          options.log_every_seconds);
+  }
 
   std::atomic<size_t> next{0};
   std::mutex mutex;  // the report and stderr
@@ -987,15 +1009,29 @@ RunReport RunExperiment(const Registry& registry, const Experiment& experiment,
         ++report.not_started;
         continue;
       }
+      const auto started = std::chrono::steady_clock::now();
       try {
         const TrialOutcome outcome =
             RunTrial(registry, trial, dir, agent_threads, options, progress);
         std::lock_guard<std::mutex> lock(mutex);
         ++(outcome == TrialOutcome::kComplete ? report.completed : report.stopped);
+        if (options.progress == ProgressOutput::kLog) {
+          const double seconds =
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - started)
+                  .count();
+          std::cerr << (outcome == TrialOutcome::kComplete
+                            ? fmt::format("trial {}: complete, {} episodes in {:.1f} s\n",
+                                          trial.config.id,
+                                          trial.config.experiment.episodes, seconds)
+                            : fmt::format("trial {}: stopped after {:.1f} s, its state "
+                                          "saved for --resume\n",
+                                          trial.config.id, seconds));
+        }
       } catch (const std::exception& e) {
         std::lock_guard<std::mutex> lock(mutex);
         ++report.failed;
-        std::cerr << fmt::format("\ntrial {} failed: {}\n", trial.config.id, e.what());
+        std::cerr << fmt::format("{}trial {} failed: {}\n", LineBreak(options),
+                                 trial.config.id, e.what());
         try {
           rf::TrialStatus status = rf::ReadTrialStatus(dir);
           status.state = rf::TrialStatus::State::kFailed;

@@ -177,6 +177,17 @@ NAVLAB_API EpisodeStats RunEpisode(TrialObjects& objects, int episode,
 NAVLAB_API void BeginPhase(TrialObjects& objects, const ResolvedTrial& trial,
                            size_t index, const ResolvedPhase* previous);
 
+// What a run tells on stderr while it runs.
+enum class ProgressOutput {
+  kNone,
+  // One line, redrawn in place every half second: for a terminal.
+  kTerminal,
+  // Plain lines, for a log or a pipe (no carriage return, no escape
+  // sequence): one per trial that ends (its id, episodes and seconds) and,
+  // every RunOptions::log_every_seconds, the progress with an ETA.
+  kLog,
+};
+
 struct RunOptions {
   std::filesystem::path output;  // the experiment's output folder
   // Delete what an earlier run wrote into `output` (only navlab's files:
@@ -198,7 +209,9 @@ struct RunOptions {
   std::vector<std::filesystem::path> keep;
   int jobs = 0;               // trials in parallel; 0: automatic
   int threads = 0;            // each trial's agent threads; 0: the cores / jobs
-  bool progress = false;      // a progress line on stderr
+  ProgressOutput progress = ProgressOutput::kNone;
+  // ProgressOutput::kLog: a progress line at most this often.
+  double log_every_seconds = 60.0;
 };
 
 // Counters the progress line reads; updated by the trial threads.

@@ -14,6 +14,7 @@
 #include "navlab/error.h"
 #include "navlab/io.h"
 #include "navlab/params.h"
+#include "csv_reader.h"
 #include "runner.h"
 
 namespace navlab {
@@ -29,139 +30,6 @@ constexpr const char* kOldRunHint =
 
 // --- reading -----------------------------------------------------------------
 
-// RFC 4180 records, read one at a time so that a long trajectories.csv is
-// streamed. Quoted fields may hold commas, quotes ("") and line breaks.
-class CsvReader {
- public:
-  explicit CsvReader(fs::path path) : path_(std::move(path)) {
-    in_.open(path_, std::ios::binary);
-    if (!in_) {
-      throw Error(fmt::format("cannot read {}", path_.string()));
-    }
-  }
-
-  // The next record into `fields`; false at the end of the file. A blank
-  // line is a record with one empty field.
-  bool Next(std::vector<std::string>& fields) {
-    std::streambuf& buf = *in_.rdbuf();
-    fields.clear();
-    int c = buf.sbumpc();
-    if (c == EOF) return false;
-    line_ = next_line_;
-    std::string field;
-    bool quoted = false;
-    for (;; c = buf.sbumpc()) {
-      if (quoted) {
-        if (c == EOF) {
-          throw ConfigError(Where(), "", "a quoted field is not closed");
-        }
-        if (c == '"') {
-          if (buf.sgetc() == '"') {
-            buf.sbumpc();
-            field += '"';
-          } else {
-            quoted = false;
-          }
-        } else {
-          if (c == '\n') ++next_line_;
-          field += static_cast<char>(c);
-        }
-      } else if (c == EOF || c == '\n') {
-        if (c == '\n') ++next_line_;
-        fields.push_back(std::move(field));
-        return true;
-      } else if (c == ',') {
-        fields.push_back(std::move(field));
-        field.clear();
-      } else if (c == '"' && field.empty()) {
-        quoted = true;
-      } else if (c != '\r' || buf.sgetc() != '\n') {
-        field += static_cast<char>(c);
-      }
-    }
-  }
-
-  const fs::path& path() const { return path_; }
-  // The line the last record started on.
-  SourceLocation Where() const { return {path_.string(), line_, 0}; }
-
- private:
-  fs::path path_;
-  std::ifstream in_;
-  int line_ = 0;
-  int next_line_ = 1;
-};
-
-bool Blank(const std::vector<std::string>& fields) {
-  return fields.size() == 1 && fields[0].empty();
-}
-
-// A CSV file's header, for columns looked up by name.
-class CsvColumns {
- public:
-  CsvColumns(CsvReader& reader, std::string hint) : hint_(std::move(hint)) {
-    if (!reader.Next(names_) || Blank(names_)) {
-      throw ConfigError({reader.path().string(), 1, 0}, "",
-                        fmt::format("{} is empty: it has no header line",
-                                    reader.path().string()),
-                        hint_);
-    }
-    file_ = reader.path().string();
-  }
-
-  std::optional<size_t> Find(std::string_view name) const {
-    auto it = std::find(names_.begin(), names_.end(), name);
-    if (it == names_.end()) return std::nullopt;
-    return static_cast<size_t>(it - names_.begin());
-  }
-  size_t Require(std::string_view name) const {
-    if (auto i = Find(name)) return *i;
-    throw ConfigError({file_, 1, 0}, std::string(name),
-                      fmt::format("{} has no column `{}`", file_, name), hint_);
-  }
-  // Checks that a record has one field per column.
-  void Check(const CsvReader& reader,
-             const std::vector<std::string>& fields) const {
-    if (fields.size() != names_.size()) {
-      throw ConfigError(reader.Where(), "",
-                        fmt::format("{} fields, but the header has {}",
-                                    fields.size(), names_.size()));
-    }
-  }
-  const std::vector<std::string>& names() const { return names_; }
-
- private:
-  std::string file_;
-  std::string hint_;
-  std::vector<std::string> names_;
-};
-
-double ToDouble(const std::string& text, const CsvReader& reader,
-                std::string_view column) {
-  double v = 0.0;
-  const char* end = text.data() + text.size();
-  auto [ptr, ec] = std::from_chars(text.data(), end, v);
-  if (ec != std::errc() || ptr != end || text.empty() || !std::isfinite(v)) {
-    throw ConfigError(
-        reader.Where(), std::string(column),
-        fmt::format("`{}` is \"{}\", not a finite number", column, text));
-  }
-  return v;
-}
-
-int64_t ToInt(const std::string& text, const CsvReader& reader,
-              std::string_view column) {
-  int64_t v = 0;
-  const char* end = text.data() + text.size();
-  auto [ptr, ec] = std::from_chars(text.data(), end, v);
-  if (ec != std::errc() || ptr != end || text.empty()) {
-    throw ConfigError(
-        reader.Where(), std::string(column),
-        fmt::format("`{}` is \"{}\", not an integer", column, text));
-  }
-  return v;
-}
-
 struct Circle {
   double x = 0.0, y = 0.0, r = 0.0;
 };
@@ -171,58 +39,6 @@ bool Same(const Circle& a, const Circle& b, double scale) {
   const double tol = 1e-9 * std::max(1.0, scale);
   return std::abs(a.x - b.x) <= tol && std::abs(a.y - b.y) <= tol &&
          std::abs(a.r - b.r) <= tol;
-}
-
-// A row of trials.csv.
-struct TrialRow {
-  std::string id, variant, seed, env, agent, path;
-  std::vector<std::string> sweep;  // values, in trials.csv's column order
-};
-
-struct TrialsCsv {
-  std::vector<std::string> sweep_keys;
-  std::vector<TrialRow> rows;
-};
-
-TrialsCsv ReadTrialsCsv(const fs::path& file) {
-  CsvReader reader(file);
-  const CsvColumns columns(reader, "trials.csv is written by `navlab run`");
-  const size_t trial = columns.Require("trial");
-  const size_t variant = columns.Require("variant");
-  const size_t seed = columns.Require("seed");
-  const size_t env = columns.Require("env");
-  const size_t agent = columns.Require("agent");
-  const size_t path = columns.Require("path");
-  TrialsCsv out;
-  // The sweep keys are the columns between variant and seed.
-  for (size_t i = variant + 1; i < seed; ++i) {
-    out.sweep_keys.push_back(columns.names()[i]);
-  }
-  std::vector<std::string> f;
-  std::set<std::string> ids;
-  while (reader.Next(f)) {
-    if (Blank(f)) continue;
-    columns.Check(reader, f);
-    TrialRow row{f[trial], f[variant], f[seed], f[env], f[agent], f[path], {}};
-    for (size_t i = variant + 1; i < seed; ++i) row.sweep.push_back(f[i]);
-    const fs::path p(row.path);
-    const bool escapes = std::any_of(
-        p.begin(), p.end(), [](const fs::path& part) { return part == ".."; });
-    if (row.id.empty() || p.is_absolute() || escapes ||
-        p.filename() != "episodes.csv") {
-      throw ConfigError(
-          reader.Where(), "path",
-          fmt::format("trial \"{}\" has path \"{}\"; expected "
-                      "<trial id>/episodes.csv inside the run folder",
-                      row.id, row.path));
-    }
-    if (!ids.insert(row.id).second) {
-      throw ConfigError(reader.Where(), "trial",
-                        fmt::format("trial \"{}\" is listed twice", row.id));
-    }
-    out.rows.push_back(std::move(row));
-  }
-  return out;
 }
 
 // resolved.toml's [arena] table, written by navlab for analysis.
@@ -328,15 +144,15 @@ std::vector<Episode> ReadEpisodes(const fs::path& file,
   std::set<int64_t> seen;
   std::vector<std::string> f;
   while (reader.Next(f)) {
-    if (Blank(f)) continue;
+    if (IsBlankRecord(f)) continue;
     columns.Check(reader, f);
     Episode e;
-    e.episode = ToInt(f[episode], reader, "episode");
+    e.episode = CsvInt(f[episode], reader, "episode");
     e.phase = f[phase];
-    e.platform = {ToDouble(f[px], reader, "platform_x"),
-                  ToDouble(f[py], reader, "platform_y"),
-                  ToDouble(f[pr], reader, "platform_radius")};
-    const int64_t p = ToInt(f[present], reader, "platform_present");
+    e.platform = {CsvDouble(f[px], reader, "platform_x"),
+                  CsvDouble(f[py], reader, "platform_y"),
+                  CsvDouble(f[pr], reader, "platform_radius")};
+    const int64_t p = CsvInt(f[present], reader, "platform_present");
     if (p != 0 && p != 1) {
       throw ConfigError(reader.Where(), "platform_present",
                         fmt::format("`platform_present` is {}, not 0 or 1", p));
@@ -699,16 +515,16 @@ class Exporter {
       };
       std::vector<std::string> f;
       while (reader.Next(f)) {
-        if (Blank(f)) continue;
+        if (IsBlankRecord(f)) continue;
         columns.Check(reader, f);
-        const int64_t ep = ToInt(f[episode], reader, "episode");
+        const int64_t ep = CsvInt(f[episode], reader, "episode");
         if (ep != current) {
           flush();
           current = ep;
           started = reader.Where();
         }
-        Pose p{ToInt(f[step], reader, "step"), ToDouble(f[x], reader, "x"),
-               ToDouble(f[y], reader, "y")};
+        Pose p{CsvInt(f[step], reader, "step"), CsvDouble(f[x], reader, "x"),
+               CsvDouble(f[y], reader, "y")};
         if (!poses.empty() && p.step <= poses.back().step) {
           throw ConfigError(reader.Where(), "step",
                             fmt::format("step {} of episode {} follows step {}",
