@@ -1,13 +1,18 @@
 #!/usr/bin/env bash
 # navlab's one entry point for set-up, build, run and test.
 #
-#   scripts/dev.sh run [FILE] [navlab run options]   set up, build (Release), run
-#                                                    FILE (default
+#   scripts/dev.sh run [FILE] [navlab run options]   set up (plus the report's
+#                                                    Python packages), build
+#                                                    (Release), run FILE (default
 #                                                    experiments/quickstart.toml,
 #                                                    whose runs/quickstart is
-#                                                    replaced on every run)
-#   scripts/dev.sh test                              set up, build, run the whole
-#                                                    test suite (Release, then
+#                                                    replaced on every run); the
+#                                                    run ends with a summary and
+#                                                    makes <run>/report/index.html
+#   scripts/dev.sh test                              set up (plus SLURM, Chromium
+#                                                    and the report's packages),
+#                                                    build, run the whole test
+#                                                    suite (Release, then
 #                                                    ASan+UBSan)
 #   scripts/dev.sh build                             set up and build only
 #   scripts/dev.sh bench [OUT_DIR] [bench options]   set up (plus PyTorch for the
@@ -18,7 +23,8 @@
 #   scripts/dev.sh report RUN_DIR [options]          set up (plus matplotlib,
 #                                                    pandas, scipy), build, write
 #                                                    RUN_DIR/report/index.html:
-#                                                    framework/python/navlab_report
+#                                                    navlab report (framework/
+#                                                    python/navlab_report)
 #
 # Idempotent and fast when nothing changed: packages are installed only when
 # missing, the build is incremental. Build trees: build/ (Release) and
@@ -76,21 +82,23 @@ case "$cmd" in
     release
     ;;
   run)
-    setup
+    setup "${report_packages[@]}"
     release navlab_runtime
     if [ $# -gt 0 ] && [[ "$1" != -* ]]; then
       file=$1
       shift
       exec build/bin/navlab run "$file" "$@"
     fi
-    # The default experiment is a demo: rerunning it replaces its results.
+    # The default experiment is a demo: rerunning it replaces its results
+    # (and its report, runs/quickstart/report/index.html, which the run makes).
     exec build/bin/navlab run experiments/quickstart.toml --overwrite "$@"
     ;;
   test)
     # slurm-wlm, munge: the test that runs an experiment as a SLURM job array
-    # on a one-node cluster it starts (tests/slurm/run_slurm_test.sh); only
-    # the tests need them
-    setup slurm-wlm munge "${report_packages[@]}" chromium
+    # on a one-node cluster it starts (tests/slurm/run_slurm_test.sh);
+    # chromium: the test that opens the report in a browser; only the tests
+    # need them. The report's packages: the tests that make reports.
+    setup slurm-wlm munge chromium "${report_packages[@]}"
     release
     ctest --test-dir build --output-on-failure -j "$(nproc)"
     # -O1 -g1: line numbers in the reports at a fraction of -O2 -g's build time
@@ -110,7 +118,7 @@ case "$cmd" in
   report)
     setup "${report_packages[@]}"
     release navlab_runtime
-    PYTHONPATH=framework/python exec /usr/bin/python3 -m navlab_report --navlab build/bin/navlab "$@"
+    exec build/bin/navlab report "$@"
     ;;
   *)
     echo "usage: scripts/dev.sh run [FILE] [options] | test | build | bench [OUT_DIR] [options] | report RUN_DIR" >&2

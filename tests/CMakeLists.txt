@@ -40,6 +40,7 @@ endif()
 # The conformance and CLI tests load the real plugins: build them first.
 get_property(plugin_targets GLOBAL PROPERTY NAVLAB_PLUGIN_TARGETS)
 foreach(t conformance_test cli_test eval_test paper_trace_test learning_test bench_test export_test
+          report_test
           resume_test config_fuzz_test loader_limits_test slurm_test)
   if(TARGET ${t} AND plugin_targets)
     add_dependencies(${t} ${plugin_targets} navlab)

@@ -6,7 +6,7 @@
 #      written there, on two free ports; wait for the node to be idle;
 #   2. `navlab slurm FILE --submit` on 4 trials of a few seconds (random
 #      agent, two phases, a --set that the tasks must get): a job array of 4
-#      tasks and a check job after it (`navlab status`);
+#      tasks and a check job after it (`navlab status`, then `navlab report`);
 #   3. while their trials run, `scontrol requeue` of task 1 (SLURM sends each
 #      of its processes SIGTERM; navlab saves its state and exits 75; SLURM
 #      runs the task again) and the time-limit warning to task 2 (SIGUSR1 to
@@ -14,8 +14,9 @@
 #      exits 75; the task requeues itself); both resume when they run again;
 #   4. every task and the check job must end COMPLETED, tasks 1 and 2 started
 #      twice, and the run folder must equal a local `navlab run` of the same
-#      file, byte for byte (every file but the logs and navlab's .navlab
-#      folder).
+#      file, byte for byte (every file but the logs, navlab's .navlab
+#      folder and the reports), and the check job must have made the report
+#      (where /usr/bin/python3 has the report's packages).
 #
 #   tests/slurm/run_slurm_test.sh NAVLAB_BINARY
 #
@@ -293,8 +294,13 @@ grep -q "requeueing ${array}_2" "$run/.navlab/slurm/${array}_2.log" ||
   fail "task 2 did not requeue itself"
 check_state=$(scontrol -o show job "$check" | sed -n 's/.*JobState=\([A-Z_]*\).*/\1/p')
 [ "$check_state" = COMPLETED ] || fail "the check job (navlab status) ended $check_state"
+if /usr/bin/python3 -c 'import matplotlib, numpy, scipy, pandas' 2>/dev/null; then
+  [ -s "$run/report/index.html" ] ||
+    fail "the check job made no report: $(cat "$run/.navlab/slurm/check_$check.log")"
+fi
 
 wait "$local_pid" || fail "the local run failed: $(cat "$tmp/local.out")"
-differences=$(diff -r --exclude=.navlab --exclude='*.log' "$local_run" "$run" 2>&1 | head -n 20)
+differences=$(diff -r --exclude=.navlab --exclude='*.log' --exclude=report "$local_run" "$run" 2>&1 |
+  head -n 20)
 [ -z "$differences" ] || fail "the SLURM run differs from the local run: $differences"
 say "passed: 4 array tasks, two stopped mid-run and resumed, identical to a local run"

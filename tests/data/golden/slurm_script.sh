@@ -5,8 +5,8 @@
 # into /data/my runs/small. Task K runs shard K/4 of the trial list (trial i, in trials.csv
 # order, is in shard i % 4 + 1) with `navlab run --shard K/4 --resume`.
 #   bash '/data/my runs/small.slurm.sh'
-#       submits the array, and a check job that runs `navlab status` when every
-#       task has ended (navlab slurm --submit runs this)
+#       submits the array, and a check job that runs `navlab status` and `navlab report`
+#       when every task has ended (navlab slurm --submit runs this)
 #   sbatch '/data/my runs/small.slurm.sh'
 #       submits the array only
 #   sbatch --array=3,7 '/data/my runs/small.slurm.sh'
@@ -119,20 +119,26 @@ submit() {
   array=${array%%;*}
   echo "submitted the job array $array ($shards task(s)): squeue -j $array"
   check=$(sbatch --parsable --array=0 --dependency="afterany:$array" \
-            --job-name="navlab-$name-check" --cpus-per-task=1 --time=5 \
+            --job-name="navlab-$name-check" --cpus-per-task=1 --time=30 \
             --no-requeue --output="${logs//%/%%}/check_%A.log" "$0" check) || {
     echo "navlab slurm: the check job was not submitted; once the array" \
          "has ended: $navlab status $out" >&2
     exit 1
   }
   check=${check%%;*}
-  echo "submitted the check job $check (navlab status once the array has" \
-       "ended): $logs/check_$check.log"
+  echo "submitted the check job $check (navlab status, then navlab report," \
+       "once the array has ended): $logs/check_$check.log"
 }
 
 case "${1:-}" in
   submit) submit ;;
-  check) exec "$navlab" "${plugin_path[@]}" status "$out" ;;
+  check)
+    # the report, once every trial is complete; a report that fails is
+    # reported and leaves the check COMPLETED
+    "$navlab" "${plugin_path[@]}" status "$out" || exit
+    "$navlab" "${plugin_path[@]}" report "$out" ||
+      echo "navlab slurm: the report was not made; once the cause is fixed:" \
+           "$navlab report $out" >&2 ;;
   "")
     if [ -n "${SLURM_ARRAY_TASK_ID:-}" ]; then run_task; else submit; fi ;;
   *)
