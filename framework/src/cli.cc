@@ -800,7 +800,7 @@ int CmdRun(Registry& registry, ArgReader& args, const std::vector<fs::path>& plu
   return report.failed == 0 ? 0 : 1;
 }
 
-// --- report -------------------------------------------------------------------------
+// --- report ----------------------------------------------------------------
 
 int CmdReport(ArgReader& args, const std::vector<fs::path>& plugin_dirs, std::ostream& out,
               std::ostream& err) {

@@ -453,7 +453,7 @@ void RemoveRunOutputs(const fs::path& out, const std::vector<fs::path>& keep) {
   Execute(plan);
 }
 
-// --- report folders ---------------------------------------------------------------
+// --- report folders --------------------------------------------------------
 
 std::optional<std::vector<std::string>> ReadReportMarker(const fs::path& dir) {
   const fs::path path = dir / kReportMarker;

@@ -106,7 +106,8 @@ def main():
     with open(exp, "w") as f:
         f.write(EXPERIMENT)
     out = os.path.join(args.work, "run")
-    subprocess.run([args.navlab, "run", exp, "--out", out, "--overwrite", "--quiet"], check=True)
+    subprocess.run([args.navlab, "run", exp, "--out", out, "--overwrite", "--quiet", "--no-report"],
+                   check=True)
     worst = 0.0
     for name, make in (("dtqn", lambda: peer.DTQN()), ("drqn", lambda: peer.DRQN_GRU())):
         trial = os.path.join(out, name, "seed_3")
