@@ -94,15 +94,17 @@ class ScopedEnv {
 // What the report's interpreter needs (the host checks before it runs it).
 bool PythonHasTheReportPackages() {
   static const bool ok =
-      std::system("/usr/bin/python3 -c 'import matplotlib, numpy, scipy, pandas' "
-                  ">/dev/null 2>&1") == 0;
+      std::system(
+          "/usr/bin/python3 -c 'import matplotlib, numpy, scipy, pandas' "
+          ">/dev/null 2>&1") == 0;
   return ok;
 }
 
-#define SKIP_WITHOUT_PYTHON()                                                         \
-  if (!PythonHasTheReportPackages())                                                  \
-  GTEST_SKIP() << "/usr/bin/python3 cannot import matplotlib, numpy, scipy, pandas " \
-                  "(apt-get install python3-matplotlib python3-pandas python3-scipy)"
+#define SKIP_WITHOUT_PYTHON()                                               \
+  if (!PythonHasTheReportPackages())                                        \
+  GTEST_SKIP()                                                              \
+      << "/usr/bin/python3 cannot import matplotlib, numpy, scipy, pandas " \
+         "(apt-get install python3-matplotlib python3-pandas python3-scipy)"
 
 // Runs the navlab binary with stdout and stderr into one pipe (not a
 // terminal) and returns its exit code and everything it printed.
@@ -120,7 +122,8 @@ Result Spawn(const std::vector<std::string>& args) {
   posix_spawn_file_actions_adddup2(&actions, fds[1], STDERR_FILENO);
   posix_spawn_file_actions_addclose(&actions, fds[0]);
   pid_t pid = 0;
-  const int rc = posix_spawn(&pid, kNavlab.c_str(), &actions, nullptr, argv.data(), environ);
+  const int rc = posix_spawn(&pid, kNavlab.c_str(), &actions, nullptr,
+                             argv.data(), environ);
   posix_spawn_file_actions_destroy(&actions);
   close(fds[1]);
   std::string output;
@@ -134,15 +137,18 @@ Result Spawn(const std::vector<std::string>& args) {
   if (rc != 0) return {-1, "", "spawn failed"};
   int status = 0;
   waitpid(pid, &status, 0);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status), output, ""};
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status),
+          output, ""};
 }
 
 class ReportTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("navlab_report_" +
-            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    dir_ =
+        fs::temp_directory_path() /
+        ("navlab_report_" +
+         std::string(
+             ::testing::UnitTest::GetInstance()->current_test_info()->name()));
     fs::remove_all(dir_);
     fs::create_directories(dir_);
   }
@@ -195,7 +201,8 @@ env.platform_present = false
     std::vector<std::string> out;
     for (const auto& e : fs::directory_iterator(dir)) {
       const std::string name = e.path().filename().string();
-      if (name.size() > 4 && name.rfind(".tmp") == name.size() - 4) out.push_back(name);
+      if (name.size() > 4 && name.rfind(".tmp") == name.size() - 4)
+        out.push_back(name);
     }
     return out;
   }
@@ -208,25 +215,33 @@ env.platform_present = false
 // (here: not made, as NAVLAB_NO_REPORT is set).
 TEST_F(ReportTest, ARunThroughAPipePrintsPlainLines) {
   const fs::path out = dir_ / "run";
-  const Result r = Spawn({"run", Small().string(), "--out", out.string(), "--jobs", "1"});
+  const Result r =
+      Spawn({"run", Small().string(), "--out", out.string(), "--jobs", "1"});
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_EQ(r.out.find('\r'), std::string::npos) << r.out;
   EXPECT_EQ(r.out.find('\033'), std::string::npos) << r.out;
   const std::vector<std::string> lines = Lines(r.out);
   ASSERT_GE(lines.size(), 4u) << r.out;
   for (int seed = 0; seed < 2; ++seed) {
-    const std::string prefix = fmt::format("trial seed_{}: complete, 5 episodes in ", seed);
-    const auto n = std::count_if(lines.begin(), lines.end(), [&](const std::string& l) {
-      return l.rfind(prefix, 0) == 0 && l.size() > 2 && l.substr(l.size() - 2) == " s";
-    });
+    const std::string prefix =
+        fmt::format("trial seed_{}: complete, 5 episodes in ", seed);
+    const auto n =
+        std::count_if(lines.begin(), lines.end(), [&](const std::string& l) {
+          return l.rfind(prefix, 0) == 0 && l.size() > 2 &&
+                 l.substr(l.size() - 2) == " s";
+        });
     EXPECT_EQ(n, 1) << r.out;
   }
-  EXPECT_EQ(lines[2], "2 of 2 trial(s) completed; results in " + out.string()) << r.out;
+  EXPECT_EQ(lines[2], "2 of 2 trial(s) completed; results in " + out.string())
+      << r.out;
   EXPECT_EQ(lines[3], "summary: 2 of 2 trial(s) complete") << r.out;
-  EXPECT_THAT(r.out, AllOf(HasSubstr("last 100 episodes of phase \"acquisition\""),
-                           HasSubstr("episodes of phase \"probe\"")));
-  EXPECT_EQ(lines.back(), "report: not made (NAVLAB_NO_REPORT is set); make it with: "
-                          "navlab report " + out.string());
+  EXPECT_THAT(r.out,
+              AllOf(HasSubstr("last 100 episodes of phase \"acquisition\""),
+                    HasSubstr("episodes of phase \"probe\"")));
+  EXPECT_EQ(lines.back(),
+            "report: not made (NAVLAB_NO_REPORT is set); make it with: "
+            "navlab report " +
+                out.string());
   EXPECT_FALSE(fs::exists(out / "report"));
 }
 
@@ -251,7 +266,8 @@ TEST_F(ReportTest, ALogGetsProgressLinesWithAnEta) {
   for (const std::string& l : Lines(log)) {
     if (l.rfind("progress: [", 0) != 0) continue;
     ++progress;
-    EXPECT_THAT(l, AllOf(HasSubstr(" trials] "), HasSubstr("/3004 episodes"), HasSubstr("ETA ")));
+    EXPECT_THAT(l, AllOf(HasSubstr(" trials] "), HasSubstr("/3004 episodes"),
+                         HasSubstr("ETA ")));
   }
   EXPECT_GE(progress, 1) << "the run took less than 0.02 s?\n" << log;
 }
@@ -263,7 +279,9 @@ TEST_F(ReportTest, ACompleteRunMakesTheReportAndOverwriteReplacesIt) {
   const std::string file = Small().string();
   Result r = Cli({"run", file, "--out", out.string()});
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_EQ(Lines(r.out).back(), "report: " + (out / "report" / "index.html").string()) << r.out;
+  EXPECT_EQ(Lines(r.out).back(),
+            "report: " + (out / "report" / "index.html").string())
+      << r.out;
   EXPECT_THAT(Read(out / "report" / "index.html"), HasSubstr("<title>"));
   EXPECT_THAT(Read(out / "report" / "navlab_report.toml"),
               AllOf(HasSubstr("\"index.html\""), HasSubstr(out.string())));
@@ -299,18 +317,26 @@ TEST_F(ReportTest, ACompleteRunMakesTheReportAndOverwriteReplacesIt) {
 TEST_F(ReportTest, NoReportAndIncompleteRunsSayHowToMakeIt) {
   const ScopedEnv report_on("NAVLAB_NO_REPORT", std::nullopt);
   const fs::path out = dir_ / "run";
-  Result r = Cli({"run", Small().string(), "--out", out.string(), "--no-report"});
+  Result r =
+      Cli({"run", Small().string(), "--out", out.string(), "--no-report"});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(Lines(r.out).back(),
-            "report: not made (--no-report); make it with: navlab report " + out.string());
+            "report: not made (--no-report); make it with: navlab report " +
+                out.string());
   EXPECT_FALSE(fs::exists(out / "report"));
   // a shard makes none: the other shards' trials are missing
   const fs::path sharded = dir_ / "sharded";
-  r = Cli({"run", Small().string(), "--out", sharded.string(), "--shard", "1/2"});
+  r = Cli(
+      {"run", Small().string(), "--out", sharded.string(), "--shard", "1/2"});
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_THAT(r.out, HasSubstr("summary: 1 of 2 trial(s) complete, 1 missing (1 not started)"));
-  EXPECT_EQ(Lines(r.out).back(), "report: not made by a shard; once every shard has ended: "
-                                 "navlab report " + sharded.string());
+  EXPECT_THAT(
+      r.out,
+      HasSubstr(
+          "summary: 1 of 2 trial(s) complete, 1 missing (1 not started)"));
+  EXPECT_EQ(Lines(r.out).back(),
+            "report: not made by a shard; once every shard has ended: "
+            "navlab report " +
+                sharded.string());
   EXPECT_FALSE(fs::exists(sharded / "report"));
 }
 
@@ -322,12 +348,15 @@ TEST_F(ReportTest, AFailingReportWarnsAndLeavesTheExitCode) {
   const fs::path out = dir_ / "run";
   const Result r = Cli({"run", Small().string(), "--out", out.string()});
   EXPECT_EQ(r.code, 0) << r.err;
-  EXPECT_THAT(r.err, AllOf(HasSubstr("warning: the report was not made"),
-                           HasSubstr("apt-get install python3-matplotlib python3-pandas "
-                                     "python3-scipy"),
-                           HasSubstr("retry: navlab report " + out.string())));
+  EXPECT_THAT(
+      r.err,
+      AllOf(HasSubstr("warning: the report was not made"),
+            HasSubstr("apt-get install python3-matplotlib python3-pandas "
+                      "python3-scipy"),
+            HasSubstr("retry: navlab report " + out.string())));
   EXPECT_EQ(Lines(r.out).back(),
-            "report: not made (see the warning); retry: navlab report " + out.string());
+            "report: not made (see the warning); retry: navlab report " +
+                out.string());
   EXPECT_FALSE(fs::exists(out / "report"));
   EXPECT_TRUE(Temporaries(out).empty());
 }
@@ -345,13 +374,16 @@ TEST_F(ReportTest, AMissingInterpreterOrPackageIsExitCodeTwoWithTheHint) {
   }
   if (!fs::exists("/usr/bin/python3")) GTEST_SKIP() << "no /usr/bin/python3";
   // Debian's Python without its site packages: no matplotlib, numpy, ...
-  const ScopedEnv python("NAVLAB_PYTHON",
-                         FakePython("exec /usr/bin/python3 -S \"$@\"\n").string());
+  const ScopedEnv python(
+      "NAVLAB_PYTHON",
+      FakePython("exec /usr/bin/python3 -S \"$@\"\n").string());
   const Result r = Cli({"report", out.string()});
   EXPECT_EQ(r.code, 2);
-  EXPECT_THAT(r.err, AllOf(HasSubstr("cannot import: matplotlib, numpy, scipy, pandas"),
-                           HasSubstr("apt-get install python3-matplotlib python3-pandas "
-                                     "python3-scipy")));
+  EXPECT_THAT(
+      r.err,
+      AllOf(HasSubstr("cannot import: matplotlib, numpy, scipy, pandas"),
+            HasSubstr("apt-get install python3-matplotlib python3-pandas "
+                      "python3-scipy")));
   EXPECT_FALSE(fs::exists(out / "report"));
   EXPECT_TRUE(Temporaries(out).empty());
 }
@@ -381,7 +413,8 @@ TEST_F(ReportTest, TheReportGetsItsCommandLineAndItsExitCodeIsTheReports) {
   EXPECT_EQ(r.out, "report: " + (report / "index.html").string() + "\n");
   const std::vector<std::string> args = Lines(Read(calls));
   ASSERT_EQ(args.size(), 8u) << Read(calls);
-  const fs::path package = fs::path(NAVLAB_BINARY_DIR) / "share" / "navlab" / "python";
+  const fs::path package =
+      fs::path(NAVLAB_BINARY_DIR) / "share" / "navlab" / "python";
   EXPECT_EQ(args[0], package.string() + ":/elsewhere");
   EXPECT_EQ(args[1], "-m");
   EXPECT_EQ(args[2], "navlab_report");
@@ -418,7 +451,8 @@ TEST_F(ReportTest, ReportRefusesWhatIsNotARunFolder) {
   EXPECT_THAT(r.err, HasSubstr("takes the run folder first"));
   Write("run/trials.csv", "trial,variant,seed,env,agent,path\n");
   Write("file", "x");
-  r = Cli({"report", (dir_ / "run").string(), "--out", (dir_ / "file").string()});
+  r = Cli(
+      {"report", (dir_ / "run").string(), "--out", (dir_ / "file").string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("is not a folder"));
 }
@@ -428,7 +462,8 @@ TEST_F(ReportTest, HelpShowsTheCommandAndThePackagesOptions) {
   EXPECT_EQ(r.code, 0);
   EXPECT_THAT(r.out, HasSubstr("usage: navlab report RUN_DIR [--out DIR]"));
   if (fs::exists("/usr/bin/python3")) {
-    EXPECT_THAT(r.out, AllOf(HasSubstr("The report package's options"), HasSubstr("--navlab")));
+    EXPECT_THAT(r.out, AllOf(HasSubstr("The report package's options"),
+                             HasSubstr("--navlab")));
   }
 }
 

@@ -29,7 +29,7 @@ using ::testing::Not;
 // t_{0.975, df} from a printed table (e.g. NIST/SEMATECH e-Handbook 1.3.6.7.2).
 TEST(StudentT975Test, MatchesTheTable) {
   const std::vector<std::pair<int, double>> table = {
-      {1, 12.706205}, {2, 4.302653}, {3, 3.182446}, {5, 2.570582},
+      {1, 12.706205}, {2, 4.302653},  {3, 3.182446},  {5, 2.570582},
       {10, 2.228139}, {30, 2.042272}, {100, 1.983972}};
   for (const auto& [df, t] : table) EXPECT_NEAR(StudentT975(df), t, 1e-6) << df;
   EXPECT_THROW(StudentT975(0), Error);
@@ -59,7 +59,8 @@ TEST(IsPlatformKeyTest, NamesThatHoldPlatform) {
 // One trial of a synthetic run: its values in the phases the summary reads.
 struct FakeTrial {
   std::string id, variant, lr, platform, seed;
-  run_folder::TrialStatus::State state = run_folder::TrialStatus::State::kComplete;
+  run_folder::TrialStatus::State state =
+      run_folder::TrialStatus::State::kComplete;
   int successes = 0;          // of the last 100 reversal episodes
   double latency = 0.0;       // of each of them
   std::vector<double> probe;  // target_quadrant_share of probe_2's episodes
@@ -68,9 +69,11 @@ struct FakeTrial {
 class RunSummaryTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("navlab_summary_" +
-            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    dir_ =
+        fs::temp_directory_path() /
+        ("navlab_summary_" +
+         std::string(
+             ::testing::UnitTest::GetInstance()->current_test_info()->name()));
     fs::remove_all(dir_);
     fs::create_directories(dir_);
   }
@@ -103,30 +106,37 @@ greedy = true
     std::ofstream index(dir_ / "trials.csv");
     index << "trial,variant,agent.lr,env.platform_polar,seed,env,agent,path\n";
     for (const FakeTrial& t : trials) {
-      index << t.id << "," << t.variant << "," << t.lr << ",\"" << t.platform << "\","
-            << t.seed << ",circular_mwm,dtqn," << t.id << "/episodes.csv\n";
+      index << t.id << "," << t.variant << "," << t.lr << ",\"" << t.platform
+            << "\"," << t.seed << ",circular_mwm,dtqn," << t.id
+            << "/episodes.csv\n";
       const fs::path d = dir_ / t.id;
       fs::create_directories(d);
       if (t.state == run_folder::TrialStatus::State::kNotStarted) continue;
       run_folder::TrialStatus status;
       status.state = t.state;
       status.episodes = 161;
-      status.episodes_done = t.state == run_folder::TrialStatus::State::kComplete ? 161 : 60;
+      status.episodes_done =
+          t.state == run_folder::TrialStatus::State::kComplete ? 161 : 60;
       run_folder::WriteTrialStatus(d, status);
-      std::ofstream(d / "resolved.toml") << "[experiment]\nname = \"fake\"\n\n" << kPhases;
+      std::ofstream(d / "resolved.toml") << "[experiment]\nname = \"fake\"\n\n"
+                                         << kPhases;
       // a partial or failed trial's rows must not count: give it an
       // episodes.csv anyway, with values that would show
       std::ofstream e(d / "episodes.csv");
-      e << "episode,phase,steps,return,success,latency,target_quadrant_share,strategy\n";
+      e << "episode,phase,steps,return,success,latency,target_quadrant_share,"
+           "strategy\n";
       int k = 0;
-      for (int i = 0; i < 5; ++i) e << k++ << ",acquisition,9,0,0,999,0.9,direct\n";
+      for (int i = 0; i < 5; ++i)
+        e << k++ << ",acquisition,9,0,0,999,0.9,direct\n";
       for (int i = 0; i < 2; ++i) e << k++ << ",probe,9,0,0,999,0.9,direct\n";
-      for (int i = 0; i < 50; ++i) e << k++ << ",reversal,9,0,0,999,0.9,direct\n";
+      for (int i = 0; i < 50; ++i)
+        e << k++ << ",reversal,9,0,0,999,0.9,direct\n";
       for (int i = 0; i < 100; ++i) {
-        e << k++ << ",reversal,9,0," << (i < t.successes ? 1 : 0) << "," << t.latency
-          << ",0.9,direct\n";
+        e << k++ << ",reversal,9,0," << (i < t.successes ? 1 : 0) << ","
+          << t.latency << ",0.9,direct\n";
       }
-      for (double q : t.probe) e << k++ << ",probe_2,9,0,0,60," << q << ",direct\n";
+      for (double q : t.probe)
+        e << k++ << ",probe_2,9,0,0,60," << q << ",direct\n";
       e << k++ << ",probe_2,9,0,0,60,NaN,direct\n";  // a NaN is left out
     }
   }
@@ -144,7 +154,9 @@ double HalfWidth(const std::vector<double>& v, double t) {
          std::sqrt(static_cast<double>(v.size()));
 }
 
-std::string Fixed(double v, int decimals) { return fmt::format("{:.{}f}", v, decimals); }
+std::string Fixed(double v, int decimals) {
+  return fmt::format("{:.{}f}", v, decimals);
+}
 
 std::vector<std::string> Words(const std::string& line) {
   std::istringstream in(line);
@@ -157,18 +169,90 @@ TEST_F(RunSummaryTest, GroupsPoolPlatformsAndSeedsAndCountMissingTrials) {
   using State = run_folder::TrialStatus::State;
   WriteRun({
       // a, lr 0.1: three trials over two platforms and two seeds
-      {"a/p1/s0", "a", "0.1", "[0.1, 1.5]", "0", State::kComplete, 50, 10.0, {0.1, 0.3}},
-      {"a/p2/s0", "a", "0.1", "[0.2, 1.5]", "0", State::kComplete, 60, 20.0, {0.3, 0.3}},
-      {"a/p1/s1", "a", "0.1", "[0.1, 1.5]", "1", State::kComplete, 70, 30.0, {0.4, 0.4}},
+      {"a/p1/s0",
+       "a",
+       "0.1",
+       "[0.1, 1.5]",
+       "0",
+       State::kComplete,
+       50,
+       10.0,
+       {0.1, 0.3}},
+      {"a/p2/s0",
+       "a",
+       "0.1",
+       "[0.2, 1.5]",
+       "0",
+       State::kComplete,
+       60,
+       20.0,
+       {0.3, 0.3}},
+      {"a/p1/s1",
+       "a",
+       "0.1",
+       "[0.1, 1.5]",
+       "1",
+       State::kComplete,
+       70,
+       30.0,
+       {0.4, 0.4}},
       // a, lr 0.2: two trials
-      {"a2/p1/s0", "a", "0.2", "[0.1, 1.5]", "0", State::kComplete, 20, 40.0, {0.5}},
-      {"a2/p2/s0", "a", "0.2", "[0.2, 1.5]", "0", State::kComplete, 40, 60.0, {0.7}},
+      {"a2/p1/s0",
+       "a",
+       "0.2",
+       "[0.1, 1.5]",
+       "0",
+       State::kComplete,
+       20,
+       40.0,
+       {0.5}},
+      {"a2/p2/s0",
+       "a",
+       "0.2",
+       "[0.2, 1.5]",
+       "0",
+       State::kComplete,
+       40,
+       60.0,
+       {0.7}},
       // b, lr 0.1: one of two complete
-      {"b/p1/s0", "b", "0.1", "[0.1, 1.5]", "0", State::kComplete, 90, 5.0, {0.8}},
-      {"b/p2/s0", "b", "0.1", "[0.2, 1.5]", "0", State::kNotStarted, 0, 0.0, {}},
+      {"b/p1/s0",
+       "b",
+       "0.1",
+       "[0.1, 1.5]",
+       "0",
+       State::kComplete,
+       90,
+       5.0,
+       {0.8}},
+      {"b/p2/s0",
+       "b",
+       "0.1",
+       "[0.2, 1.5]",
+       "0",
+       State::kNotStarted,
+       0,
+       0.0,
+       {}},
       // b, lr 0.2: none complete
-      {"b2/p1/s0", "b", "0.2", "[0.1, 1.5]", "0", State::kFailed, 100, 1.0, {1.0}},
-      {"b2/p2/s0", "b", "0.2", "[0.2, 1.5]", "0", State::kPartial, 100, 1.0, {1.0}},
+      {"b2/p1/s0",
+       "b",
+       "0.2",
+       "[0.1, 1.5]",
+       "0",
+       State::kFailed,
+       100,
+       1.0,
+       {1.0}},
+      {"b2/p2/s0",
+       "b",
+       "0.2",
+       "[0.2, 1.5]",
+       "0",
+       State::kPartial,
+       100,
+       1.0,
+       {1.0}},
   });
   const RunSummary s = SummarizeRun(dir_);
   EXPECT_EQ(s.trials, 9);
@@ -188,12 +272,14 @@ TEST_F(RunSummaryTest, GroupsPoolPlatformsAndSeedsAndCountMissingTrials) {
   EXPECT_EQ(a1.complete, 3);
   EXPECT_EQ(a1.success.n, 3);
   EXPECT_NEAR(a1.success.mean, 0.6, 1e-12);
-  EXPECT_NEAR(a1.success.half_width, HalfWidth({0.5, 0.6, 0.7}, 4.302653), 1e-6);
+  EXPECT_NEAR(a1.success.half_width, HalfWidth({0.5, 0.6, 0.7}, 4.302653),
+              1e-6);
   EXPECT_NEAR(a1.latency.mean, 20.0, 1e-12);
   EXPECT_NEAR(a1.latency.half_width, HalfWidth({10, 20, 30}, 4.302653), 1e-5);
   // per trial the mean of its probe episodes (NaN left out): 0.2, 0.3, 0.4
   EXPECT_NEAR(a1.probe_share.mean, 0.3, 1e-12);
-  EXPECT_NEAR(a1.probe_share.half_width, HalfWidth({0.2, 0.3, 0.4}, 4.302653), 1e-6);
+  EXPECT_NEAR(a1.probe_share.half_width, HalfWidth({0.2, 0.3, 0.4}, 4.302653),
+              1e-6);
 
   const SummaryGroup& a2 = s.groups[1];
   EXPECT_EQ(a2.labels, (std::vector<std::string>{"a", "0.2"}));
@@ -214,11 +300,14 @@ TEST_F(RunSummaryTest, GroupsPoolPlatformsAndSeedsAndCountMissingTrials) {
   EXPECT_TRUE(std::isnan(b2.success.mean));
 
   const std::string text = FormatRunSummary(s);
-  EXPECT_THAT(text, HasSubstr("6 of 9 trial(s) complete, 3 missing (1 failed, 1 partial, "
-                              "1 not started)"));
+  EXPECT_THAT(
+      text,
+      HasSubstr("6 of 9 trial(s) complete, 3 missing (1 failed, 1 partial, "
+                "1 not started)"));
   EXPECT_THAT(text, HasSubstr("last 100 episodes of phase \"reversal\""));
   EXPECT_THAT(text, HasSubstr("phase \"probe_2\""));
-  EXPECT_THAT(text, HasSubstr("pooled with the seeds (platforms): env.platform_polar"));
+  EXPECT_THAT(
+      text, HasSubstr("pooled with the seeds (platforms): env.platform_polar"));
   EXPECT_EQ(text.find('\r'), std::string::npos);
   EXPECT_EQ(text.back(), '\n');
   std::vector<std::string> lines;
@@ -227,16 +316,19 @@ TEST_F(RunSummaryTest, GroupsPoolPlatformsAndSeedsAndCountMissingTrials) {
   ASSERT_GE(lines.size(), 5u);
   const std::vector<std::string> rows(lines.end() - 4, lines.end());
   const std::string header = lines[lines.size() - 5];
-  EXPECT_EQ(Words(header), (std::vector<std::string>{"variant", "agent.lr", "trials", "success",
-                                                      "latency", "target", "quadrant"}));
+  EXPECT_EQ(Words(header), (std::vector<std::string>{
+                               "variant", "agent.lr", "trials", "success",
+                               "latency", "target", "quadrant"}));
   EXPECT_EQ(Words(rows[0]),
-            (std::vector<std::string>{"a", "0.1", "3", "0.600", "+-",
-                                      Fixed(HalfWidth({0.5, 0.6, 0.7}, 4.302653), 3),
-                                      "20.0", "+-", Fixed(HalfWidth({10, 20, 30}, 4.302653), 1),
-                                      "0.300", "+-",
-                                      Fixed(HalfWidth({0.2, 0.3, 0.4}, 4.302653), 3)}));
-  EXPECT_EQ(Words(rows[2]), (std::vector<std::string>{"b", "0.1", "1/2", "0.900", "5.0", "0.800"}));
-  EXPECT_EQ(Words(rows[3]), (std::vector<std::string>{"b", "0.2", "0/2", "-", "-", "-"}));
+            (std::vector<std::string>{
+                "a", "0.1", "3", "0.600", "+-",
+                Fixed(HalfWidth({0.5, 0.6, 0.7}, 4.302653), 3), "20.0", "+-",
+                Fixed(HalfWidth({10, 20, 30}, 4.302653), 1), "0.300", "+-",
+                Fixed(HalfWidth({0.2, 0.3, 0.4}, 4.302653), 3)}));
+  EXPECT_EQ(Words(rows[2]), (std::vector<std::string>{
+                                "b", "0.1", "1/2", "0.900", "5.0", "0.800"}));
+  EXPECT_EQ(Words(rows[3]),
+            (std::vector<std::string>{"b", "0.2", "0/2", "-", "-", "-"}));
   // aligned: the rows with intervals end where the header does, and their
   // "+-" stand one above the other
   EXPECT_EQ(rows[0].size(), header.size()) << rows[0];
@@ -256,20 +348,23 @@ TEST_F(RunSummaryTest, WithoutVariantsOrProbeTheAgentNamesTheRows) {
     run_folder::TrialStatus status;
     status.state = run_folder::TrialStatus::State::kComplete;
     run_folder::WriteTrialStatus(d, status);
-    std::ofstream(d / "resolved.toml") << "[experiment]\nname = \"x\"\n";  // one phase, "main"
+    std::ofstream(d / "resolved.toml")
+        << "[experiment]\nname = \"x\"\n";  // one phase, "main"
     std::ofstream e(d / "episodes.csv");
     e << "episode,phase,steps,return,success,latency\n";
     // 120 episodes: the last 100 count; success in the last 100: 25 or 75
     for (int i = 0; i < 120; ++i) {
       const bool success = i >= 20 && (i - 20) < (seed == 0 ? 25 : 75);
-      e << i << ",main,1,0," << (success ? 1 : 0) << "," << (i < 20 ? 500 : 10 + seed) << "\n";
+      e << i << ",main,1,0," << (success ? 1 : 0) << ","
+        << (i < 20 ? 500 : 10 + seed) << "\n";
     }
   }
   const RunSummary s = SummarizeRun(dir_);
   EXPECT_EQ(s.label_columns, (std::vector<std::string>{"agent"}));
   ASSERT_EQ(s.groups.size(), 1u);
   EXPECT_NEAR(s.groups[0].success.mean, 0.5, 1e-12);
-  EXPECT_NEAR(s.groups[0].success.half_width, HalfWidth({0.25, 0.75}, 12.706205), 1e-6);
+  EXPECT_NEAR(s.groups[0].success.half_width,
+              HalfWidth({0.25, 0.75}, 12.706205), 1e-6);
   EXPECT_NEAR(s.groups[0].latency.mean, 10.5, 1e-12);
   EXPECT_TRUE(s.probe_phases.empty());
   const std::string text = FormatRunSummary(s);

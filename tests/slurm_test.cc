@@ -467,18 +467,19 @@ TEST_F(SlurmTaskTest, AFailedRunIsNotRequeued) {
 // The check job: `navlab status`, and `navlab report` only when status says
 // every trial is complete; a failed report leaves the check job COMPLETED.
 TEST_F(SlurmTaskTest, TheCheckJobRunsNavlabStatusThenTheReport) {
-  for (const auto& [status_code, report_code] : {std::pair{3, 0}, std::pair{0, 0},
-                                                 std::pair{0, 2}}) {
+  for (const auto& [status_code, report_code] :
+       {std::pair{3, 0}, std::pair{0, 0}, std::pair{0, 2}}) {
     SCOPED_TRACE(fmt::format("status {}, report {}", status_code, report_code));
     fs::remove(args_);
-    const fs::path navlab =
-        Stub("navlab", fmt::format("printf '%s\\n' \"$@\" >> {}\n"
-                                   "[ \"$1\" = status ] && exit {}\nexit {}\n",
-                                   Quote(args_.string()), status_code, report_code));
+    const fs::path navlab = Stub(
+        "navlab", fmt::format("printf '%s\\n' \"$@\" >> {}\n"
+                              "[ \"$1\" = status ] && exit {}\nexit {}\n",
+                              Quote(args_.string()), status_code, report_code));
     SlurmJob job = Job(navlab);
     fs::create_directories(job.options.script.parent_path());
     std::ofstream(job.options.script) << SlurmScript(job);
-    EXPECT_EQ(Shell("bash " + Quote(job.options.script.string()) + " check >/dev/null 2>&1"),
+    EXPECT_EQ(Shell("bash " + Quote(job.options.script.string()) +
+                    " check >/dev/null 2>&1"),
               status_code);
     std::vector<std::string> expected = {"status", job.output.string()};
     if (status_code == 0) {

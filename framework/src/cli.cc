@@ -667,9 +667,9 @@ bool NoReportFromEnvironment() {
 // The end of `navlab run`: the summary table of the run folder and, for a
 // complete unsharded run, the report; the last line says where the report
 // is, or how to make it. Never changes the run's exit code.
-void FinishRun(const RunOptions& options, const RunReport& report, bool make_report,
-               const std::vector<fs::path>& plugin_dirs, std::ostream& out,
-               std::ostream& err) {
+void FinishRun(const RunOptions& options, const RunReport& report,
+               bool make_report, const std::vector<fs::path>& plugin_dirs,
+               std::ostream& out, std::ostream& err) {
   const std::string dir = options.output.string();
   try {
     out << FormatRunSummary(SummarizeRun(options.output));
@@ -678,20 +678,22 @@ void FinishRun(const RunOptions& options, const RunReport& report, bool make_rep
   }
   const std::string retry = fmt::format("navlab report {}", dir);
   if (options.shard_count > 1) {
-    out << fmt::format("report: not made by a shard; once every shard has ended: {}\n",
-                       retry);
+    out << fmt::format(
+        "report: not made by a shard; once every shard has ended: {}\n", retry);
     return;
   }
   if (!report.all_complete()) {
-    out << fmt::format("report: not made, {} trial(s) not complete; once they are "
-                       "(or now, of the complete ones): {}\n",
-                       report.trials - report.completed - report.skipped, retry);
+    out << fmt::format(
+        "report: not made, {} trial(s) not complete; once they are "
+        "(or now, of the complete ones): {}\n",
+        report.trials - report.completed - report.skipped, retry);
     return;
   }
   if (!make_report) {
-    out << fmt::format("report: not made ({}); make it with: {}\n",
-                       NoReportFromEnvironment() ? "NAVLAB_NO_REPORT is set" : "--no-report",
-                       retry);
+    out << fmt::format(
+        "report: not made ({}); make it with: {}\n",
+        NoReportFromEnvironment() ? "NAVLAB_NO_REPORT is set" : "--no-report",
+        retry);
     return;
   }
   ReportOptions r;
@@ -701,21 +703,24 @@ void FinishRun(const RunOptions& options, const RunReport& report, bool make_rep
   try {
     const int code = MakeReport(r, out, err);
     if (code == 0) {
-      out << fmt::format("report: {}\n", (ReportOutput(r) / "index.html").string());
+      out << fmt::format("report: {}\n",
+                         (ReportOutput(r) / "index.html").string());
       return;
     }
     why = fmt::format("the report package ended with exit code {}", code);
   } catch (const std::exception& e) {
     why = e.what();
   }
-  err << fmt::format("warning: the report was not made (the run's results are "
-                     "complete): {}\n  retry: {}\n",
-                     why, retry);
+  err << fmt::format(
+      "warning: the report was not made (the run's results are "
+      "complete): {}\n  retry: {}\n",
+      why, retry);
   out << fmt::format("report: not made (see the warning); retry: {}\n", retry);
 }
 
-int CmdRun(Registry& registry, ArgReader& args, const std::vector<fs::path>& plugin_dirs,
-           std::ostream& out, std::ostream& err) {
+int CmdRun(Registry& registry, ArgReader& args,
+           const std::vector<fs::path>& plugin_dirs, std::ostream& out,
+           std::ostream& err) {
   ExperimentArgs e;
   RunOptions options;
   bool quiet = false;
@@ -759,7 +764,7 @@ int CmdRun(Registry& registry, ArgReader& args, const std::vector<fs::path>& plu
   options.output = OutputFolder(experiment, out_dir);
   CheckOutputFolder(experiment, options.output, !out_dir.empty());
   options.keep = {fs::path(e.file)};
-  options.progress = quiet                     ? ProgressOutput::kNone
+  options.progress = quiet                        ? ProgressOutput::kNone
                      : isatty(STDERR_FILENO) != 0 ? ProgressOutput::kTerminal
                                                   : ProgressOutput::kLog;
   struct sigaction action {};
@@ -802,8 +807,8 @@ int CmdRun(Registry& registry, ArgReader& args, const std::vector<fs::path>& plu
 
 // --- report ----------------------------------------------------------------
 
-int CmdReport(ArgReader& args, const std::vector<fs::path>& plugin_dirs, std::ostream& out,
-              std::ostream& err) {
+int CmdReport(ArgReader& args, const std::vector<fs::path>& plugin_dirs,
+              std::ostream& out, std::ostream& err) {
   ReportOptions options;
   options.plugin_dirs = plugin_dirs;
   while (!args.Done()) {
@@ -822,11 +827,13 @@ int CmdReport(ArgReader& args, const std::vector<fs::path>& plugin_dirs, std::os
     }
   }
   if (options.run_dir.empty()) {
-    throw UsageError("report needs a run folder\n  hint: navlab report runs/quickstart");
+    throw UsageError(
+        "report needs a run folder\n  hint: navlab report runs/quickstart");
   }
   const int code = MakeReport(options, out, err);
   if (code == 0) {
-    out << fmt::format("report: {}\n", (ReportOutput(options) / "index.html").string());
+    out << fmt::format("report: {}\n",
+                       (ReportOutput(options) / "index.html").string());
   }
   return code;
 }
@@ -1336,7 +1343,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     }
     ArgReader command_args(rest);
     if (command == "status") return CmdStatus(command_args, out);
-    if (command == "report") return CmdReport(command_args, plugin_dirs, out, err);
+    if (command == "report")
+      return CmdReport(command_args, plugin_dirs, out, err);
     // The registry (and the plugin libraries) outlive the catch blocks
     // below, which may still refer to an exception a plugin threw. Each
     // command loads the plugins it needs; a file skipped on the way is a
@@ -1351,7 +1359,8 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     if (command == "plugins") return CmdPlugins(registry, command_args, out);
     if (command == "describe") return CmdDescribe(registry, command_args, out);
     if (command == "validate") return CmdValidate(registry, command_args, out);
-    if (command == "run") return CmdRun(registry, command_args, plugin_dirs, out, err);
+    if (command == "run")
+      return CmdRun(registry, command_args, plugin_dirs, out, err);
     if (command == "eval") return CmdEval(registry, command_args, out);
     if (command == "bench") return CmdBench(registry, command_args, out, err);
     if (command == "export") return CmdExport(command_args, out);

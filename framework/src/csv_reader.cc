@@ -57,7 +57,8 @@ bool CsvReader::Next(std::vector<std::string>& fields) {
   }
 }
 
-CsvColumns::CsvColumns(CsvReader& reader, std::string hint) : hint_(std::move(hint)) {
+CsvColumns::CsvColumns(CsvReader& reader, std::string hint)
+    : hint_(std::move(hint)) {
   if (!reader.Next(names_) || IsBlankRecord(names_)) {
     throw ConfigError({reader.path().string(), 1, 0}, "",
                       fmt::format("{} is empty: it has no header line",

@@ -55,7 +55,8 @@ class NAVLAB_API CsvColumns {
   // Throws ConfigError naming the file and the column when it is missing.
   size_t Require(std::string_view name) const;
   // Checks that a record has one field per column (ConfigError at its line).
-  void Check(const CsvReader& reader, const std::vector<std::string>& fields) const;
+  void Check(const CsvReader& reader,
+             const std::vector<std::string>& fields) const;
   const std::vector<std::string>& names() const { return names_; }
 
  private:

@@ -64,9 +64,10 @@ Child RunChild(const std::vector<std::string>& argv,
   for (char** e = environ; *e; ++e) {
     const std::string entry = *e;
     const std::string name = entry.substr(0, entry.find('='));
-    const bool replaced = std::any_of(env.begin(), env.end(), [&](const std::string& n) {
-      return n.compare(0, name.size() + 1, name + "=") == 0;
-    });
+    const bool replaced =
+        std::any_of(env.begin(), env.end(), [&](const std::string& n) {
+          return n.compare(0, name.size() + 1, name + "=") == 0;
+        });
     if (!replaced) environment.push_back(entry);
   }
   environment.insert(environment.end(), env.begin(), env.end());
@@ -78,7 +79,8 @@ Child RunChild(const std::vector<std::string>& argv,
   args.push_back(nullptr);
 
   int out_pipe[2], err_pipe[2];
-  if (pipe2(out_pipe, O_CLOEXEC) != 0) throw Error(fmt::format("pipe: {}", std::strerror(errno)));
+  if (pipe2(out_pipe, O_CLOEXEC) != 0)
+    throw Error(fmt::format("pipe: {}", std::strerror(errno)));
   if (pipe2(err_pipe, O_CLOEXEC) != 0) {
     close(out_pipe[0]);
     close(out_pipe[1]);
@@ -90,7 +92,8 @@ Child RunChild(const std::vector<std::string>& argv,
   posix_spawn_file_actions_adddup2(&actions, err_pipe[1], STDERR_FILENO);
   pid_t pid = 0;
   Child child;
-  child.spawn_error = posix_spawnp(&pid, args[0], &actions, nullptr, args.data(), envp.data());
+  child.spawn_error =
+      posix_spawnp(&pid, args[0], &actions, nullptr, args.data(), envp.data());
   posix_spawn_file_actions_destroy(&actions);
   close(out_pipe[1]);
   close(err_pipe[1]);
@@ -131,7 +134,8 @@ Child RunChild(const std::vector<std::string>& argv,
   int status = 0;
   while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
   }
-  child.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  child.exit_code =
+      WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   return child;
 }
 
@@ -140,7 +144,8 @@ void CheckPython(const std::string& python, const std::vector<std::string>& env,
                  std::ostream& err) {
   std::string missing;
   std::ostringstream ignored;
-  const Child check = RunChild({python, "-c", kImportCheck}, env, ignored, err, &missing);
+  const Child check =
+      RunChild({python, "-c", kImportCheck}, env, ignored, err, &missing);
   if (check.spawn_error != 0) {
     throw UsageError(fmt::format(
         "cannot run {}, the report's Python interpreter: {}\n  hint: {}",
@@ -150,9 +155,10 @@ void CheckPython(const std::string& python, const std::vector<std::string>& env,
   std::string names;
   for (std::string w; words >> w;) names += (names.empty() ? "" : ", ") + w;
   if (check.exit_code == 3 && !names.empty()) {
-    throw UsageError(fmt::format(
-        "the report needs Python packages that {} cannot import: {}\n  hint: {}",
-        python, names, kReportPackagesHint));
+    throw UsageError(
+        fmt::format("the report needs Python packages that {} cannot import: "
+                    "{}\n  hint: {}",
+                    python, names, kReportPackagesHint));
   }
   if (check.exit_code != 0) {
     throw UsageError(fmt::format(
@@ -171,7 +177,8 @@ std::vector<std::string> ListFiles(const fs::path& dir) {
     if (it->is_directory() && !it->is_symlink()) continue;
     files.push_back(it->path().lexically_relative(dir).generic_string());
   }
-  if (ec) throw Error(fmt::format("cannot list {}: {}", dir.string(), ec.message()));
+  if (ec)
+    throw Error(fmt::format("cannot list {}: {}", dir.string(), ec.message()));
   return files;
 }
 
@@ -199,9 +206,12 @@ fs::path ReportPackageDir() {
 fs::path NavlabExecutable() {
   std::error_code ec;
   const fs::path exe = boost::dll::program_location(ec);
-  if (ec) throw Error(fmt::format("cannot find this program's file: {}", ec.message()));
+  if (ec)
+    throw Error(
+        fmt::format("cannot find this program's file: {}", ec.message()));
   const fs::path sibling = exe.parent_path() / "navlab";
-  if (exe.filename() != "navlab" && fs::is_regular_file(sibling, ec)) return sibling;
+  if (exe.filename() != "navlab" && fs::is_regular_file(sibling, ec))
+    return sibling;
   return exe;
 }
 
@@ -211,17 +221,19 @@ std::string ReportPackageHelp() {
         "PYTHONPATH=" + Prepended("PYTHONPATH", ReportPackageDir().string())};
     std::string help;
     std::ostringstream ignored;
-    const Child child = RunChild({Python(), "-m", kPackage, "--help"}, env, ignored,
-                                 ignored, &help);
-    if (child.spawn_error != 0 || child.exit_code != 0 || help.empty()) return "";
-    return fmt::format("\nThe report package's options ({} -m {} --help):\n{}", Python(),
-                       kPackage, help);
+    const Child child = RunChild({Python(), "-m", kPackage, "--help"}, env,
+                                 ignored, ignored, &help);
+    if (child.spawn_error != 0 || child.exit_code != 0 || help.empty())
+      return "";
+    return fmt::format("\nThe report package's options ({} -m {} --help):\n{}",
+                       Python(), kPackage, help);
   } catch (const std::exception&) {
     return "";
   }
 }
 
-int MakeReport(const ReportOptions& options, std::ostream& out, std::ostream& err) {
+int MakeReport(const ReportOptions& options, std::ostream& out,
+               std::ostream& err) {
   namespace rf = run_folder;
   std::error_code ec;
   const fs::path& run_dir = options.run_dir;
@@ -239,7 +251,8 @@ int MakeReport(const ReportOptions& options, std::ostream& out, std::ostream& er
           "written\n  hint: --out DIR names another folder",
           output.string()));
     }
-    if (!fs::is_empty(output, ec)) rf::CheckReportRemovable(output, "navlab report");
+    if (!fs::is_empty(output, ec))
+      rf::CheckReportRemovable(output, "navlab report");
   }
 
   const fs::path package = ReportPackageDir();
@@ -247,10 +260,12 @@ int MakeReport(const ReportOptions& options, std::ostream& out, std::ostream& er
   for (const fs::path& d : options.plugin_dirs) {
     plugin_path += (plugin_path.empty() ? "" : ":") + fs::absolute(d).string();
   }
-  std::vector<std::string> env = {"PYTHONPATH=" + Prepended("PYTHONPATH", package.string()),
-                                  "PYTHONUNBUFFERED=1"};
+  std::vector<std::string> env = {
+      "PYTHONPATH=" + Prepended("PYTHONPATH", package.string()),
+      "PYTHONUNBUFFERED=1"};
   if (!plugin_path.empty()) {
-    env.push_back("NAVLAB_PLUGIN_PATH=" + Prepended("NAVLAB_PLUGIN_PATH", plugin_path));
+    env.push_back("NAVLAB_PLUGIN_PATH=" +
+                  Prepended("NAVLAB_PLUGIN_PATH", plugin_path));
   }
   const std::string python = Python();
   CheckPython(python, env, err);
@@ -258,27 +273,31 @@ int MakeReport(const ReportOptions& options, std::ostream& out, std::ostream& er
   // The package writes into a new folder beside the output folder, at the
   // same depth (relative links stay right), named as navlab's temporary
   // files are, so that --overwrite and the next run clean up after a crash.
-  const fs::path parent = output.parent_path().empty() ? fs::path(".") : output.parent_path();
+  const fs::path parent =
+      output.parent_path().empty() ? fs::path(".") : output.parent_path();
   fs::create_directories(parent, ec);
   static std::atomic<unsigned> counter{0};
-  const fs::path temp = parent / fmt::format(".{}.{}.{}.tmp", output.filename().string(),
-                                             getpid(), counter.fetch_add(1));
+  const fs::path temp =
+      parent / fmt::format(".{}.{}.{}.tmp", output.filename().string(),
+                           getpid(), counter.fetch_add(1));
   fs::create_directory(temp, ec);
   if (ec) {
-    throw UsageError(fmt::format("cannot create {}: {}\n  hint: --out DIR names a folder "
-                                 "you can write to",
-                                 temp.string(), ec.message()));
+    throw UsageError(
+        fmt::format("cannot create {}: {}\n  hint: --out DIR names a folder "
+                    "you can write to",
+                    temp.string(), ec.message()));
   }
-  std::vector<std::string> argv = {python,        "-m",    kPackage,
-                                   run_dir.string(), "--out", temp.string(),
-                                   "--navlab",    NavlabExecutable().string()};
+  std::vector<std::string> argv = {
+      python,  "-m",          kPackage,   run_dir.string(),
+      "--out", temp.string(), "--navlab", NavlabExecutable().string()};
   argv.insert(argv.end(), options.extra_args.begin(), options.extra_args.end());
   const Child child = RunChild(argv, env, out, err);
   auto discard = [&] { fs::remove_all(temp, ec); };
   if (child.spawn_error != 0) {
     discard();
     throw UsageError(fmt::format("cannot run {}: {}\n  hint: {}", python,
-                                 std::strerror(child.spawn_error), kReportPackagesHint));
+                                 std::strerror(child.spawn_error),
+                                 kReportPackagesHint));
   }
   if (child.exit_code != 0) {
     discard();
@@ -286,9 +305,10 @@ int MakeReport(const ReportOptions& options, std::ostream& out, std::ostream& er
   }
   if (!fs::is_regular_file(temp / "index.html", ec)) {
     discard();
-    err << fmt::format("error: the report package ({}) ended without writing "
-                       "index.html\n",
-                       (package / kPackage).string());
+    err << fmt::format(
+        "error: the report package ({}) ended without writing "
+        "index.html\n",
+        (package / kPackage).string());
     return 1;
   }
   try {

@@ -1,7 +1,8 @@
 // `navlab report`: the HTML report of a run folder, made by navlab's Python
 // report package (framework/python/navlab_report/):
 //
-//   $NAVLAB_PYTHON -m navlab_report RUN_DIR --out TEMP --navlab <navlab> [extra]
+//   $NAVLAB_PYTHON -m navlab_report RUN_DIR --out TEMP --navlab <navlab>
+//   [extra]
 //
 // with PYTHONPATH=<package folder>:$PYTHONPATH.
 //

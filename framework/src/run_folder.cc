@@ -139,14 +139,16 @@ void PlanTrial(const fs::path& dir, const fs::path& report_base, Plan& plan,
 // Plans the removal of report folder `dir`: the files its marker lists.
 void PlanReport(const fs::path& dir, const fs::path& report_base, Plan& plan) {
   std::set<std::string> known = {kReportMarker};
-  if (auto files = ReadReportMarker(dir)) known.insert(files->begin(), files->end());
+  if (auto files = ReadReportMarker(dir))
+    known.insert(files->begin(), files->end());
   std::error_code ec;
   for (auto it = fs::recursive_directory_iterator(dir, ec);
        !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
     const fs::path& p = it->path();
     if (it->is_directory() && !it->is_symlink()) {
       plan.folders.push_back(p);
-    } else if (known.count(Relative(p, dir)) > 0 || IsNavlabTemp(p.filename().string())) {
+    } else if (known.count(Relative(p, dir)) > 0 ||
+               IsNavlabTemp(p.filename().string())) {
       plan.files.push_back(p);
     } else {
       plan.foreign.push_back(Relative(p, report_base));
@@ -436,7 +438,8 @@ void RemoveRunOutputs(const fs::path& out, const std::vector<fs::path>& keep) {
         plan.files.push_back(p);
       } else if (is_dir && trial_dirs.count(p) > 0) {
         PlanTrial(p, out, plan, legacy);
-      } else if (dir == out && is_dir && fs::is_regular_file(p / kReportMarker, ec)) {
+      } else if (dir == out && is_dir &&
+                 fs::is_regular_file(p / kReportMarker, ec)) {
         PlanReport(p, out, plan);
       } else if (dir == out && is_dir && IsNavlabTemp(name)) {
         plan.trees.push_back(p);  // a report being made when its process died

@@ -125,9 +125,11 @@ NAVLAB_API void WriteReportMarker(const std::filesystem::path& dir,
 // the folders that are empty afterwards. Refuses, deleting nothing, with
 // UsageError when `dir` has no marker or holds anything else; `what` names
 // the caller in the message.
-NAVLAB_API void RemoveReport(const std::filesystem::path& dir, const char* what);
+NAVLAB_API void RemoveReport(const std::filesystem::path& dir,
+                             const char* what);
 // Throws as RemoveReport would, deleting nothing.
-NAVLAB_API void CheckReportRemovable(const std::filesystem::path& dir, const char* what);
+NAVLAB_API void CheckReportRemovable(const std::filesystem::path& dir,
+                                     const char* what);
 
 // Deletes every file navlab wrote into run folder `out` (the marker's trials'
 // files as their status lists them, navlab's temporary files, the experiment

@@ -20,7 +20,8 @@ namespace fs = std::filesystem;
 
 double StudentT975(int degrees_of_freedom) {
   if (degrees_of_freedom < 1) {
-    throw Error(fmt::format("Student t with {} degrees of freedom", degrees_of_freedom));
+    throw Error(fmt::format("Student t with {} degrees of freedom",
+                            degrees_of_freedom));
   }
   const boost::math::students_t t(static_cast<double>(degrees_of_freedom));
   return boost::math::quantile(t, 0.975);
@@ -36,7 +37,8 @@ MeanInterval MeanWithInterval(std::span<const double> values) {
   double squares = 0.0;
   for (double v : values) squares += (v - m.mean) * (v - m.mean);
   const double sd = std::sqrt(squares / static_cast<double>(values.size() - 1));
-  m.half_width = StudentT975(m.n - 1) * sd / std::sqrt(static_cast<double>(m.n));
+  m.half_width =
+      StudentT975(m.n - 1) * sd / std::sqrt(static_cast<double>(m.n));
   return m;
 }
 
@@ -68,7 +70,8 @@ std::vector<PhaseInfo> ReadPhases(const fs::path& file) {
       if (!phase) continue;
       PhaseInfo p;
       p.name = (*phase)["name"].value_or(std::string());
-      p.learns = (*phase)["learn"].value_or(true) && !(*phase)["greedy"].value_or(false);
+      p.learns = (*phase)["learn"].value_or(true) &&
+                 !(*phase)["greedy"].value_or(false);
       phases.push_back(std::move(p));
     }
   }
@@ -128,7 +131,8 @@ TrialValues ReadTrial(const fs::path& dir, int last_episodes) {
     }
   }
   // the last episodes of the phase (a row per episode, in order)
-  const size_t keep = std::min(successes.size(), static_cast<size_t>(last_episodes));
+  const size_t keep =
+      std::min(successes.size(), static_cast<size_t>(last_episodes));
   successes.erase(successes.begin(), successes.end() - static_cast<long>(keep));
   latencies.erase(latencies.begin(), latencies.end() - static_cast<long>(keep));
   t.success = FiniteMean(successes);
@@ -138,7 +142,8 @@ TrialValues ReadTrial(const fs::path& dir, int last_episodes) {
 }
 
 void AddName(std::vector<std::string>& names, const std::string& name) {
-  if (!name.empty() && std::find(names.begin(), names.end(), name) == names.end()) {
+  if (!name.empty() &&
+      std::find(names.begin(), names.end(), name) == names.end()) {
     names.push_back(name);
   }
 }
@@ -150,8 +155,9 @@ RunSummary SummarizeRun(const fs::path& run_dir, int last_episodes) {
   const TrialsCsv trials = ReadTrialsCsv(run_dir / "trials.csv");
   RunSummary s;
   s.last_episodes = last_episodes;
-  const bool variants = std::any_of(trials.rows.begin(), trials.rows.end(),
-                                    [](const TrialRow& r) { return !r.variant.empty(); });
+  const bool variants =
+      std::any_of(trials.rows.begin(), trials.rows.end(),
+                  [](const TrialRow& r) { return !r.variant.empty(); });
   s.label_columns.push_back(variants ? "variant" : "agent");
   std::vector<size_t> split;  // indices of the sweep keys that split groups
   for (size_t i = 0; i < trials.sweep_keys.size(); ++i) {
@@ -183,10 +189,17 @@ RunSummary SummarizeRun(const fs::path& run_dir, int last_episodes) {
     const fs::path dir = run_dir / row.id;
     const rf::TrialStatus status = rf::ReadTrialStatus(dir);
     switch (status.state) {
-      case rf::TrialStatus::State::kComplete: break;
-      case rf::TrialStatus::State::kPartial: ++s.partial; continue;
-      case rf::TrialStatus::State::kFailed: ++s.failed; continue;
-      case rf::TrialStatus::State::kNotStarted: ++s.not_started; continue;
+      case rf::TrialStatus::State::kComplete:
+        break;
+      case rf::TrialStatus::State::kPartial:
+        ++s.partial;
+        continue;
+      case rf::TrialStatus::State::kFailed:
+        ++s.failed;
+        continue;
+      case rf::TrialStatus::State::kNotStarted:
+        ++s.not_started;
+        continue;
     }
     ++group.complete;
     ++s.complete;
@@ -222,10 +235,13 @@ struct NumberColumn {
   std::string title;
   std::vector<std::string> means, widths;
 
-  NumberColumn(std::string t, const std::vector<MeanInterval>& cells, int decimals)
+  NumberColumn(std::string t, const std::vector<MeanInterval>& cells,
+               int decimals)
       : title(std::move(t)) {
     for (const MeanInterval& m : cells) {
-      means.push_back(std::isfinite(m.mean) ? fmt::format("{:.{}f}", m.mean, decimals) : "-");
+      means.push_back(std::isfinite(m.mean)
+                          ? fmt::format("{:.{}f}", m.mean, decimals)
+                          : "-");
       widths.push_back(std::isfinite(m.half_width)
                            ? fmt::format("{:.{}f}", m.half_width, decimals)
                            : "");
@@ -259,35 +275,43 @@ struct NumberColumn {
 }  // namespace
 
 std::string FormatRunSummary(const RunSummary& s) {
-  std::string out = fmt::format("summary: {} of {} trial(s) complete", s.complete, s.trials);
+  std::string out =
+      fmt::format("summary: {} of {} trial(s) complete", s.complete, s.trials);
   const int missing = s.trials - s.complete;
   if (missing > 0) {
     std::vector<std::string> why;
     if (s.failed > 0) why.push_back(fmt::format("{} failed", s.failed));
     if (s.partial > 0) why.push_back(fmt::format("{} partial", s.partial));
-    if (s.not_started > 0) why.push_back(fmt::format("{} not started", s.not_started));
+    if (s.not_started > 0)
+      why.push_back(fmt::format("{} not started", s.not_started));
     std::string reasons;
-    for (size_t i = 0; i < why.size(); ++i) reasons += (i > 0 ? ", " : "") + why[i];
-    out += fmt::format(", {} missing ({}): the rows are over the complete trials",
-                       missing, reasons);
+    for (size_t i = 0; i < why.size(); ++i)
+      reasons += (i > 0 ? ", " : "") + why[i];
+    out +=
+        fmt::format(", {} missing ({}): the rows are over the complete trials",
+                    missing, reasons);
   }
   out += "\n";
   if (s.complete == 0) return out;
-  out += "  mean +- half-width of the 95% Student t interval over a row's trials\n";
-  const std::string learning = s.learning_phases.size() == 1
-                                   ? "phase " + QuotedNames(s.learning_phases)
-                                   : "the last learning phase (" +
-                                         QuotedNames(s.learning_phases) + ")";
+  out +=
+      "  mean +- half-width of the 95% Student t interval over a row's "
+      "trials\n";
+  const std::string learning =
+      s.learning_phases.size() == 1
+          ? "phase " + QuotedNames(s.learning_phases)
+          : "the last learning phase (" + QuotedNames(s.learning_phases) + ")";
   if (!s.learning_phases.empty()) {
-    out += fmt::format("  success, latency (steps): each trial's last {} episodes of {}\n",
-                       s.last_episodes, learning);
+    out += fmt::format(
+        "  success, latency (steps): each trial's last {} episodes of {}\n",
+        s.last_episodes, learning);
   }
   const bool probe = !s.probe_phases.empty();
   if (probe) {
-    out += fmt::format("  target quadrant: share of the time in it over each trial's "
-                       "episodes of {}{}\n",
-                       s.probe_phases.size() == 1 ? "phase " : "the last non-learning phase: ",
-                       QuotedNames(s.probe_phases));
+    out += fmt::format(
+        "  target quadrant: share of the time in it over each trial's "
+        "episodes of {}{}\n",
+        s.probe_phases.size() == 1 ? "phase " : "the last non-learning phase: ",
+        QuotedNames(s.probe_phases));
   }
   if (!s.pooled_keys.empty()) {
     std::string keys;
@@ -304,8 +328,9 @@ std::string FormatRunSummary(const RunSummary& s) {
     success.push_back(g.success);
     latency.push_back(g.latency);
     share.push_back(g.probe_share);
-    counts.push_back(g.complete == g.trials ? fmt::format("{}", g.trials)
-                                            : fmt::format("{}/{}", g.complete, g.trials));
+    counts.push_back(g.complete == g.trials
+                         ? fmt::format("{}", g.trials)
+                         : fmt::format("{}/{}", g.complete, g.trials));
   }
   std::vector<NumberColumn> numbers = {NumberColumn("success", success, 3),
                                        NumberColumn("latency", latency, 1)};
@@ -319,7 +344,8 @@ std::string FormatRunSummary(const RunSummary& s) {
   size_t count_width = 6;  // "trials"
   for (const auto& c : counts) count_width = std::max(count_width, c.size());
 
-  auto line = [&](const std::vector<std::string>& labels, const std::string& count,
+  auto line = [&](const std::vector<std::string>& labels,
+                  const std::string& count,
                   const std::vector<std::string>& cells) {
     std::string l;
     for (size_t c = 0; c < labels.size(); ++c) {

@@ -722,7 +722,8 @@ class ProgressLine {
     const double eta =
         rate > 0 ? static_cast<double>(total - done) / rate : NAN;
     const std::string text = fmt::format(
-        "[{}/{} trials] {}/{} episodes  {:.1f} ep/s  success {:.0f}% (last 100)  ETA {}",
+        "[{}/{} trials] {}/{} episodes  {:.1f} ep/s  success {:.0f}% (last "
+        "100)  ETA {}",
         progress_.trials_done.load(), progress_.trials_total, done, total, rate,
         static_cast<double>(progress_.recent_success_x1000.load()) / 10.0,
         FormatDuration(eta));
@@ -1016,16 +1017,19 @@ RunReport RunExperiment(const Registry& registry, const Experiment& experiment,
         std::lock_guard<std::mutex> lock(mutex);
         ++(outcome == TrialOutcome::kComplete ? report.completed : report.stopped);
         if (options.progress == ProgressOutput::kLog) {
-          const double seconds =
-              std::chrono::duration<double>(std::chrono::steady_clock::now() - started)
-                  .count();
-          std::cerr << (outcome == TrialOutcome::kComplete
-                            ? fmt::format("trial {}: complete, {} episodes in {:.1f} s\n",
-                                          trial.config.id,
-                                          trial.config.experiment.episodes, seconds)
-                            : fmt::format("trial {}: stopped after {:.1f} s, its state "
-                                          "saved for --resume\n",
-                                          trial.config.id, seconds));
+          const double seconds = std::chrono::duration<double>(
+                                     std::chrono::steady_clock::now() - started)
+                                     .count();
+          std::cerr
+              << (outcome == TrialOutcome::kComplete
+                      ? fmt::format(
+                            "trial {}: complete, {} episodes in {:.1f} s\n",
+                            trial.config.id, trial.config.experiment.episodes,
+                            seconds)
+                      : fmt::format(
+                            "trial {}: stopped after {:.1f} s, its state "
+                            "saved for --resume\n",
+                            trial.config.id, seconds));
         }
       } catch (const std::exception& e) {
         std::lock_guard<std::mutex> lock(mutex);

@@ -11,10 +11,10 @@
 #include <set>
 #include <system_error>
 
+#include "csv_reader.h"
 #include "navlab/error.h"
 #include "navlab/io.h"
 #include "navlab/params.h"
-#include "csv_reader.h"
 #include "runner.h"
 
 namespace navlab {
