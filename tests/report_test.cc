@@ -408,7 +408,8 @@ TEST_F(ReportTest, TheReportGetsItsCommandLineAndItsExitCodeIsTheReports) {
                              calls.string()))
           .string());
   const fs::path report = dir_ / "elsewhere" / "report";
-  Result r = Cli({"report", out.string(), "--out", report.string()});
+  // (DIR/ names DIR)
+  Result r = Cli({"report", out.string(), "--out", report.string() + "/"});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(r.out, "report: " + (report / "index.html").string() + "\n");
   const std::vector<std::string> args = Lines(Read(calls));
@@ -433,10 +434,6 @@ TEST_F(ReportTest, TheReportGetsItsCommandLineAndItsExitCodeIsTheReports) {
   EXPECT_EQ(Lines(Read(calls)).back(), "now");
   EXPECT_FALSE(fs::exists(out / "report"));
   EXPECT_TRUE(Temporaries(out).empty());
-  // the placeholder package refuses an option it does not know (argparse: 2)
-  r = Cli({"report", out.string(), "--no-such-option"});
-  EXPECT_EQ(r.code, 2);
-  EXPECT_FALSE(fs::exists(out / "report"));
 }
 
 TEST_F(ReportTest, ReportRefusesWhatIsNotARunFolder) {

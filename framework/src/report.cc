@@ -185,7 +185,11 @@ std::vector<std::string> ListFiles(const fs::path& dir) {
 }  // namespace
 
 fs::path ReportOutput(const ReportOptions& options) {
-  return options.output.empty() ? options.run_dir / "report" : options.output;
+  fs::path out = options.output.empty() ? options.run_dir / "report" : options.output;
+  out = out.lexically_normal();
+  // "DIR/" names DIR: the temporary folder goes beside it
+  if (out.filename().empty() && out.has_parent_path()) out = out.parent_path();
+  return out;
 }
 
 fs::path ReportPackageDir() {
