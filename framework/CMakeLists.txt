@@ -77,12 +77,17 @@ install(TARGETS navlab RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The report's Python package (`navlab report`): a link to the sources in the
 # build tree's share/navlab/python (so an edit needs no build), a copy once
-# installed. The host finds it relative to its own location, as the plugins.
-set(navlab_python_dir "${PROJECT_BINARY_DIR}/${NAVLAB_PYTHON_SUBDIR}")
+# installed. The host finds it relative to its own location, as the plugins;
+# the package finds docs/measures.md in share/navlab/docs beside it.
+set(navlab_share_dir "${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_DATADIR}/navlab")
 add_custom_target(navlab_report_package
-  COMMAND ${CMAKE_COMMAND} -E make_directory "${navlab_python_dir}"
+  COMMAND ${CMAKE_COMMAND} -E make_directory "${navlab_share_dir}/python" "${navlab_share_dir}/docs"
   COMMAND ${CMAKE_COMMAND} -E create_symlink
-          "${CMAKE_CURRENT_SOURCE_DIR}/python/navlab_report" "${navlab_python_dir}/navlab_report")
+          "${CMAKE_CURRENT_SOURCE_DIR}/python/navlab_report" "${navlab_share_dir}/python/navlab_report"
+  COMMAND ${CMAKE_COMMAND} -E create_symlink
+          "${PROJECT_SOURCE_DIR}/docs/measures.md" "${navlab_share_dir}/docs/measures.md")
 add_dependencies(navlab navlab_report_package)
 install(DIRECTORY python/navlab_report DESTINATION "${NAVLAB_PYTHON_SUBDIR}"
         PATTERN __pycache__ EXCLUDE)
+install(FILES "${PROJECT_SOURCE_DIR}/docs/measures.md"
+        DESTINATION "${CMAKE_INSTALL_DATADIR}/navlab/docs")

@@ -389,9 +389,9 @@ TEST_F(ReportTest, AMissingInterpreterOrPackageIsExitCodeTwoWithTheHint) {
 }
 
 // The command line of the package: python -m navlab_report RUN_DIR --out
-// <a new folder beside DIR> --navlab <navlab> [the other arguments], with
-// the package's folder first on PYTHONPATH; its exit code is navlab
-// report's, and a failed report leaves nothing behind.
+// <a new folder beside DIR> --navlab <navlab> --quiet [the other
+// arguments], with the package's folder first on PYTHONPATH; its exit code
+// is navlab report's, and a failed report leaves nothing behind.
 TEST_F(ReportTest, TheReportGetsItsCommandLineAndItsExitCodeIsTheReports) {
   SKIP_WITHOUT_PYTHON();
   const fs::path out = dir_ / "run";
@@ -413,7 +413,7 @@ TEST_F(ReportTest, TheReportGetsItsCommandLineAndItsExitCodeIsTheReports) {
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(r.out, "report: " + (report / "index.html").string() + "\n");
   const std::vector<std::string> args = Lines(Read(calls));
-  ASSERT_EQ(args.size(), 8u) << Read(calls);
+  ASSERT_EQ(args.size(), 9u) << Read(calls);
   const fs::path package =
       fs::path(NAVLAB_BINARY_DIR) / "share" / "navlab" / "python";
   EXPECT_EQ(args[0], package.string() + ":/elsewhere");
@@ -426,6 +426,7 @@ TEST_F(ReportTest, TheReportGetsItsCommandLineAndItsExitCodeIsTheReports) {
   EXPECT_THAT(fs::path(args[5]).filename().string(), StartsWith(".report."));
   EXPECT_EQ(args[6], "--navlab");
   EXPECT_EQ(fs::weakly_canonical(args[7]), fs::weakly_canonical(kNavlab));
+  EXPECT_EQ(args[8], "--quiet");  // navlab says where the report is
   EXPECT_TRUE(fs::exists(report / "index.html"));
 
   // the other arguments go on to the package; its exit code is the command's

@@ -23,6 +23,7 @@ namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using ::testing::AllOf;
 using ::testing::HasSubstr;
 using ::testing::Not;
 
@@ -49,11 +50,12 @@ TEST(MeanWithIntervalTest, MeanAndHalfWidth) {
   EXPECT_TRUE(std::isnan(MeanWithInterval({}).mean));
 }
 
-TEST(IsPlatformKeyTest, NamesThatHoldPlatform) {
-  EXPECT_TRUE(IsPlatformKey("env.platform_polar"));
-  EXPECT_TRUE(IsPlatformKey("env.platform_seed"));
-  EXPECT_FALSE(IsPlatformKey("agent.lr"));
-  EXPECT_FALSE(IsPlatformKey("env.plugin"));
+TEST(PlatformKeysTest, SweepKeysThatNameAPlatform) {
+  EXPECT_EQ(PlatformKeys({"agent.lr", "env.platform_polar", "env.plugin"}),
+            (std::vector<std::string>{"env.platform_polar"}));
+  EXPECT_EQ(PlatformKeys({"env.platform_seed", "env.platform_radius"}),
+            (std::vector<std::string>{"env.platform_seed", "env.platform_radius"}));
+  EXPECT_TRUE(PlatformKeys({"agent.lr"}).empty());
 }
 
 // One trial of a synthetic run: its values in the phases the summary reads.
@@ -261,7 +263,7 @@ TEST_F(RunSummaryTest, GroupsPoolPlatformsAndSeedsAndCountMissingTrials) {
   EXPECT_EQ(s.partial, 1);
   EXPECT_EQ(s.not_started, 1);
   EXPECT_EQ(s.label_columns, (std::vector<std::string>{"variant", "agent.lr"}));
-  EXPECT_EQ(s.pooled_keys, (std::vector<std::string>{"env.platform_polar"}));
+  EXPECT_EQ(s.platform_key, "env.platform_polar");
   EXPECT_EQ(s.learning_phases, (std::vector<std::string>{"reversal"}));
   EXPECT_EQ(s.probe_phases, (std::vector<std::string>{"probe_2"}));
   ASSERT_EQ(s.groups.size(), 4u);
@@ -307,7 +309,7 @@ TEST_F(RunSummaryTest, GroupsPoolPlatformsAndSeedsAndCountMissingTrials) {
   EXPECT_THAT(text, HasSubstr("last 100 episodes of phase \"reversal\""));
   EXPECT_THAT(text, HasSubstr("phase \"probe_2\""));
   EXPECT_THAT(
-      text, HasSubstr("pooled with the seeds (platforms): env.platform_polar"));
+      text, HasSubstr("pooled with the seeds: the platforms, env.platform_polar"));
   EXPECT_EQ(text.find('\r'), std::string::npos);
   EXPECT_EQ(text.back(), '\n');
   std::vector<std::string> lines;
@@ -373,6 +375,32 @@ TEST_F(RunSummaryTest, WithoutVariantsOrProbeTheAgentNamesTheRows) {
   EXPECT_THAT(text, Not(HasSubstr("target quadrant")));
   EXPECT_THAT(text, Not(HasSubstr("missing")));
   EXPECT_THAT(text, HasSubstr("random"));
+}
+
+// Two sweep keys name a platform: which is the unit is not known, so
+// neither is pooled (navlab report asks for --platform-key).
+TEST_F(RunSummaryTest, SeveralPlatformKeysPoolNone) {
+  std::ofstream index(dir_ / "trials.csv");
+  index << "trial,variant,env.platform_seed,env.platform_radius,seed,env,agent,path\n";
+  for (const char* seed : {"1", "2"}) {
+    for (const char* radius : {"0.5", "0.75"}) {
+      const std::string id = std::string("s") + seed + "r" + radius;
+      index << id << ",," << seed << "," << radius << ",0,circular_mwm,random," << id
+            << "/episodes.csv\n";
+    }
+  }
+  index.close();
+  const RunSummary s = SummarizeRun(dir_);
+  EXPECT_EQ(s.platform_key, "");
+  EXPECT_EQ(s.platform_candidates,
+            (std::vector<std::string>{"env.platform_seed", "env.platform_radius"}));
+  EXPECT_EQ(s.label_columns, (std::vector<std::string>{"agent", "env.platform_seed",
+                                                       "env.platform_radius"}));
+  EXPECT_EQ(s.groups.size(), 4u);
+  EXPECT_EQ(s.not_started, 4);
+  EXPECT_THAT(FormatRunSummary(s),
+              AllOf(HasSubstr("0 of 4 trial(s) complete, 4 missing (4 not started)"),
+                    Not(HasSubstr("pooled"))));
 }
 
 TEST_F(RunSummaryTest, AFolderWithoutTrialsCsvIsAnError) {

@@ -179,7 +179,7 @@ constexpr const char* kReportHelp = R"(usage: navlab report RUN_DIR [--out DIR] 
 
 Makes the HTML report of the run in RUN_DIR with navlab's Python report
 package (learning curves, probe and comparison figures, tables, statistics):
-  python3 -m navlab_report RUN_DIR --out DIR --navlab <this navlab> [REPORT OPTIONS]
+  python3 -m navlab_report RUN_DIR --out DIR --navlab <this navlab> --quiet [REPORT OPTIONS]
 with the package's folder (share/navlab/python beside this navlab's bin/)
 first on PYTHONPATH. The interpreter is NAVLAB_PYTHON, else /usr/bin/python3;
 it needs matplotlib, numpy, scipy and pandas (apt-get install

@@ -291,9 +291,17 @@ int MakeReport(const ReportOptions& options, std::ostream& out,
                     "you can write to",
                     temp.string(), ec.message()));
   }
-  std::vector<std::string> argv = {
-      python,  "-m",          kPackage,   run_dir.string(),
-      "--out", temp.string(), "--navlab", NavlabExecutable().string()};
+  // --quiet: the package would name the temporary folder; navlab says
+  // where the report is once it has its name
+  std::vector<std::string> argv = {python,
+                                   "-m",
+                                   kPackage,
+                                   run_dir.string(),
+                                   "--out",
+                                   temp.string(),
+                                   "--navlab",
+                                   NavlabExecutable().string(),
+                                   "--quiet"};
   argv.insert(argv.end(), options.extra_args.begin(), options.extra_args.end());
   const Child child = RunChild(argv, env, out, err);
   auto discard = [&] { fs::remove_all(temp, ec); };

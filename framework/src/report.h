@@ -2,9 +2,10 @@
 // report package (framework/python/navlab_report/):
 //
 //   $NAVLAB_PYTHON -m navlab_report RUN_DIR --out TEMP --navlab <navlab>
-//   [extra]
+//       --quiet [extra]
 //
-// with PYTHONPATH=<package folder>:$PYTHONPATH.
+// with PYTHONPATH=<package folder>:$PYTHONPATH (--quiet: the package's
+// message would name TEMP; navlab says where the report is).
 //
 // The package folder sits beside the plugins, relative to the executable:
 // <prefix>/share/navlab/python, in the build tree (a link to the sources,

@@ -42,8 +42,12 @@ MeanInterval MeanWithInterval(std::span<const double> values) {
   return m;
 }
 
-bool IsPlatformKey(std::string_view key) {
-  return key.find("platform") != std::string_view::npos;
+std::vector<std::string> PlatformKeys(const std::vector<std::string>& sweep_keys) {
+  std::vector<std::string> keys;
+  for (const std::string& k : sweep_keys) {
+    if (k.find("platform") != std::string::npos) keys.push_back(k);
+  }
+  return keys;
 }
 
 namespace {
@@ -159,14 +163,17 @@ RunSummary SummarizeRun(const fs::path& run_dir, int last_episodes) {
       std::any_of(trials.rows.begin(), trials.rows.end(),
                   [](const TrialRow& r) { return !r.variant.empty(); });
   s.label_columns.push_back(variants ? "variant" : "agent");
+  const std::vector<std::string> platform = PlatformKeys(trials.sweep_keys);
+  if (platform.size() == 1) {
+    s.platform_key = platform.front();
+  } else if (platform.size() > 1) {
+    s.platform_candidates = platform;
+  }
   std::vector<size_t> split;  // indices of the sweep keys that split groups
   for (size_t i = 0; i < trials.sweep_keys.size(); ++i) {
-    if (IsPlatformKey(trials.sweep_keys[i])) {
-      s.pooled_keys.push_back(trials.sweep_keys[i]);
-    } else {
-      split.push_back(i);
-      s.label_columns.push_back(trials.sweep_keys[i]);
-    }
+    if (trials.sweep_keys[i] == s.platform_key) continue;
+    split.push_back(i);
+    s.label_columns.push_back(trials.sweep_keys[i]);
   }
   struct Values {
     std::vector<double> success, latency, probe_share;
@@ -313,12 +320,15 @@ std::string FormatRunSummary(const RunSummary& s) {
         s.probe_phases.size() == 1 ? "phase " : "the last non-learning phase: ",
         QuotedNames(s.probe_phases));
   }
-  if (!s.pooled_keys.empty()) {
+  if (!s.platform_key.empty()) {
+    out += "  pooled with the seeds: the platforms, " + s.platform_key + "\n";
+  } else if (!s.platform_candidates.empty()) {
     std::string keys;
-    for (size_t i = 0; i < s.pooled_keys.size(); ++i) {
-      keys += (i > 0 ? ", " : "") + s.pooled_keys[i];
+    for (size_t i = 0; i < s.platform_candidates.size(); ++i) {
+      keys += (i > 0 ? ", " : "") + s.platform_candidates[i];
     }
-    out += "  pooled with the seeds (platforms): " + keys + "\n";
+    out += "  several sweep keys name a platform (" + keys +
+           "): none is pooled (navlab report needs --platform-key)\n";
   }
 
   // the table: labels left-aligned, numbers right-aligned

@@ -5,10 +5,12 @@
 //     --SummarizeRun--> RunSummary --FormatRunSummary--> aligned plain text
 //
 // A group is the trials of one variant (or, in a file without [[variant]],
-// one agent plugin) and one value of every sweep key that does not name the
-// platform: trials that differ only in their seed and in the value of sweep
-// keys whose name contains "platform" (env.platform_polar, env.platform_seed,
-// ...) are pooled. The Python report (navlab report) groups alike.
+// one agent plugin) and one value of every sweep key but the platform's:
+// trials that differ only in their seed and their platform are pooled. The
+// platform key is the one sweep key whose name contains "platform"
+// (env.platform_polar, env.platform_seed, ...); with several such keys none
+// is pooled (navlab report then needs --platform-key). The Python report
+// (navlab report, docs/report.md) groups alike.
 //
 // Per trial, from its complete outputs only:
 //   success, latency: the mean over the last `last_episodes` episodes of the
@@ -47,9 +49,10 @@ struct MeanInterval {
 // The mean of `values` with its 95% Student t interval.
 NAVLAB_API MeanInterval MeanWithInterval(std::span<const double> values);
 
-// Whether sweep key `key` names the platform (its values are pooled with
-// the seeds): its name contains "platform".
-NAVLAB_API bool IsPlatformKey(std::string_view key);
+// The sweep keys whose name contains "platform", in order: the platform key
+// when there is one of them.
+NAVLAB_API std::vector<std::string> PlatformKeys(
+    const std::vector<std::string>& sweep_keys);
 
 struct SummaryGroup {
   std::vector<std::string> labels;  // one per RunSummary::label_columns
@@ -64,7 +67,9 @@ struct RunSummary {
   // "variant" (or "agent" in a file without variants), then the sweep keys
   // that split groups, as trials.csv names them.
   std::vector<std::string> label_columns;
-  std::vector<std::string> pooled_keys;  // the platform sweep keys
+  std::string platform_key;  // pooled with the seeds; "" when none is
+  // Several sweep keys name a platform: none is pooled.
+  std::vector<std::string> platform_candidates;
   std::vector<SummaryGroup> groups;      // in trials.csv order
   int trials = 0, complete = 0, partial = 0, failed = 0, not_started = 0;
   int last_episodes = 100;

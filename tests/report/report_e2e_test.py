@@ -59,8 +59,9 @@ def main():
     earlier = os.path.join(rundir, "report")
     if os.path.exists(os.path.join(earlier, "navlab_report.toml")):
         shutil.rmtree(earlier)
+    # (--no-report: the report is made below, with the package itself)
     run([args.navlab, "run", os.path.join(HERE, "tiny.toml"), "--out", rundir, "--overwrite",
-         "--jobs", "2"])
+         "--jobs", "2", "--no-report"])
     out = os.path.join(rundir, "report")
     env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "framework", "python"))
     cmd = [sys.executable, "-m", "navlab_report", rundir, "--out", out, "--navlab", args.navlab]
