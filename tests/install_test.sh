@@ -23,11 +23,15 @@ test -s "$prefix/run/dtqn/seed_2/eval/trace.csv"
 # the report package is installed (a copy, not the build tree's link)
 test -s "$prefix/share/navlab/python/navlab_report/__main__.py"
 test ! -L "$prefix/share/navlab/python/navlab_report"
+test -s "$prefix/share/navlab/docs/measures.md"
 if /usr/bin/python3 -c 'import matplotlib, numpy, scipy, pandas' 2>/dev/null; then
-  # navlab run made it; navlab report makes it again elsewhere
+  # navlab run made it; navlab report makes it again elsewhere (the fast
+  # way: options pass on to the package)
   test -s "$prefix/run/report/index.html"
-  "$prefix/bin/navlab" report "$prefix/run" --out "$prefix/report" >/dev/null
+  "$prefix/bin/navlab" report "$prefix/run" --out "$prefix/report" --no-figures --no-eval \
+    >/dev/null
   test -s "$prefix/report/index.html"
+  grep -q "measures.html#" "$prefix/report/index.html"
 else
   # without the Python packages: exit code 2 and the hint
   rc=0
