@@ -53,8 +53,9 @@ TEST(MeanWithIntervalTest, MeanAndHalfWidth) {
 TEST(PlatformKeysTest, SweepKeysThatNameAPlatform) {
   EXPECT_EQ(PlatformKeys({"agent.lr", "env.platform_polar", "env.plugin"}),
             (std::vector<std::string>{"env.platform_polar"}));
-  EXPECT_EQ(PlatformKeys({"env.platform_seed", "env.platform_radius"}),
-            (std::vector<std::string>{"env.platform_seed", "env.platform_radius"}));
+  EXPECT_EQ(
+      PlatformKeys({"env.platform_seed", "env.platform_radius"}),
+      (std::vector<std::string>{"env.platform_seed", "env.platform_radius"}));
   EXPECT_TRUE(PlatformKeys({"agent.lr"}).empty());
 }
 
@@ -309,7 +310,8 @@ TEST_F(RunSummaryTest, GroupsPoolPlatformsAndSeedsAndCountMissingTrials) {
   EXPECT_THAT(text, HasSubstr("last 100 episodes of phase \"reversal\""));
   EXPECT_THAT(text, HasSubstr("phase \"probe_2\""));
   EXPECT_THAT(
-      text, HasSubstr("pooled with the seeds: the platforms, env.platform_polar"));
+      text,
+      HasSubstr("pooled with the seeds: the platforms, env.platform_polar"));
   EXPECT_EQ(text.find('\r'), std::string::npos);
   EXPECT_EQ(text.back(), '\n');
   std::vector<std::string> lines;
@@ -381,26 +383,30 @@ TEST_F(RunSummaryTest, WithoutVariantsOrProbeTheAgentNamesTheRows) {
 // neither is pooled (navlab report asks for --platform-key).
 TEST_F(RunSummaryTest, SeveralPlatformKeysPoolNone) {
   std::ofstream index(dir_ / "trials.csv");
-  index << "trial,variant,env.platform_seed,env.platform_radius,seed,env,agent,path\n";
+  index << "trial,variant,env.platform_seed,env.platform_radius,seed,env,agent,"
+           "path\n";
   for (const char* seed : {"1", "2"}) {
     for (const char* radius : {"0.5", "0.75"}) {
       const std::string id = std::string("s") + seed + "r" + radius;
-      index << id << ",," << seed << "," << radius << ",0,circular_mwm,random," << id
-            << "/episodes.csv\n";
+      index << id << ",," << seed << "," << radius << ",0,circular_mwm,random,"
+            << id << "/episodes.csv\n";
     }
   }
   index.close();
   const RunSummary s = SummarizeRun(dir_);
   EXPECT_EQ(s.platform_key, "");
-  EXPECT_EQ(s.platform_candidates,
-            (std::vector<std::string>{"env.platform_seed", "env.platform_radius"}));
-  EXPECT_EQ(s.label_columns, (std::vector<std::string>{"agent", "env.platform_seed",
-                                                       "env.platform_radius"}));
+  EXPECT_EQ(
+      s.platform_candidates,
+      (std::vector<std::string>{"env.platform_seed", "env.platform_radius"}));
+  EXPECT_EQ(s.label_columns,
+            (std::vector<std::string>{"agent", "env.platform_seed",
+                                      "env.platform_radius"}));
   EXPECT_EQ(s.groups.size(), 4u);
   EXPECT_EQ(s.not_started, 4);
-  EXPECT_THAT(FormatRunSummary(s),
-              AllOf(HasSubstr("0 of 4 trial(s) complete, 4 missing (4 not started)"),
-                    Not(HasSubstr("pooled"))));
+  EXPECT_THAT(
+      FormatRunSummary(s),
+      AllOf(HasSubstr("0 of 4 trial(s) complete, 4 missing (4 not started)"),
+            Not(HasSubstr("pooled"))));
 }
 
 TEST_F(RunSummaryTest, AFolderWithoutTrialsCsvIsAnError) {

@@ -185,7 +185,8 @@ std::vector<std::string> ListFiles(const fs::path& dir) {
 }  // namespace
 
 fs::path ReportOutput(const ReportOptions& options) {
-  fs::path out = options.output.empty() ? options.run_dir / "report" : options.output;
+  fs::path out =
+      options.output.empty() ? options.run_dir / "report" : options.output;
   out = out.lexically_normal();
   // "DIR/" names DIR: the temporary folder goes beside it
   if (out.filename().empty() && out.has_parent_path()) out = out.parent_path();
@@ -293,15 +294,10 @@ int MakeReport(const ReportOptions& options, std::ostream& out,
   }
   // --quiet: the package would name the temporary folder; navlab says
   // where the report is once it has its name
-  std::vector<std::string> argv = {python,
-                                   "-m",
-                                   kPackage,
-                                   run_dir.string(),
-                                   "--out",
-                                   temp.string(),
-                                   "--navlab",
-                                   NavlabExecutable().string(),
-                                   "--quiet"};
+  std::vector<std::string> argv = {
+      python,   "-m",          kPackage,   run_dir.string(),
+      "--out",  temp.string(), "--navlab", NavlabExecutable().string(),
+      "--quiet"};
   argv.insert(argv.end(), options.extra_args.begin(), options.extra_args.end());
   const Child child = RunChild(argv, env, out, err);
   auto discard = [&] { fs::remove_all(temp, ec); };

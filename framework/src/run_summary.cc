@@ -42,7 +42,8 @@ MeanInterval MeanWithInterval(std::span<const double> values) {
   return m;
 }
 
-std::vector<std::string> PlatformKeys(const std::vector<std::string>& sweep_keys) {
+std::vector<std::string> PlatformKeys(
+    const std::vector<std::string>& sweep_keys) {
   std::vector<std::string> keys;
   for (const std::string& k : sweep_keys) {
     if (k.find("platform") != std::string::npos) keys.push_back(k);

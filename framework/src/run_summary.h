@@ -70,7 +70,7 @@ struct RunSummary {
   std::string platform_key;  // pooled with the seeds; "" when none is
   // Several sweep keys name a platform: none is pooled.
   std::vector<std::string> platform_candidates;
-  std::vector<SummaryGroup> groups;      // in trials.csv order
+  std::vector<SummaryGroup> groups;  // in trials.csv order
   int trials = 0, complete = 0, partial = 0, failed = 0, not_started = 0;
   int last_episodes = 100;
   // The distinct names of the phases the values come from, in order of
