@@ -410,7 +410,8 @@ class Comparison(unittest.TestCase):
         self.assertNotIn("no difference can be significant", md)
         # ... but not after Holm over the 14 measures: 14 * 2/256 = 0.109375.
         self.assertIn("smallest adjusted p the design can give is 14 × 0.0078125 = 0.109375", md)
-        self.assertIn("WARNING: phase acquisition: after Holm's correction over 14 tests", md)
+        self.assertRegex(md, r"WARNING: phase acquisition: the design's smallest possible p is \S+; "
+                                 r"after Holm's correction over 14 tests")
         self.assertEqual(row["family_size"], "14")
         self.assertEqual(row["family"], "the 14 pair × measure tests of phase acquisition")
         self.assertEqual(float(row["p_holm"]), min(1.0, 2 / 256 * 14))

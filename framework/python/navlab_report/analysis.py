@@ -171,6 +171,7 @@ class PhaseAnalysis:
 
         # what the design can reach
         self.design = []  # (text, warning or None)
+        pair_warnings = []
         for a, b, shared in self.pair_info:
             if shared:
                 n = len(shared)
@@ -201,7 +202,7 @@ class PhaseAnalysis:
                             f"{fp(pmin)} > {stats.ALPHA}: no difference can be significant.")
             self.design.append((line, warn))
             if warn:
-                self.warnings.append(warn)
+                pair_warnings.append(warn)
         reachable = [stats.smallest_reachable_p(len(sh), len(plats[a]), len(plats[b]),
                                                 options.permutations)
                      for a, b, sh in self.pair_info]
@@ -212,10 +213,13 @@ class PhaseAnalysis:
                           f"{fp(self.smallest_p)} = {fp(self.holm_floor)}.")
         self.holm_warning = None
         if self.m_tests and self.holm_floor > stats.ALPHA:
-            self.holm_warning = (f"{self.label}: after Holm's correction over {self.m_tests} "
-                                 f"tests no difference can reach p < {stats.ALPHA} (smallest "
-                                 f"adjusted p {fp(self.holm_floor)}).")
-            self.warnings.append(self.holm_warning)
+            self.holm_warning = (f"{self.label}: the design's smallest possible p is "
+                                 f"{fp(self.smallest_p)}; after Holm's correction over "
+                                 f"{self.m_tests} tests no difference can reach p < "
+                                 f"{stats.ALPHA} (smallest adjusted p {fp(self.holm_floor)}).")
+        # One line per phase on the terminal when the correction already says
+        # it (the page lists every pair's limit); else each pair's.
+        self.warnings += [self.holm_warning] if self.holm_warning else pair_warnings
 
 
 def analyse(run, options):
