@@ -2,8 +2,9 @@
 // plugin goes through the same checks (OpenSpiel basic_tests, dm_env's
 // EnvironmentTestMixin, Gymnasium's env_checker). A new plugin is covered as
 // soon as it is built into the plugin folder.
+#include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <gtest/gtest.h>
-
 #include <unistd.h>
 
 #include <algorithm>
@@ -18,8 +19,7 @@
 #include <string>
 #include <vector>
 
-#include <fmt/format.h>
-
+#include "navlab/internals.h"
 #include "navlab/random.h"
 #include "navlab/safetensors.h"
 #include "navlab/state.h"
@@ -452,6 +452,92 @@ TEST_P(EveryAgent, SaveAndLoadRoundTrip) {
   const std::vector<int> saved = greedy(objects);
   if (objects.agent().ActionValues().empty()) return;
   EXPECT_EQ(saved, greedy(fresh));
+}
+
+// Introspection (navlab/internals.h): with a recorder, every greedy Act
+// reports exactly the kinds the plugin declares (PluginDescriptor::records):
+// attention once per layer and head, each a softmax over one context's keys;
+// a hidden state once, of a constant size; nothing for an agent declaring
+// neither. And recording changes nothing: the same actions, action values
+// and episodes.csv row as without a recorder.
+TEST_P(EveryAgent, RecordsWhatItDeclaresAndChangesNothing) {
+  const auto& [agent_name, env_name] = GetParam();
+  const InternalsKinds declared =
+      TheRegistry().Find(agent_name)->descriptor->records;
+  const ResolvedTrial trial =
+      ResolveTrial(TheRegistry(), MakeTrial(agent_name, env_name));
+  struct Sink : InternalsRecorder {
+    std::vector<std::pair<int, int>> heads;
+    std::vector<size_t> keys;
+    std::vector<double> sums;
+    double min_weight = 1.0;
+    std::vector<size_t> hidden;
+    void OnAttention(int layer, int head, std::span<const float> w) override {
+      heads.emplace_back(layer, head);
+      keys.push_back(w.size());
+      double sum = 0.0;
+      for (float x : w) {
+        sum += x;
+        min_weight = std::min(min_weight, static_cast<double>(x));
+      }
+      sums.push_back(sum);
+    }
+    void OnHidden(std::span<const float> state) override {
+      hidden.push_back(state.size());
+    }
+    void Clear() {
+      heads.clear();
+      keys.clear();
+      sums.clear();
+      min_weight = 1.0;
+      hidden.clear();
+    }
+  } sink;
+  auto play = [&](InternalsRecorder* recorder) {
+    TrialObjects objects(TheRegistry(), trial);
+    objects.agent().SetMode(Agent::Mode::kEval);
+    objects.agent().SetRecorder(recorder);
+    std::string out;
+    size_t hidden_size = 0;
+    const StepCallback on_step = [&](const StepView& s) {
+      out += fmt::format("{} {}\n", s.action, fmt::join(s.action_values, " "));
+      if (recorder == nullptr) return;
+      SCOPED_TRACE(fmt::format("step {}", s.step));
+      if (declared.attention) {
+        EXPECT_FALSE(sink.heads.empty());
+        std::vector<std::pair<int, int>> sorted = sink.heads;
+        std::sort(sorted.begin(), sorted.end());
+        EXPECT_EQ(std::adjacent_find(sorted.begin(), sorted.end()),
+                  sorted.end())
+            << "a layer and head reported twice";
+        for (size_t i = 0; i < sink.keys.size(); ++i) {
+          EXPECT_EQ(sink.keys[i], sink.keys[0]) << "one context per step";
+          EXPECT_NEAR(sink.sums[i], 1.0, 1e-5);
+        }
+        EXPECT_GE(sink.min_weight, 0.0);
+      } else {
+        EXPECT_TRUE(sink.heads.empty()) << "attention reported, not declared";
+      }
+      if (declared.hidden) {
+        ASSERT_EQ(sink.hidden.size(), 1u);
+        if (hidden_size == 0) hidden_size = sink.hidden[0];
+        EXPECT_GT(sink.hidden[0], 0u);
+        EXPECT_EQ(sink.hidden[0], hidden_size);
+      } else {
+        EXPECT_TRUE(sink.hidden.empty())
+            << "a hidden state reported, not declared";
+      }
+      sink.Clear();
+    };
+    for (int k = 0; k < 2; ++k) {
+      out += EpisodesCsvRow(
+          RunEpisode(objects, k, static_cast<uint64_t>(k), nullptr, on_step));
+    }
+    objects.agent().SetRecorder(nullptr);
+    return out;
+  };
+  const std::string plain = play(nullptr);
+  EXPECT_EQ(play(&sink), plain);
 }
 
 // --- resuming a trial: SaveState / LoadState ------------------------------------

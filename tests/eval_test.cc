@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <map>
 #include <set>
@@ -657,12 +658,275 @@ TEST_F(EvalTest, AnExistingOutputIsRefusedUnlessOverwrite) {
   EXPECT_TRUE(fs::exists(trial / "resolved.toml"));
 }
 
+// --- eval --attention / --hidden
+// ----------------------------------------------------------
+
+// attention.csv's rows, by (episode, step), then (layer, head): the
+// (key_step, lag, weight) of each key in file order.
+struct Key {
+  int key_step, lag;
+  double weight;
+};
+using StepHeads = std::map<std::pair<int, int>, std::vector<Key>>;
+std::map<std::pair<int, int>, StepHeads> ReadAttention(const fs::path& p) {
+  const Csv csv = ReadCsv(p);
+  EXPECT_EQ(csv.header,
+            (std::vector<std::string>{"episode", "step", "layer", "head",
+                                      "key_step", "lag", "weight"}));
+  std::map<std::pair<int, int>, StepHeads> out;
+  std::pair<int, int> previous_step{-1, -1}, previous_head{-1, -1};
+  for (const auto& row : csv.rows) {
+    const std::pair<int, int> step{std::stoi(row.at("episode")),
+                                   std::stoi(row.at("step"))};
+    const std::pair<int, int> head{std::stoi(row.at("layer")),
+                                   std::stoi(row.at("head"))};
+    // ordered by episode, step, layer, head
+    EXPECT_TRUE(step > previous_step ||
+                (step == previous_step && head >= previous_head))
+        << row.at("episode") << " " << row.at("step");
+    previous_step = step;
+    previous_head = head;
+    out[step][head].push_back({std::stoi(row.at("key_step")),
+                               std::stoi(row.at("lag")),
+                               std::stod(row.at("weight"))});
+  }
+  return out;
+}
+
+// Every decision (step < steps of its episode) has layers x heads rows of
+// weights summing to 1 over `keys(episode, step)` keys, oldest first: lags
+// n-1 .. 0, key_step = step - lag.
+void ExpectAttentionRows(
+    const std::map<std::pair<int, int>, StepHeads>& attention,
+    const Csv& episodes, int layers, int heads,
+    const std::function<int(int, int)>& keys) {
+  size_t decisions = 0;
+  for (const auto& e : episodes.rows) {
+    const int episode = std::stoi(e.at("episode"));
+    for (int t = 0; t < std::stoi(e.at("steps")); ++t, ++decisions) {
+      SCOPED_TRACE(fmt::format("episode {} step {}", episode, t));
+      const auto it = attention.find({episode, t});
+      ASSERT_NE(it, attention.end());
+      ASSERT_EQ(it->second.size(), static_cast<size_t>(layers * heads));
+      for (const auto& [lh, ks] : it->second) {
+        EXPECT_LT(lh.first, layers);
+        EXPECT_LT(lh.second, heads);
+        const int n = keys(episode, t);
+        ASSERT_EQ(ks.size(), static_cast<size_t>(n));
+        double sum = 0.0;
+        for (int j = 0; j < n; ++j) {
+          EXPECT_EQ(ks[j].lag, n - 1 - j);
+          EXPECT_EQ(ks[j].key_step, t - ks[j].lag);
+          EXPECT_GE(ks[j].weight, 0.0);
+          sum += ks[j].weight;
+        }
+        EXPECT_NEAR(sum, 1.0, 1e-5);
+      }
+    }
+  }
+  EXPECT_EQ(attention.size(), decisions) << "no row for a final pose";
+}
+
+// A transformer of the quickstart's shape (2 layers, 4 heads, d 32) with a
+// short context, so that episodes outgrow it; dropout stays on in eval
+// (eval_dropout follows dropout_acting), so the masks' draws are in play.
+const std::string kSmallDtqn =
+    "preset = \"tiny\"\nlayers = 2\nheads = 4\nd_model = 32\nffn = 64\n"
+    "context_length = 5\n";
+
+TEST_F(EvalTest, AttentionCsvHoldsTheActingQuerysWeightsAndChangesNothing) {
+  const fs::path trial =
+      Train("dtqn", kSmallDtqn, {"--set", "env.max_steps=20"});
+  ASSERT_EQ(Eval(trial, {"--episodes", "3"}).code, 0);
+  const fs::path with = dir_ / "with_attention";
+  const Result r = Eval(
+      trial, {"--episodes", "3", "--attention", "--output", with.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_FALSE(fs::exists(trial / "eval/attention.csv"));
+  EXPECT_FALSE(fs::exists(with / "hidden.csv"));
+  // recording changes no result
+  EXPECT_EQ(Read(with / "episodes.csv"), Read(trial / "eval/episodes.csv"));
+  EXPECT_EQ(Read(with / "trace.csv"), Read(trial / "eval/trace.csv"));
+  const Csv episodes = ReadCsv(with / "episodes.csv");
+  EXPECT_GT(std::stoi(episodes.rows[0].at("steps")), 5)
+      << "an episode longer than the context";
+  // the context is cleared at episode starts (tiny:
+  // clear_context_on_reset): min(t + 1, context_length) keys at step t
+  ExpectAttentionRows(ReadAttention(with / "attention.csv"), episodes, 2, 4,
+                      [](int, int t) { return std::min(t + 1, 5); });
+  const toml::table t = toml::parse_file((with / "eval.toml").string());
+  EXPECT_EQ(t["eval"]["attention"].value<bool>(), true);
+  EXPECT_EQ(t["eval"]["hidden"].value<bool>(), false);
+
+  // dtqn has no recurrent state
+  const Result h = Eval(trial, {"--hidden", "--output", (dir_ / "h").string()});
+  EXPECT_EQ(h.code, 2);
+  EXPECT_THAT(h.err, AllOf(HasSubstr("--hidden: agent `dtqn` records no"),
+                           HasSubstr("agents that do:"), HasSubstr("drqn"),
+                           HasSubstr("`dtqn` supports --attention")));
+  EXPECT_FALSE(fs::exists(dir_ / "h")) << "a refused eval wrote files";
+}
+
+// With the context kept across episodes (the paper code's rule), the acting
+// window runs on over eval episode starts: keys from before the episode
+// have negative key_step. (Eval's first episode starts from the empty
+// window of the freshly built agent.)
+TEST_F(EvalTest, AttentionKeysCrossEpisodeStartsWhenTheContextIsKept) {
+  const fs::path trial =
+      Train("dtqn", kSmallDtqn + "clear_context_on_reset = false\n",
+            {"--set", "env.max_steps=4"});
+  ASSERT_EQ(Eval(trial, {"--episodes", "3", "--attention"}).code, 0);
+  const Csv episodes = ReadCsv(trial / "eval/episodes.csv");
+  std::map<int, int> before;  // decisions before each episode
+  int total = 0;
+  for (const auto& e : episodes.rows) {
+    before[std::stoi(e.at("episode"))] = total;
+    total += std::stoi(e.at("steps"));
+  }
+  const auto attention = ReadAttention(trial / "eval/attention.csv");
+  ExpectAttentionRows(attention, episodes, 2, 4, [&](int e, int t) {
+    return std::min(before[e] + t + 1, 5);
+  });
+  ASSERT_GT(before[1], 0);
+  EXPECT_LT(attention.at({1, 0}).at({0, 0}).front().key_step, 0);
+}
+
+// hidden.csv holds the GRU state the Q-values came from: trace.csv's q
+// columns are the Q head of the saved model applied to it, for acting over
+// the window (the default) and with the state carried.
+TEST_F(EvalTest, HiddenCsvHoldsTheStateTheQValuesCameFrom) {
+  const fs::path trial =
+      Train("drqn", "preset = \"tiny\"\n", {"--set", "env.max_steps=20"});
+  ASSERT_EQ(Eval(trial, {"--episodes", "3"}).code, 0);
+  const safetensors::File model =
+      safetensors::File::Read(trial / "model.safetensors");
+  const std::span<const int64_t> shape = model.Shape("head.weight");
+  ASSERT_EQ(std::vector<int64_t>(shape.begin(), shape.end()),
+            (std::vector<int64_t>{4, 16}));
+  const std::span<const float> w = model.Data("head.weight");
+  const std::span<const float> b = model.Data("head.bias");
+  for (const std::string acting : {"window", "carried"}) {
+    SCOPED_TRACE(acting);
+    const fs::path out = dir_ / ("hidden_" + acting);
+    const Result r =
+        Eval(trial, {"--episodes", "3", "--hidden", "--set",
+                     "agent.acting=" + acting, "--output", out.string()});
+    ASSERT_EQ(r.code, 0) << r.err;
+    if (acting == "window") {
+      EXPECT_EQ(Read(out / "episodes.csv"), Read(trial / "eval/episodes.csv"));
+      EXPECT_EQ(Read(out / "trace.csv"), Read(trial / "eval/trace.csv"));
+    }
+    EXPECT_FALSE(fs::exists(out / "attention.csv"));
+    const Csv hidden = ReadCsv(out / "hidden.csv");
+    std::vector<std::string> header = {"episode", "step"};
+    for (int k = 0; k < 16; ++k) header.push_back("h" + std::to_string(k));
+    EXPECT_EQ(hidden.header, header);
+    const Csv episodes = ReadCsv(out / "episodes.csv");
+    ASSERT_EQ(static_cast<int>(hidden.rows.size()), SumSteps(episodes));
+    const Csv trace = ReadCsv(out / "trace.csv");
+    const char* q_names[] = {"q_stay", "q_right", "q_left", "q_forward"};
+    size_t row = 0;
+    for (const auto& decision : trace.rows) {
+      if (decision.at("action") == "-1") continue;  // a final pose
+      const auto& h = hidden.rows.at(row++);
+      ASSERT_EQ(h.at("episode"), decision.at("episode"));
+      ASSERT_EQ(h.at("step"), decision.at("step"));
+      for (int a = 0; a < 4; ++a) {
+        double q = b[static_cast<size_t>(a)];
+        for (int k = 0; k < 16; ++k) {
+          const double hk = std::stod(h.at("h" + std::to_string(k)));
+          EXPECT_LT(std::abs(hk), 1.0) << "a GRU state is within (-1, 1)";
+          q += w[static_cast<size_t>(a * 16 + k)] * hk;
+        }
+        EXPECT_NEAR(q, std::stod(decision.at(q_names[a])), 1e-5)
+            << "row " << row;
+      }
+    }
+    EXPECT_EQ(row, hidden.rows.size());
+  }
+
+  // drqn has no attention
+  const Result a =
+      Eval(trial, {"--attention", "--output", (dir_ / "a").string()});
+  EXPECT_EQ(a.code, 2);
+  EXPECT_THAT(a.err, AllOf(HasSubstr("--attention: agent `drqn` records no "
+                                     "attention weights"),
+                           HasSubstr("agents that do:"), HasSubstr("dtqn"),
+                           HasSubstr("`drqn` supports --hidden")));
+  EXPECT_FALSE(fs::exists(dir_ / "a"));
+}
+
+// Both flags at once, through the test agent's made-up reports (see
+// checkpoint_probe.cc): exact rows, sorted by layer although it reports
+// layer 1 first.
+TEST_F(EvalTest, BothFlagsWriteWhatTheAgentReports) {
+  const fs::path trial = Train("checkpoint_probe");
+  const Result r = Eval(trial, {"--episodes", "2", "--attention", "--hidden",
+                                "--set", "env.max_steps=6"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const Csv episodes = ReadCsv(trial / "eval/episodes.csv");
+  const Csv trace = ReadCsv(trial / "eval/trace.csv");
+  std::string attention = "episode,step,layer,head,key_step,lag,weight\n";
+  std::string hidden = "episode,step,h0,h1\n";
+  for (const auto& row : trace.rows) {
+    if (row.at("action") == "-1") continue;
+    const int t = std::stoi(row.at("step"));
+    const int n = std::min(t + 1, 3);
+    for (int layer = 0; layer < 2; ++layer) {
+      for (int lag = n - 1; lag >= 0; --lag) {
+        attention +=
+            fmt::format("{},{},{},0,{},{},{}\n", row.at("episode"), t, layer,
+                        t - lag, lag, 1.0f / static_cast<float>(n));
+      }
+    }
+    hidden +=
+        fmt::format("{},{},{},{}\n", row.at("episode"), t, t, row.at("obs_d0"));
+  }
+  EXPECT_EQ(Read(trial / "eval/attention.csv"), attention);
+  EXPECT_EQ(Read(trial / "eval/hidden.csv"), hidden);
+}
+
+TEST_F(EvalTest, AttentionOrHiddenForAnAgentWithoutThemExitsTwo) {
+  const fs::path trial = Train("random");
+  for (const std::string flag : {"--attention", "--hidden"}) {
+    const Result r = Eval(trial, {flag});
+    EXPECT_EQ(r.code, 2);
+    EXPECT_THAT(r.err,
+                AllOf(HasSubstr(flag + ": agent `random` records no"),
+                      HasSubstr(flag == "--attention" ? "dtqn" : "drqn"),
+                      HasSubstr("`random` records nothing for navlab eval")));
+  }
+  EXPECT_FALSE(fs::exists(trial / "eval")) << "a refused eval wrote files";
+}
+
+// An agent that declares internals but does not report them stops the eval
+// (a plugin error, exit code 1) and leaves no partial attention.csv.
+TEST_F(EvalTest, AnAgentThatReportsNoneOfWhatItDeclaresFails) {
+  const fs::path trial = Train("checkpoint_probe", "internals = \"silent\"\n");
+  Result r = Eval(trial, {"--attention"});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("agent `checkpoint_probe` at eval "
+                                     "episode 0 step 0 reported no attention"),
+                           HasSubstr("records.attention")));
+  r = Eval(trial, {"--hidden", "--overwrite"});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_THAT(r.err, HasSubstr("reported its hidden state 0 times"));
+  for (const auto& e : fs::directory_iterator(trial / "eval")) {
+    const std::string name = e.path().filename().string();
+    EXPECT_EQ(name.find("attention"), std::string::npos) << name;
+    EXPECT_EQ(name.find("hidden"), std::string::npos) << name;
+  }
+}
+
 TEST_F(EvalTest, HelpIsShown) {
   Result r = Cli({"eval", "--help"});
   EXPECT_EQ(r.code, 0);
   EXPECT_THAT(r.out,
               AllOf(HasSubstr("usage: navlab eval TRIAL_DIR"),
-                    HasSubstr("--checkpoint DIR"), HasSubstr("trace.csv")));
+                    HasSubstr("--checkpoint DIR"), HasSubstr("trace.csv"),
+                    HasSubstr("--attention"), HasSubstr("--hidden"),
+                    HasSubstr("episode,step,layer,head,key_step,lag,weight"),
+                    HasSubstr("--episodes 5")));
   r = Cli({"--help"});
   EXPECT_THAT(r.out, HasSubstr("eval TRIAL_DIR"));
 }

@@ -50,7 +50,7 @@ commands:
         [--submit]
                      write (and submit) a SLURM job-array script for the trials
   eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S]
-       [--set KEY=VALUE]... [--overwrite]
+       [--set KEY=VALUE]... [--attention] [--hidden] [--overwrite]
                      run a trained trial's agent greedily; write a per-step trace
   export RUN_DIR --format rtrack|pathfinder [--out DIR] [--overwrite]
          [--trials-per-day N] [--seconds-per-step S]
@@ -185,7 +185,7 @@ bash (or --submit), the script submits the array and a check job that runs
 See docs/cluster.md.
 )";
 
-constexpr const char* kEvalHelp = R"(usage: navlab eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S] [--set KEY=VALUE]... [--overwrite]
+constexpr const char* kEvalHelp = R"(usage: navlab eval TRIAL_DIR [--episodes N] [--phase NAME] [--checkpoint DIR] [--output DIR] [--seed S] [--set KEY=VALUE]... [--attention] [--hidden] [--overwrite]
 
 Evaluates the agent of a trial that `navlab run` wrote: rebuilds the trial
 from TRIAL_DIR/resolved.toml (with the --set overrides), loads the agent's
@@ -202,6 +202,11 @@ poses are new: episode k resets with DeriveSeed(S, "eval.episode", k).
   --seed S          base of the episode seeds (default: the trial seed)
   --set KEY=VALUE   override a value of resolved.toml, as for `navlab run`,
                     e.g. --set env.max_steps=500
+  --attention       also write DIR/attention.csv: the attention weights of
+                    the query that chose each action (agents that record
+                    them: dtqn)
+  --hidden          also write DIR/hidden.csv: the recurrent state behind
+                    each step's action values (agents that record it: drqn)
   --overwrite       replace an existing eval folder (one holding eval.toml)
 
 Writes DIR/eval.toml (the configuration used), DIR/episodes.csv (the columns
@@ -211,6 +216,16 @@ where x, y, heading are the pose the action was chosen in (before the step),
 reward what the step earned, q_* the agent's action values (omitted for
 agents without them) and obs_* the encoded observation it saw. Each episode
 ends with a row of its final pose (action -1, reward 0, no q or obs values).
+With --attention, attention.csv has one row per step, layer, head and key:
+  episode,step,layer,head,key_step,lag,weight
+(the acting query's softmax weights over the context, summing to 1 over the
+keys; lag 0 is the current observation, key_step = step - lag). That is
+layers x heads x keys rows per step, about 30 bytes each: 100 episodes of
+100 steps of the paper's network (2 x 8 x 45) write some 200 MB, so try
+--episodes 5 first. With --hidden, hidden.csv has one row per step:
+  episode,step,h0,...,h<H-1>
+(drqn: the GRU's state, or an LSTM's h). Recording changes no result:
+episodes.csv and trace.csv are the same with and without these flags.
 Prints a summary line. See docs/experiments.md.
 )";
 
@@ -842,6 +857,10 @@ int CmdEval(Registry& registry, ArgReader& args, std::ostream& out) {
       options.seed = static_cast<uint64_t>(v);
     } else if (args.Flag("--overwrite")) {
       options.overwrite = true;
+    } else if (args.Flag("--attention")) {
+      options.attention = true;
+    } else if (args.Flag("--hidden")) {
+      options.hidden = true;
     } else if (options.trial_dir.empty() && args.Peek().rfind("-", 0) != 0) {
       options.trial_dir = args.Next();
     } else {

@@ -9,8 +9,10 @@
 #include <memory>
 #include <set>
 #include <thread>
+#include <tuple>
 
 #include "config.h"
+#include "navlab/internals.h"
 #include "navlab/io.h"
 #include "navlab/random.h"
 #include "run_folder.h"
@@ -134,6 +136,200 @@ class TraceCsv {
   std::string rows_;
 };
 
+// Collects what the agent reports during one Act (navlab/internals.h) and
+// writes it at the step's callback: attention.csv (long: one row per layer,
+// head and key) and hidden.csv (wide: one row per step). Only the kinds
+// asked for are kept; the buffers grow to the largest step and stay.
+class InternalsCsv : public InternalsRecorder {
+ public:
+  InternalsCsv(const fs::path& out, bool attention, bool hidden,
+               std::string agent)
+      : agent_(std::move(agent)) {
+    if (attention) {
+      attention_ = std::make_unique<AtomicFileWriter>(out / "attention.csv");
+      attention_->Write("episode,step,layer,head,key_step,lag,weight\n");
+    }
+    if (hidden)
+      hidden_ = std::make_unique<AtomicFileWriter>(out / "hidden.csv");
+  }
+
+  void OnAttention(int layer, int head,
+                   std::span<const float> weights) override {
+    if (!attention_) return;
+    heads_.push_back({layer, head, weights_.size(), weights.size()});
+    weights_.insert(weights_.end(), weights.begin(), weights.end());
+  }
+
+  void OnHidden(std::span<const float> state) override {
+    if (!hidden_) return;
+    ++hidden_calls_;
+    state_.assign(state.begin(), state.end());
+  }
+
+  // The rows of step `step` of `episode`, from what its Act reported.
+  void Step(int episode, int step) {
+    if (attention_) WriteAttention(episode, step);
+    if (hidden_) WriteHidden(episode, step);
+  }
+
+  // Hands the rows of the episode to the files.
+  void Flush() {
+    if (attention_) attention_->Write(attention_rows_);
+    if (hidden_) hidden_->Write(hidden_rows_);  // after the header
+    attention_rows_.clear();
+    hidden_rows_.clear();
+  }
+
+  void Commit() {
+    if (hidden_ && !hidden_width_) hidden_->Write("episode,step\n");
+    Flush();
+    if (attention_) attention_->Commit();
+    if (hidden_) hidden_->Commit();
+  }
+
+ private:
+  struct Head {
+    int layer, head;
+    size_t offset, keys;  // into weights_
+  };
+
+  void WriteAttention(int episode, int step) {
+    const auto where = [&] {
+      return fmt::format("agent `{}` at eval episode {} step {}", agent_,
+                         episode, step);
+    };
+    if (heads_.empty()) {
+      throw PluginError(fmt::format(
+          "{} reported no attention weights, though its descriptor declares "
+          "records.attention (navlab/internals.h: every Act reports each "
+          "layer and head)",
+          where()));
+    }
+    std::sort(heads_.begin(), heads_.end(), [](const Head& a, const Head& b) {
+      return std::tie(a.layer, a.head) < std::tie(b.layer, b.head);
+    });
+    auto out = std::back_inserter(attention_rows_);
+    for (size_t i = 0; i < heads_.size(); ++i) {
+      const Head& h = heads_[i];
+      if (h.layer < 0 || h.head < 0 || h.keys == 0 ||
+          (i > 0 && h.layer == heads_[i - 1].layer &&
+           h.head == heads_[i - 1].head)) {
+        throw PluginError(fmt::format(
+            "{} reported attention for layer {} head {} {}; each layer and "
+            "head (from 0) is reported once per step, with a weight per key",
+            where(), h.layer, h.head,
+            h.keys == 0 ? "with no keys" : "twice or with a negative index"));
+      }
+      // key j of n (oldest first) holds the observation of step - lag
+      for (size_t j = 0; j < h.keys; ++j) {
+        const int64_t lag = static_cast<int64_t>(h.keys - 1 - j);
+        fmt::format_to(out, "{},{},{},{},{},{},{}\n", episode, step, h.layer,
+                       h.head, step - lag, lag, weights_[h.offset + j]);
+      }
+    }
+    heads_.clear();
+    weights_.clear();
+  }
+
+  void WriteHidden(int episode, int step) {
+    if (hidden_calls_ != 1) {
+      throw PluginError(fmt::format(
+          "agent `{}` reported its hidden state {} times at eval episode {} "
+          "step {}; an agent declaring records.hidden reports it once per "
+          "Act (navlab/internals.h)",
+          agent_, hidden_calls_, episode, step));
+    }
+    hidden_calls_ = 0;
+    if (!hidden_width_) {
+      if (state_.empty()) {
+        throw PluginError(fmt::format(
+            "agent `{}` reported an empty hidden state at eval episode {} "
+            "step {}",
+            agent_, episode, step));
+      }
+      hidden_width_ = state_.size();
+      std::string header = "episode,step";
+      for (size_t k = 0; k < state_.size(); ++k) {
+        header += fmt::format(",h{}", k);
+      }
+      hidden_->Write(header + "\n");
+    } else if (state_.size() != *hidden_width_) {
+      throw PluginError(fmt::format(
+          "agent `{}` reported a hidden state of {} values at eval episode {} "
+          "step {}, but {} at the first step",
+          agent_, state_.size(), episode, step, *hidden_width_));
+    }
+    auto out = std::back_inserter(hidden_rows_);
+    fmt::format_to(out, "{},{}", episode, step);
+    for (float v : state_) fmt::format_to(out, ",{}", v);
+    hidden_rows_ += '\n';
+  }
+
+  std::string agent_;
+  std::unique_ptr<AtomicFileWriter> attention_, hidden_;
+  std::vector<Head> heads_;
+  std::vector<float> weights_;
+  std::vector<float> state_;
+  int hidden_calls_ = 0;
+  std::optional<size_t> hidden_width_;  // set at the first step
+  std::string attention_rows_, hidden_rows_;
+};
+
+// Unsets the agent's recorder when the eval ends, however it ends.
+class RecorderScope {
+ public:
+  RecorderScope(Agent& agent, InternalsRecorder* recorder) : agent_(agent) {
+    agent_.SetRecorder(recorder);
+  }
+  ~RecorderScope() { agent_.SetRecorder(nullptr); }
+  RecorderScope(const RecorderScope&) = delete;
+  RecorderScope& operator=(const RecorderScope&) = delete;
+
+ private:
+  Agent& agent_;
+};
+
+// Refuses --attention or --hidden for an agent whose plugin does not declare
+// that kind (PluginDescriptor::records), naming the agents that do.
+void CheckRecords(Registry& registry, const std::string& agent,
+                  const EvalOptions& options) {
+  const InternalsKinds records =
+      registry.Get(agent, PluginKind::kAgent).descriptor->records;
+  struct Kind {
+    bool asked;
+    bool InternalsKinds::*field;
+    const char* flag;
+    const char* what;
+  };
+  const Kind kinds[] = {
+      {options.attention, &InternalsKinds::attention, "--attention",
+       "attention weights"},
+      {options.hidden, &InternalsKinds::hidden, "--hidden",
+       "recurrent hidden state"},
+  };
+  for (const Kind& k : kinds) {
+    if (!k.asked || records.*k.field) continue;
+    registry.LoadAll();  // every agent, to name those that record it
+    std::vector<std::string> able;
+    for (const LoadedPlugin* p : registry.List(PluginKind::kAgent)) {
+      if (p->descriptor->records.*k.field) able.push_back(p->descriptor->name);
+    }
+    std::vector<std::string> own;
+    for (const Kind& o : kinds) {
+      if (records.*o.field) own.push_back(o.flag);
+    }
+    throw UsageError(fmt::format(
+        "{}: agent `{}` records no {}\n  hint: agents that do: {}{}", k.flag,
+        agent, k.what,
+        able.empty() ? "none of the plugins found"
+                     : fmt::format("{}", fmt::join(able, ", ")),
+        own.empty()
+            ? fmt::format("; `{}` records nothing for navlab eval", agent)
+            : fmt::format("; `{}` supports {}", agent,
+                          fmt::join(own, " and "))));
+  }
+}
+
 std::string Quoted(const std::string& s) { return FormatValue(ParamValue(s)); }
 
 std::string EvalToml(const ResolvedTrial& trial, const EvalOptions& options,
@@ -148,13 +344,16 @@ std::string EvalToml(const ResolvedTrial& trial, const EvalOptions& options,
       "# Greedy evaluation written by navlab {}: the trial below (its\n"
       "# resolved.toml with the overrides), the agent loaded from\n"
       "# [eval].checkpoint, run for [eval].episodes episodes; episodes.csv\n"
-      "# and trace.csv beside this file are the results.\n\n"
+      "# and trace.csv beside this file are the results (with attention.csv\n"
+      "# and hidden.csv when [eval].attention and .hidden are true).\n\n"
       "[eval]\n",
       NAVLAB_VERSION);
   out += fmt::format("trial = {}\n", Quoted(absolute(options.trial_dir)));
   out += fmt::format("checkpoint = {}\n", Quoted(absolute(checkpoint)));
   out += fmt::format("episodes = {}\n", options.episodes);
   out += fmt::format("phase = {}\n", Quoted(phase));
+  out += fmt::format("attention = {}\nhidden = {}\n", options.attention,
+                     options.hidden);
   out += fmt::format(
       "seed = {}  # episode k resets with DeriveSeed(seed, \"eval.episode\", "
       "k)\n",
@@ -247,6 +446,7 @@ EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
   }
   registry.LoadFor(experiment);
   const ResolvedTrial trial = ResolveTrial(registry, experiment.trials[0]);
+  CheckRecords(registry, trial.agent.plugin, options);
   const int threads =
       static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   TrialObjects objects(registry, trial, threads);
@@ -310,9 +510,14 @@ EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
 
   TraceCsv trace(out / "trace.csv", objects.env().spec(),
                  objects.observation_spec(), trial.agent.plugin);
+  const bool record = options.attention || options.hidden;
+  InternalsCsv internals(out, options.attention, options.hidden,
+                         trial.agent.plugin);
+  const RecorderScope recorder(agent, record ? &internals : nullptr);
   int episode = 0;
   const StepCallback on_step = [&](const StepView& s) {
     trace.Step(episode, s);
+    if (record) internals.Step(episode, s.step);
   };
   std::string episodes_csv = EpisodesCsvHeader(objects.metric_names());
   EvalSummary summary;
@@ -324,12 +529,14 @@ EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
         DeriveSeed(seed, "eval.episode", static_cast<uint64_t>(episode)),
         nullptr, on_step);
     trace.Flush();
+    internals.Flush();
     episodes_csv += EpisodesCsvRow(stats);
     ++summary.episodes;
     summary.successes += stats.success ? 1 : 0;
     steps += stats.steps;
   }
   trace.Commit();
+  internals.Commit();
   WriteFileAtomic(out / "episodes.csv", episodes_csv);
   summary.mean_steps =
       static_cast<double>(steps) / static_cast<double>(summary.episodes);

@@ -4,7 +4,13 @@
 // was loaded and the mode, so a test sees which folder was saved when and
 // which one an eval loaded. Its action values are made up from the
 // observation; `action_values` also makes it return none, or a count that
-// changes after the first step (which eval must refuse).
+// changes after the first step (which eval must refuse). It declares both
+// kinds of internals (navlab/internals.h) and, with a recorder, reports made
+// up ones whose values the eval tests check exactly: at step t of an
+// episode, for layers 0 and 1 of one head, uniform weights over a context
+// of min(t + 1, 3) keys, and a hidden state {t, o_0}; `internals`
+// = "silent" reports nothing (which eval must refuse).
+#include <algorithm>
 #include <fstream>
 #include <memory>
 #include <string>
@@ -24,6 +30,7 @@ class CheckpointProbe : public Agent {
                   const navlab::AgentContext& context)
       : num_actions_(context.env->num_actions),
         values_mode_(params.GetString("action_values")),
+        silent_(params.GetString("internals") == "silent"),
         rng_(context.exploration_seed) {}
 
   void BeginEpisode(int episode) override {
@@ -43,6 +50,16 @@ class CheckpointProbe : public Agent {
     } else if (values_mode_ == "change") {
       values_.push_back(1.0f);
     }
+    if (recorder_ != nullptr && !silent_) {
+      const size_t keys = static_cast<size_t>(std::min(step_ + 1, 3));
+      const std::vector<float> weights(keys, 1.0f / static_cast<float>(keys));
+      for (int layer = 1; layer >= 0; --layer) {  // any order will do
+        recorder_->OnAttention(layer, 0, weights);
+      }
+      const float state[] = {static_cast<float>(step_),
+                             observation.empty() ? 0.0f : observation[0]};
+      recorder_->OnHidden(state);
+    }
     ++step_;
     return static_cast<int>(
         rng_.UniformInt(static_cast<uint64_t>(num_actions_)));
@@ -54,6 +71,9 @@ class CheckpointProbe : public Agent {
   void EndEpisode() override { ++episodes_; }
   void SetMode(Mode mode) override { eval_ = mode == Mode::kEval; }
   std::span<const float> ActionValues() const override { return values_; }
+  void SetRecorder(navlab::InternalsRecorder* recorder) override {
+    recorder_ = recorder;
+  }
 
   std::vector<std::string> MetricNames() const override {
     return {"episodes_done", "loaded", "eval_mode"};
@@ -77,6 +97,8 @@ class CheckpointProbe : public Agent {
  private:
   int num_actions_;
   std::string values_mode_;
+  bool silent_;
+  navlab::InternalsRecorder* recorder_ = nullptr;
   navlab::Rng rng_;
   std::vector<float> values_;
   int step_ = 0;
@@ -93,7 +115,12 @@ navlab::PluginDescriptor Describe() {
   d.params = {navlab::StringParam("action_values", "all")
                   .Choices({"all", "none", "change"})
                   .Doc("Action values per step: one per action, none, or one "
-                       "per action at the first step and one after it.")};
+                       "per action at the first step and one after it."),
+              navlab::StringParam("internals", "report")
+                  .Choices({"report", "silent"})
+                  .Doc("With a recorder: report made-up attention and "
+                       "hidden state, or nothing.")};
+  d.records = {.attention = true, .hidden = true};
   d.make_agent = [](const navlab::ParamSet& params,
                     const navlab::AgentContext& context) {
     return std::make_unique<CheckpointProbe>(params, context);

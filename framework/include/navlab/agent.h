@@ -23,6 +23,7 @@
 
 #include "navlab/environment.h"
 #include "navlab/export.h"
+#include "navlab/internals.h"
 #include "navlab/params.h"
 #include "navlab/state.h"
 
@@ -83,6 +84,13 @@ class NAVLAB_API Agent {
   // or an empty span for agents that have none. Valid until the next Act.
   // `navlab eval` writes them into trace.csv.
   virtual std::span<const float> ActionValues() const { return {}; }
+
+  // Introspection (navlab/internals.h, `navlab eval --attention/--hidden`):
+  // from now on every Act that computes action values reports the internals
+  // of the kinds the plugin declares (PluginDescriptor::records) to
+  // `recorder`, which the agent does not own; null stops it. Recording
+  // changes nothing the agent computes. The default records nothing.
+  virtual void SetRecorder(InternalsRecorder* recorder) { (void)recorder; }
 
   // Names of the per-episode metrics this agent reports (e.g. "epsilon",
   // "loss"); they become extra columns of episodes.csv. Constant.

@@ -39,12 +39,13 @@
 #include "navlab/encoder.h"
 #include "navlab/environment.h"
 #include "navlab/export.h"
+#include "navlab/internals.h"
 #include "navlab/params.h"
 
 namespace navlab {
 
 // Bumped on every change of an interface in navlab/ that breaks plugins.
-inline constexpr uint32_t kApiVersion = 4;
+inline constexpr uint32_t kApiVersion = 5;
 // The symbol every plugin library exports.
 inline constexpr const char* kPluginEntryPoint = "navlab_plugin";
 
@@ -100,6 +101,9 @@ struct NAVLAB_API PluginDescriptor {
   EnvFactory make_env;
   EncoderFactory make_encoder;
   AgentFactory make_agent;
+  // Agents: the internals Agent::SetRecorder reports (navlab/internals.h);
+  // `navlab eval --attention` / `--hidden` need them. Default: none.
+  InternalsKinds records;
 };
 
 // Compiler and ABI-relevant settings, identical for the host and every

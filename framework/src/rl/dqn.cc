@@ -625,6 +625,10 @@ void DqnAgent::TargetForward(Rng& rng) {
                    q_next_);
 }
 
+void DqnAgent::SetRecorder(InternalsRecorder* recorder) {
+  online_->set_recorder(recorder);
+}
+
 std::span<const float> DqnAgent::ActionValues() const {
   if (!q_valid_) return {};
   return q_;

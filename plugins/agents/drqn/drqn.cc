@@ -24,11 +24,15 @@ void DrqnNetwork::Act(const nn::ConstMatrixRef<float>& window, bool dropout,
                       Rng& rng, std::span<float> q) {
   if (!carried_) {
     QNetwork::Act(window, dropout, rng, q);
-    return;
+  } else {
+    model_.Forward(window.bottomRows(1), 1, 1, state_.data(), q_step_);
+    model_.FinalState(state_.data());
+    for (int a = 0; a < num_actions(); ++a)
+      q[static_cast<size_t>(a)] = q_step_(0, a);
   }
-  model_.Forward(window.bottomRows(1), 1, 1, state_.data(), q_step_);
-  model_.FinalState(state_.data());
-  for (int a = 0; a < num_actions(); ++a) q[static_cast<size_t>(a)] = q_step_(0, a);
+  // the cell output the head read the Q-values from
+  if (InternalsRecorder* const recorder = this->recorder())
+    recorder->OnHidden(model_.LastOutput());
 }
 
 void DrqnNetwork::ResetActingState() { state_.setZero(); }
@@ -126,6 +130,7 @@ PluginDescriptor Describe() {
       "is compared with, trained by the same loop.";
   d.params = Params();
   d.presets = Presets();
+  d.records.hidden = true;  // DrqnNetwork::Act
   d.make_agent = [](const ParamSet& params, const AgentContext& context) {
     const rl::DqnConfig training = rl::DqnConfig::FromParams(params);
     const int num_actions = context.env != nullptr ? context.env->num_actions : 0;

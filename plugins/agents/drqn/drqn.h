@@ -26,6 +26,9 @@ class DrqnNetwork : public rl::QNetwork {
                bool dropout, Rng& rng, nn::MatrixRef<float> q) override;
   void Backward(const nn::ConstMatrixRef<float>& dq) override { model_.Backward(dq); }
   nn::ParameterList<float> Parameters() override { return model_.Parameters(); }
+  // With a recorder (navlab/internals.h), reports the cell output h behind
+  // the Q-values (LSTM: h, not c): the state after the window's last step
+  // ("window") or after this step ("carried").
   void Act(const nn::ConstMatrixRef<float>& window, bool dropout, Rng& rng,
            std::span<float> q) override;
   void ResetActingState() override;

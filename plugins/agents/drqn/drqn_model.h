@@ -12,6 +12,7 @@
 #define NAVLAB_PLUGINS_AGENTS_DRQN_MODEL_H_
 
 #include <algorithm>
+#include <span>
 
 #include "navlab/nn/activations.h"
 #include "navlab/nn/gru.h"
@@ -82,6 +83,15 @@ class Model {
       auto s = gru_.final_state();
       std::copy(s.data(), s.data() + s.size(), out);
     }
+  }
+
+  // The cell output h (the head's input) at the last step of sequence 0 of
+  // the last Forward: [hidden] values, valid until the next Forward.
+  std::span<const T> LastOutput() {
+    const Eigen::Index B = batch_, L = length_;
+    const T* h = h_.View(B * L, config_.hidden).data();
+    return {h + (L - 1) * B * config_.hidden,
+            static_cast<size_t>(config_.hidden)};
   }
 
   // dq: [batch*length, A] batch-major, for the last Forward.

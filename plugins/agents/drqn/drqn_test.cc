@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <map>
@@ -15,6 +17,7 @@
 #include "testing/allocation_counter.h"
 #include "testing/gemm_backend_guard.h"
 #include "testing/gradient_check.h"
+#include "testing/internals_testing.h"
 #include "testing/readme_check.h"
 
 namespace navlab::drqn {
@@ -242,6 +245,104 @@ void Play(Agent& agent, int steps) {
 std::vector<float> GreedyQ(Agent& agent) {
   return test_support::GreedyQ(agent, test_support::RandomInputs(10, 8));
 }
+
+// With a recorder (navlab/internals.h), every eval Act reports the cell
+// output h behind its Q-values, H values: for acting = "window" exactly the
+// h (Model::FinalState's first H values: for the LSTM h, not c) of a
+// Forward from zero over the acting window, whose last row is the Q-values
+// acted on; for "carried" the state carried over the episode, which a
+// Forward over the whole episode gives up to float rounding. Recording
+// changes no Q-value bit.
+struct RecordingCase {
+  std::string cell, acting;
+};
+
+class DrqnRecordingTest : public ::testing::TestWithParam<RecordingCase> {};
+
+TEST_P(DrqnRecordingTest, ReportsTheHiddenStateBehindTheQValues) {
+  const RecordingCase& c = GetParam();
+  const EnvSpec env = Spec();
+  const std::map<std::string, UserValue> user = {{"cell", {c.cell, {}}},
+                                                 {"acting", {c.acting, {}}},
+                                                 {"burn_in", {int64_t{2}, {}}},
+                                                 {"init_std", {0.3, {}}}};
+  auto recorded = MakeAgent(env, user), plain = MakeAgent(env, user);
+  test_support::RecordedInternals sink;
+  recorded->SetRecorder(&sink);
+  for (Agent* a : {recorded.get(), plain.get()}) {
+    Play(*a, 100);  // trains; recording only reports
+    a->SetMode(Agent::Mode::kEval);
+  }
+  auto& net = dynamic_cast<DrqnNetwork&>(
+      dynamic_cast<rl::DqnAgent&>(*recorded).online());
+  Model<float> twin(
+      net.model().config());  // recomputes, leaving the agent's alone
+  nn::CopyValues(net.model().Parameters(), twin.Parameters());
+  const int H = 16, L = 8 + 2;  // hidden; context_length + burn_in
+  const bool lstm = c.cell == "lstm";
+  const auto inputs = test_support::RandomInputs(30, 4);
+  nn::Matrix<float> episode(30, 6);
+  int acted = 0;
+  for (int e = 0; e < 2; ++e) {
+    recorded->BeginEpisode(e);
+    plain->BeginEpisode(e);
+    const int first = acted;
+    for (int t = 0; t < 15; ++t, ++acted) {
+      SCOPED_TRACE("episode " + std::to_string(e) + " step " +
+                   std::to_string(t));
+      const std::vector<float>& o = inputs[static_cast<size_t>(acted)];
+      std::copy(o.begin(), o.end(), episode.row(acted).data());
+      sink.Clear();
+      EXPECT_EQ(recorded->Act(o, StepInfo{}), plain->Act(o, StepInfo{}));
+      const auto q = recorded->ActionValues(), q_plain = plain->ActionValues();
+      ASSERT_EQ(q.size(), 4u);
+      EXPECT_TRUE(
+          std::equal(q.begin(), q.end(), q_plain.begin(), q_plain.end()))
+          << "recording changed a Q-value";
+      ASSERT_EQ(sink.hidden.size(), 1u);
+      const std::vector<float>& h = sink.hidden[0];
+      ASSERT_EQ(h.size(), static_cast<size_t>(H));
+      EXPECT_TRUE(sink.attention.empty());
+      // carried: over the episode so far; window: over the acting window
+      const int n = c.acting == "carried" ? t + 1 : std::min(t + 1, L);
+      nn::Matrix<float> q_full(n, 4);
+      std::vector<float> state(static_cast<size_t>(lstm ? 2 * H : H));
+      twin.Forward(episode.middleRows(first + t + 1 - n, n), 1, n, nullptr,
+                   q_full);
+      twin.FinalState(state.data());
+      for (int k = 0; k < H; ++k) {
+        if (c.acting == "window") {
+          EXPECT_EQ(h[k], state[k]) << k;
+        } else {
+          EXPECT_NEAR(h[k], state[k], 1e-5f) << k;
+        }
+      }
+      if (lstm) {
+        // h = o * tanh(c): |h| < |tanh(c)|, so h is not c
+        for (int k = 0; k < H; ++k)
+          EXPECT_LE(std::abs(h[k]), std::tanh(std::abs(state[H + k])));
+      }
+      for (int a = 0; a < 4; ++a) {
+        if (c.acting == "window") {
+          EXPECT_EQ(q[a], q_full(n - 1, a));
+        } else {
+          EXPECT_NEAR(q[a], q_full(n - 1, a), 1e-5f);
+        }
+      }
+    }
+    recorded->EndEpisode();
+    plain->EndEpisode();
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Cells, DrqnRecordingTest,
+                         ::testing::Values(RecordingCase{"gru", "window"},
+                                           RecordingCase{"gru", "carried"},
+                                           RecordingCase{"lstm", "window"},
+                                           RecordingCase{"lstm", "carried"}),
+                         [](const auto& test) {
+                           return test.param.cell + "_" + test.param.acting;
+                         });
 
 class DrqnAgentTest : public ::testing::TestWithParam<std::string> {};
 

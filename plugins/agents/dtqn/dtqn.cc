@@ -9,7 +9,24 @@ namespace navlab::dtqn {
 void DtqnNetwork::Act(const nn::ConstMatrixRef<float>& window, bool dropout, Rng& rng,
                       std::span<float> q) {
   nn::MatrixMap<float> out = act_q_.Get(1, num_actions());
-  model_.ForwardLast(window, dropout, rng, out);
+  InternalsRecorder* const recorder = this->recorder();
+  if (recorder == nullptr) {
+    model_.ForwardLast(window, dropout, rng, out);
+  } else {
+    const ModelConfig& c = model_.config();
+    const Eigen::Index n = window.rows();
+    nn::MatrixMap<float> weights =
+        attention_.Get(static_cast<Eigen::Index>(c.layers) * c.heads, n);
+    model_.ForwardLast(window, dropout, rng, out, weights.data());
+    for (int l = 0; l < c.layers; ++l) {
+      for (int h = 0; h < c.heads; ++h) {
+        const float* row =
+            weights.row(static_cast<Eigen::Index>(l) * c.heads + h).data();
+        recorder->OnAttention(
+            l, h, std::span<const float>(row, static_cast<size_t>(n)));
+      }
+    }
+  }
   for (int a = 0; a < num_actions(); ++a) q[static_cast<size_t>(a)] = out(0, a);
 }
 
@@ -134,6 +151,7 @@ PluginDescriptor Describe() {
       "observations, as in Eggen & Struemke 2024.";
   d.params = Params();
   d.presets = Presets();
+  d.records.attention = true;  // DtqnNetwork::Act
   d.make_agent = [](const ParamSet& params, const AgentContext& context) {
     const rl::DqnConfig training = rl::DqnConfig::FromParams(params);
     const int num_actions = context.env != nullptr ? context.env->num_actions : 0;

@@ -25,7 +25,9 @@ class DtqnNetwork : public rl::QNetwork {
     model_.Forward(obs, batch, length, dropout, rng, q);
   }
   void Backward(const nn::ConstMatrixRef<float>& dq) override { model_.Backward(dq); }
-  // The last position only (Model::ForwardLast), not a Forward over the window.
+  // The last position only (Model::ForwardLast), not a Forward over the
+  // window. With a recorder (navlab/internals.h), it reports the acting
+  // query's attention weights, per layer and head, from that pass.
   void Act(const nn::ConstMatrixRef<float>& window, bool dropout, Rng& rng,
            std::span<float> q) override;
   nn::ParameterList<float> Parameters() override { return model_.Parameters(); }
@@ -35,6 +37,7 @@ class DtqnNetwork : public rl::QNetwork {
  private:
   Model<float> model_;
   nn::Workspace<float> act_q_;
+  nn::Workspace<float> attention_;  // [layers * heads, n], when recording
 };
 
 // The network part of the resolved parameters, for an environment with

@@ -96,9 +96,10 @@ class Block {
   // Acting: row n-1 of what Forward(x, 1, n, ...) leaves in x, into
   // out: [1, d]; x: [n, d] is not changed. The same draws from `rng` and the
   // same dropout mask values as Forward (see CausalSelfAttention::
-  // ForwardLast). Keeps nothing for Backward.
+  // ForwardLast). Keeps nothing for Backward. `weights`: as in
+  // CausalSelfAttention::ForwardLast.
   void ForwardLast(const nn::ConstMatrixRef<T>& x, bool dropout, Rng& rng,
-                   MatrixRefT out) {
+                   MatrixRefT out, T* weights = nullptr) {
     const Eigen::Index n = x.rows(), d = x.cols();
     const Eigen::Index last = (n - 1) * d;  // offset of row n-1 in [n, d]
     auto a = a_.Get(1, d);
@@ -107,7 +108,7 @@ class Block {
     if (pre_ln_) {
       auto h = h_.Get(n, d);
       ln1_.Forward(x, h);
-      attn_.ForwardLast(h, dropout, rng, a);
+      attn_.ForwardLast(h, dropout, rng, a, weights);
       drop_attn_.ForwardAt(a, last, dropout, rng);
       out = x.bottomRows(1) + a;
       auto h1 = h.topRows(1);
@@ -116,7 +117,7 @@ class Block {
       drop_ffn_.ForwardAt(a, last, dropout, rng);
       out += a;
     } else {
-      attn_.ForwardLast(x, dropout, rng, a);
+      attn_.ForwardLast(x, dropout, rng, a, weights);
       drop_attn_.ForwardAt(a, last, dropout, rng);
       a += x.bottomRows(1);
       ln1_.Forward(a, out);
@@ -254,17 +255,37 @@ class Model {
   // Acting: the Q-values of the last position of one sequence, obs:
   // [n, obs_dim] -> q: [1, num_actions]; the same as row n-1 of
   // Forward(obs, 1, n, ...) up to float rounding (checked in dtqn_test),
-  // with the same draws from `rng`, at about 58% of its arithmetic (L = 45): the
-  // last block computes keys and values for every position but its query,
+  // with the same draws from `rng`, at about 58% of its arithmetic (L = 45):
+  // the last block computes keys and values for every position but its query,
   // attention, feed-forward and everything after for the last position
   // only. Keeps nothing for Backward.
+  //
+  // With `attention` (null: not kept) it also writes the attention weights
+  // of the last query over the n keys, before attention dropout, for every
+  // layer and head: [layers * heads, n] row-major, row l * heads + h for
+  // layer l, head h; the same as the last rows of Forward's
+  // attention_weights() up to float rounding (dtqn_test), the rest
+  // unchanged (no draw, the same arithmetic).
   void ForwardLast(const nn::ConstMatrixRef<T>& obs, bool dropout, Rng& rng,
-                   nn::MatrixRef<T> q) {
+                   nn::MatrixRef<T> q, T* attention = nullptr) {
     const int length = static_cast<int>(obs.rows());
+    const Eigen::Index per_layer =
+        static_cast<Eigen::Index>(config_.heads) * length;
     auto x = Embed(obs, 1, length, dropout, rng);
-    for (size_t i = 0; i + 1 < blocks_.size(); ++i) blocks_[i]->Forward(x, 1, length, dropout, rng);
+    for (size_t i = 0; i + 1 < blocks_.size(); ++i) {
+      blocks_[i]->Forward(x, 1, length, dropout, rng);
+      if (attention != nullptr) {
+        blocks_[i]->attention().LastQueryWeights(
+            attention + static_cast<Eigen::Index>(i) * per_layer);
+      }
+    }
     auto last = last_.Get(1, config_.d_model);
-    blocks_.back()->ForwardLast(x, dropout, rng, last);
+    T* last_weights =
+        attention != nullptr
+            ? attention +
+                  static_cast<Eigen::Index>(blocks_.size() - 1) * per_layer
+            : nullptr;
+    blocks_.back()->ForwardLast(x, dropout, rng, last, last_weights);
     Head(last, q);
   }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -20,6 +21,7 @@
 #include "testing/allocation_counter.h"
 #include "testing/dqn_agent_tests.h"
 #include "testing/gradient_check.h"
+#include "testing/internals_testing.h"
 
 namespace navlab::dtqn {
 namespace {
@@ -131,6 +133,68 @@ TEST(ModelTest, ForwardLastMatchesForwardAtThePaperSize) {
   ModelConfig c;  // d 128, 8 heads (the SIMD attention kernels), L 45, dropout 0.4
   ExpectForwardLastMatchesForward<float>(c, 2e-5);
   ExpectForwardLastMatchesForward<double>(c, 1e-12);
+}
+
+// The acting pass's attention weights (ForwardLast with `attention`: the
+// last query's, every layer and head) against the full pass's
+// (Forward, then each block's LastQueryWeights): equal up to float rounding,
+// with dropout on or off (the same masks upstream, as both draw alike), for
+// every window length; each row is a softmax (>= 0, sums to 1). Asking for
+// them changes neither the Q-values (bits) nor the draws.
+template <typename T>
+void ExpectActingAttentionMatchesForward(const ModelConfig& c,
+                                         double tolerance) {
+  Model<T> model(c);
+  Rng init(5);
+  model.Init(init);
+  const nn::Matrix<T> obs = RandomMatrix(c.max_len, c.obs_dim, init).cast<T>();
+  const int rows = c.layers * c.heads;
+  double spread = 0.0;  // the largest |w - 1/n| seen
+  for (const int n : {1, 2, c.max_len / 2 + 1, c.max_len}) {
+    for (const bool dropout : {false, true}) {
+      SCOPED_TRACE("n = " + std::to_string(n) + (dropout ? ", dropout" : ""));
+      nn::Matrix<T> full(n, c.num_actions), last(1, c.num_actions),
+          plain(1, c.num_actions);
+      nn::Matrix<T> acting(rows, n), expected(rows, n);
+      Rng r_full(11), r_last(11), r_plain(11);
+      model.Forward(obs.topRows(n), 1, n, dropout, r_full, full);
+      for (int l = 0; l < c.layers; ++l) {
+        model.block(l).attention().LastQueryWeights(expected.data() +
+                                                    l * c.heads * n);
+      }
+      model.ForwardLast(obs.topRows(n), dropout, r_last, last, acting.data());
+      model.ForwardLast(obs.topRows(n), dropout, r_plain, plain);
+      EXPECT_EQ(last, plain) << "recording changed the Q-values";
+      EXPECT_EQ(r_last.Next(), r_plain.Next()) << "recording changed the draws";
+      EXPECT_LE((acting - expected).cwiseAbs().maxCoeff(), tolerance)
+          << "acting\n"
+          << acting << "\nfull pass\n"
+          << expected;
+      for (int r = 0; r < rows; ++r) {
+        EXPECT_GE(acting.row(r).minCoeff(), T(0));
+        EXPECT_NEAR(static_cast<double>(acting.row(r).sum()), 1.0,
+                    tolerance * n);
+      }
+      spread = std::max(
+          spread,
+          static_cast<double>((acting.array() - T(1) / T(n)).abs().maxCoeff()));
+    }
+  }
+  EXPECT_GT(spread, 1000 * tolerance)
+      << "uniform weights: a vacuous comparison";
+}
+
+TEST_P(ModelGradientTest, ActingAttentionMatchesTheLastRowOfForward) {
+  ExpectActingAttentionMatchesForward<double>(SmallVariant(GetParam()), 1e-12);
+}
+
+TEST(ModelTest, ActingAttentionMatchesForwardAtThePaperSize) {
+  ModelConfig
+      c;  // d 128, 8 heads (the SIMD attention kernels), L 45, dropout 0.4
+  c.init_std = 0.1;  // attention that is not near uniform
+  ExpectActingAttentionMatchesForward<float>(c, 2e-6);
+  c.layers = 1;  // the acting pass's own attention only
+  ExpectActingAttentionMatchesForward<float>(c, 2e-6);
 }
 
 // The experimental bf16 products (precision = "bf16") against fp32 at the
@@ -271,6 +335,100 @@ TEST_P(PaperSizeStepTest, DoesNotAllocate) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Threads, PaperSizeStepTest, ::testing::Values(1, 2));
+
+// With a recorder (navlab/internals.h), every eval Act reports the acting
+// query's weights for each layer and head, over the keys of the acting
+// window: min(t + 1, L) at step t of an episode when the context is
+// cleared at episode starts (L = context_length; dtqn has no burn-in), and
+// growing on to L over episode starts when it is kept (from the empty
+// window of a fresh agent). They are those of a full Forward over the
+// window, and recording changes no Q-value bit, dropout masks included.
+class DtqnRecordingTest : public ::testing::TestWithParam<bool> {};
+
+TEST_P(DtqnRecordingTest, ReportsTheActingQuerysAttentionOverTheWindow) {
+  const bool clear = GetParam();
+  const EnvSpec env = Spec();
+  auto user = SmallAgent();  // 2 layers, 2 heads, context 8, dropout 0.4
+  user["clear_context_on_reset"] = {clear, {}};
+  user["init_std"] = {0.2, {}};  // attention that is not near uniform
+  auto recorded = MakeAgent(env, user), plain = MakeAgent(env, user);
+  user["eval_dropout"] = {false, {}};
+  auto clean = MakeAgent(env, user);  // for the recomputation
+  for (Agent* a : {recorded.get(), plain.get(), clean.get()})
+    a->SetMode(Agent::Mode::kEval);
+  test_support::RecordedInternals sink, clean_sink;
+  recorded->SetRecorder(&sink);
+  clean->SetRecorder(&clean_sink);
+  auto& net =
+      dynamic_cast<DtqnNetwork&>(dynamic_cast<rl::DqnAgent&>(*clean).online());
+  const int L = 8, layers = 2, heads = 2;
+  const auto inputs = test_support::RandomInputs(40, 9);
+  nn::Matrix<float> episode(static_cast<Eigen::Index>(inputs.size()), 6);
+  int acted = 0;  // Acts so far, over episodes
+  for (int e = 0; e < 3; ++e) {
+    for (Agent* a : {recorded.get(), plain.get(), clean.get()})
+      a->BeginEpisode(e);
+    const int steps = 7 + 5 * e;  // shorter and longer than L
+    for (int t = 0; t < steps; ++t, ++acted) {
+      SCOPED_TRACE("episode " + std::to_string(e) + " step " +
+                   std::to_string(t));
+      const std::vector<float>& o = inputs[static_cast<size_t>(acted)];
+      std::copy(o.begin(), o.end(), episode.row(acted).data());
+      sink.Clear();
+      clean_sink.Clear();
+      EXPECT_EQ(recorded->Act(o, StepInfo{}), plain->Act(o, StepInfo{}));
+      const auto q = recorded->ActionValues(), q_plain = plain->ActionValues();
+      EXPECT_TRUE(
+          std::equal(q.begin(), q.end(), q_plain.begin(), q_plain.end()))
+          << "recording changed a Q-value";
+      clean->Act(o, StepInfo{});
+      const int n = clear ? std::min(t + 1, L) : std::min(acted + 1, L);
+      ASSERT_EQ(sink.attention.size(), static_cast<size_t>(layers * heads));
+      ASSERT_EQ(clean_sink.attention.size(),
+                static_cast<size_t>(layers * heads));
+      for (size_t i = 0; i < sink.attention.size(); ++i) {
+        const auto& r = sink.attention[i];
+        EXPECT_EQ(r.layer, static_cast<int>(i) / heads);
+        EXPECT_EQ(r.head, static_cast<int>(i) % heads);
+        ASSERT_EQ(r.weights.size(), static_cast<size_t>(n));
+        double sum = 0.0;
+        for (float w : r.weights) sum += w;
+        EXPECT_NEAR(sum, 1.0, 1e-5);
+      }
+      // the clean agent's weights against a full pass over its window
+      nn::Matrix<float> q_full(n, 4), expected(layers * heads, n);
+      Rng unused(0);
+      net.model().Forward(episode.middleRows(acted + 1 - n, n), 1, n, false,
+                          unused, q_full);
+      for (int l = 0; l < layers; ++l) {
+        net.model().block(l).attention().LastQueryWeights(expected.data() +
+                                                          l * heads * n);
+      }
+      double worst = 0.0;
+      for (size_t i = 0; i < clean_sink.attention.size(); ++i) {
+        for (int j = 0; j < n; ++j) {
+          worst = std::max(
+              worst,
+              std::abs(static_cast<double>(
+                  clean_sink.attention[i].weights[static_cast<size_t>(j)] -
+                  expected(static_cast<Eigen::Index>(i), j))));
+        }
+      }
+      EXPECT_LT(worst, 1e-6);
+    }
+    for (Agent* a : {recorded.get(), plain.get(), clean.get()}) a->EndEpisode();
+  }
+  // a null recorder stops it
+  recorded->SetRecorder(nullptr);
+  sink.Clear();
+  recorded->Act(inputs[0], StepInfo{});
+  EXPECT_TRUE(sink.attention.empty());
+}
+
+INSTANTIATE_TEST_SUITE_P(Context, DtqnRecordingTest,
+                         ::testing::Values(true, false), [](const auto& test) {
+                           return test.param ? "cleared" : "kept";
+                         });
 
 TEST(DtqnAgentTest, TrainsAndIsDeterministic) {
   const EnvSpec env = Spec();

@@ -61,7 +61,10 @@ class TemplateAgent : public Agent {
 
   // Not overridden, because a random walk has nothing to switch or keep:
   // SetMode (a learning agent stops exploring and learning in kEval) and
-  // Save/Load (a learning agent writes its weights into the folder).
+  // Save/Load (a learning agent writes its weights into the folder), and
+  // SetRecorder (an agent with attention or a recurrent state reports them
+  // for `navlab eval --attention/--hidden`: navlab/internals.h, and
+  // declares so in its descriptor's `records`).
 
  private:
   double forward_probability_;

@@ -13,6 +13,7 @@
 #ifndef NAVLAB_NN_ATTENTION_H_
 #define NAVLAB_NN_ATTENTION_H_
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -104,8 +105,11 @@ class CausalSelfAttention {
   // the query of the last one only. Draws from `rng` exactly what Forward
   // draws and applies the same dropout mask values to that row, so it
   // equals Forward's last row up to float rounding. Keeps nothing for
-  // Backward or attention_weights().
-  void ForwardLast(const ConstMatrixRef<T>& x, bool dropout, Rng& rng, MatrixRef<T> y) {
+  // Backward or attention_weights(). With `weights` (null: not kept) it also
+  // writes the last query's weights, before dropout, [heads, n] row-major:
+  // what LastQueryWeights gives after Forward, up to float rounding.
+  void ForwardLast(const ConstMatrixRef<T>& x, bool dropout, Rng& rng,
+                   MatrixRef<T> y, T* weights = nullptr) {
     const Eigen::Index n = x.rows();
     const Parameter<T>& w = qkv_.weight();
     MatrixMap<T> kv = qkv_out_.Get(n, 2 * d_);
@@ -131,6 +135,8 @@ class CausalSelfAttention {
       p *= scale;
       p.array() = (p.array() - p.maxCoeff()).exp();
       p /= p.sum();
+      if (weights != nullptr)
+        std::copy(p.data(), p.data() + n, weights + h * n);
       if (drop) {
         // Forward's mask over [heads * n, lp] score rows: row h * n + n - 1
         attn_drop_.FillMask(mask.data(), (h * n + n - 1) * lp, n, key);
@@ -195,6 +201,18 @@ class CausalSelfAttention {
     return StridedMap<T>(probs_.View(static_cast<Eigen::Index>(batch_) * heads_ * length_, lp).data(),
                          static_cast<Eigen::Index>(batch_) * heads_ * length_, length_,
                          Eigen::OuterStride<>(lp));
+  }
+
+  // After Forward(x, 1, n, ...) (one sequence): the weights of its last
+  // query, position n-1, over the n keys, per head, before dropout, into
+  // `out`: [heads, n] row-major (rows of attention_weights()).
+  void LastQueryWeights(T* out) {
+    const Eigen::Index n = length_;
+    const StridedMap<T> p = attention_weights();
+    for (int h = 0; h < heads_; ++h) {
+      const T* row = p.data() + (h * n + n - 1) * p.outerStride();
+      std::copy(row, row + n, out + h * n);
+    }
   }
 
   void CollectParameters(ParameterList<T>& out) {

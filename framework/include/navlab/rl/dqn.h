@@ -37,6 +37,7 @@
 
 #include "navlab/agent.h"
 #include "navlab/export.h"
+#include "navlab/internals.h"
 #include "navlab/nn/gemm.h"
 #include "navlab/nn/loss.h"
 #include "navlab/nn/tensor.h"
@@ -95,8 +96,17 @@ class NAVLAB_API QNetwork {
   virtual void SaveActingState(StateWriter& out) const;
   virtual void LoadActingState(const StateReader& in);
 
+  // Introspection (navlab/internals.h): the recorder Act reports to, or null
+  // (the default). DqnAgent::SetRecorder sets it on the online network. An
+  // Act that supports it reports the internals of the pass it computes q
+  // from, and changes nothing else (draws, arithmetic); the default Act and
+  // Forward report nothing.
+  void set_recorder(InternalsRecorder* recorder) { recorder_ = recorder; }
+  InternalsRecorder* recorder() const { return recorder_; }
+
  private:
   nn::Workspace<float> act_q_;
+  InternalsRecorder* recorder_ = nullptr;
 };
 
 enum class EpsilonSchedule { kExponential, kLinear };
@@ -187,6 +197,11 @@ class NAVLAB_API DqnAgent : public Agent {
   // carry on. Throws if another training parameter differs.
   void Reconfigure(const ParamSet& params) override;
   std::span<const float> ActionValues() const override;
+  // Hands `recorder` to the online network (QNetwork::set_recorder), which
+  // reports from every Act that computes Q-values: every step in kEval; in
+  // kTrain and kFrozen the exploratory steps of a stateless network compute
+  // none.
+  void SetRecorder(InternalsRecorder* recorder) override;
   std::vector<std::string> MetricNames() const override;
   void Metrics(std::span<double> out) const override;
   // model.safetensors: the online network's tensors under their names, and
