@@ -203,10 +203,10 @@ poses are new: episode k resets with DeriveSeed(S, "eval.episode", k).
   --set KEY=VALUE   override a value of resolved.toml, as for `navlab run`,
                     e.g. --set env.max_steps=500
   --attention       also write DIR/attention.csv: the attention weights of
-                    the query that chose each action (agents that record
-                    them: dtqn)
+                    the query that chose each action (a transformer agent,
+                    e.g. dtqn; eval names the agents that record them)
   --hidden          also write DIR/hidden.csv: the recurrent state behind
-                    each step's action values (agents that record it: drqn)
+                    each step's action values (a recurrent agent, e.g. drqn)
   --overwrite       replace an existing eval folder (one holding eval.toml)
 
 Writes DIR/eval.toml (the configuration used), DIR/episodes.csv (the columns
