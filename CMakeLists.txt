@@ -59,6 +59,7 @@ if(NAVLAB_BUILD_TESTS)
   # Helpers shared by the tests of the framework and the plugins.
   add_library(navlab_testing OBJECT tests/testing/allocation_counter.cc)
   navlab_target_options(navlab_testing)
+  navlab_test_options(navlab_testing)
   target_include_directories(navlab_testing PUBLIC ${PROJECT_SOURCE_DIR}/tests)
 endif()
 

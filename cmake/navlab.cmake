@@ -47,6 +47,30 @@ function(navlab_target_options target)
   endif()
 endfunction()
 
+# The optimisation level of the test sources (tests/*_test.cc,
+# plugins/*/*/*_test.cc, tests/testing/): they only drive the code under test,
+# which keeps the build type's flags (-O3 in Release: the framework, the host
+# and the plugins' objects, which a plugin's test links as they are and ahead
+# of its own objects, so that the plugin's copies of shared inline functions
+# are the ones linked). With -ffp-contract=off and no fast-math the
+# optimisation level does not change a computed bit. Appended after the build
+# type's flags, so it wins; not applied to Debug. docs/PERFORMANCE.md ("Build
+# and test time") has the measurements.
+if(NAVLAB_SANITIZE)
+  set(navlab_test_optimize_default "")
+else()
+  set(navlab_test_optimize_default -O1)
+endif()
+set(NAVLAB_TEST_OPTIMIZE "${navlab_test_optimize_default}" CACHE STRING
+  "Optimisation flag of the test sources (empty: the build type's)")
+
+function(navlab_test_options target)
+  if(NAVLAB_TEST_OPTIMIZE)
+    target_compile_options(${target} PRIVATE
+      $<$<CONFIG:Release,RelWithDebInfo,MinSizeRel>:${NAVLAB_TEST_OPTIMIZE}>)
+  endif()
+endfunction()
+
 # navlab_add_plugin(NAME KIND env|encoder|agent SOURCES a.cc ... [TEST t.cc ...])
 #
 # Builds plugin NAME as the shared library navlab_<kind>_<NAME>.so into the
@@ -79,6 +103,7 @@ function(navlab_add_plugin name)
     # classes.
     add_executable(${name}_test ${ARG_TEST} $<TARGET_OBJECTS:${lib}_objects>)
     navlab_target_options(${name}_test)
+    navlab_test_options(${name}_test)
     target_include_directories(${name}_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
     # for the tests that check the README against the declared parameters
     # (tests/testing/readme_check.h)

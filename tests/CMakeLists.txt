@@ -11,6 +11,7 @@ foreach(src ${navlab_tests})
   endif()
   add_executable(${name} ${src})
   navlab_target_options(${name})
+  navlab_test_options(${name})
   target_link_libraries(${name} PRIVATE navlab::framework navlab::internal
                         navlab_testing GTest::gtest GTest::gmock GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
