@@ -7,6 +7,7 @@ option(NAVLAB_WERROR "Treat compiler warnings as errors" OFF)
 option(NAVLAB_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(NAVLAB_NATIVE "Optimise for this machine's CPU (-march=native)" ON)
 option(NAVLAB_BUILD_TESTS "Build the test suite" ON)
+option(NAVLAB_TEST_PCH "Precompile the headers the tests share (Eigen, GoogleTest, std)" ON)
 set(NAVLAB_ONEDNN "AUTO" CACHE STRING
   "oneDNN GEMM backend for the neural networks: AUTO (when libdnnl-dev is found), ON, OFF")
 
@@ -61,6 +62,19 @@ if(NAVLAB_BUILD_TESTS)
   navlab_target_options(navlab_testing)
   navlab_test_options(navlab_testing)
   target_include_directories(navlab_testing PUBLIC ${PROJECT_SOURCE_DIR}/tests)
+  # The precompiled header every test reuses (navlab_test_options): it needs
+  # the tests' definitions and flags (Eigen's, GoogleTest's), not their code.
+  target_link_libraries(navlab_testing PRIVATE navlab::framework GTest::gtest GTest::gmock)
+  # Its objects go into executables only: -fPIE as theirs (a header
+  # precompiled with -fPIC is refused by an -fPIE unit).
+  set_target_properties(navlab_testing PROPERTIES POSITION_INDEPENDENT_CODE OFF)
+  target_compile_options(navlab_testing PRIVATE -fPIE)
+  if(NAVLAB_TEST_PCH)
+    target_precompile_headers(navlab_testing PRIVATE
+      <Eigen/Core> <gtest/gtest.h> <gmock/gmock.h>
+      <algorithm> <cmath> <cstdint> <filesystem> <fstream> <functional> <map>
+      <memory> <set> <sstream> <string> <utility> <vector>)
+  endif()
 endif()
 
 add_subdirectory(framework)

@@ -69,6 +69,12 @@ function(navlab_test_options target)
     target_compile_options(${target} PRIVATE
       $<$<CONFIG:Release,RelWithDebInfo,MinSizeRel>:${NAVLAB_TEST_OPTIMIZE}>)
   endif()
+  # Eigen, GoogleTest and the standard library are ~170k lines in every test
+  # unit: parsed once, into navlab_testing's precompiled header (the
+  # top-level CMakeLists.txt), which every test shares.
+  if(NAVLAB_TEST_PCH AND NOT target STREQUAL "navlab_testing")
+    target_precompile_headers(${target} REUSE_FROM navlab_testing)
+  endif()
 endfunction()
 
 # navlab_add_plugin(NAME KIND env|encoder|agent SOURCES a.cc ... [TEST t.cc ...])
