@@ -299,6 +299,11 @@ def attention_figure(maps, path, arena, platform, title):
     fig, axes = plt.subplots(len(layers), ncols, figsize=(1.9 * ncols + 0.8,
                                                          2.2 * len(layers)), squeeze=False)
     im = None
+    # One colour scale for every panel, up to the largest weight shown: a
+    # fixed 0..1 scale hides the structure of spread-out attention (a
+    # uniform window of 45 keys is 0.022 everywhere).
+    finite = [np.nanmax(m) for m in maps.values() if m is not None and np.isfinite(m).any()]
+    vmax = max(finite) if finite else 1.0
     for r, layer in enumerate(layers):
         for c, head in enumerate(heads):
             ax = axes[r][c]
@@ -306,7 +311,8 @@ def attention_figure(maps, path, arena, platform, title):
             if m is None:
                 ax.axis("off")
                 continue
-            im = ax.imshow(m, aspect="auto", origin="upper", cmap="viridis", vmin=0, vmax=1,
+            im = ax.imshow(m, aspect="auto", origin="upper", cmap="viridis", vmin=0,
+                           vmax=vmax,
                            interpolation="nearest", extent=(-0.5, m.shape[1] - 0.5,
                                                             m.shape[0] - 0.5, -0.5))
             ax.set_title(f"layer {layer}, head {head}", fontsize=7)
@@ -328,7 +334,7 @@ def attention_figure(maps, path, arena, platform, title):
                 ax.axis("off")
     if im is not None:
         fig.colorbar(im, ax=[a for row in axes for a in row[:len(heads)]], shrink=0.8,
-                     label="attention weight")
+                     label=f"attention weight (0 to the largest, {vmax:.3g})")
     fig.suptitle(title, fontsize=8)
     return fig
 
