@@ -17,6 +17,7 @@
 namespace navlab::nn {
 namespace {
 
+using test_support::Dot;
 using test_support::GradientError;
 using test_support::MatrixD;
 using test_support::ParameterGradientError;
@@ -24,8 +25,6 @@ using test_support::RandomMatrix;
 
 constexpr double kTolerance = 1e-6;
 
-// loss = sum(y * r) for a fixed random r, so dloss/dy = r.
-double Dot(const MatrixD& a, const MatrixD& b) { return (a.array() * b.array()).sum(); }
 
 template <typename Cell>
 void CheckRecurrent(Cell& cell, bool with_state, int length = 4) {

@@ -26,6 +26,7 @@
 namespace navlab::nn {
 namespace {
 
+using test_support::Dot;
 using test_support::GradientError;
 using test_support::MatrixD;
 using test_support::ParameterGradientError;
@@ -33,8 +34,6 @@ using test_support::RandomMatrix;
 
 constexpr double kTolerance = 1e-6;
 
-// loss = sum(y * r) for a fixed random r, so dloss/dy = r.
-double Dot(const MatrixD& a, const MatrixD& b) { return (a.array() * b.array()).sum(); }
 
 TEST(LinearTest, GradientsMatchFiniteDifferences) {
   for (bool bias : {true, false}) {

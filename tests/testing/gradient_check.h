@@ -53,6 +53,12 @@ inline MatrixD RandomMatrix(Eigen::Index rows, Eigen::Index cols, Rng& rng,
   return m;
 }
 
+// sum(a * b), elementwise: the loss sum(y * r) of a fixed random r, whose
+// gradient with respect to y is r.
+inline double Dot(const MatrixD& a, const MatrixD& b) {
+  return (a.array() * b.array()).sum();
+}
+
 // Checks every parameter of `params` against `loss`; the gradients must
 // already hold the analytic values for the current parameters. Returns the
 // worst error and its parameter's name in `worst`.
