@@ -67,7 +67,11 @@ set(NAVLAB_TEST_OPTIMIZE "${navlab_test_optimize_default}" CACHE STRING
 function(navlab_test_options target)
   if(NAVLAB_TEST_OPTIMIZE)
     target_compile_options(${target} PRIVATE
-      $<$<CONFIG:Release,RelWithDebInfo,MinSizeRel>:${NAVLAB_TEST_OPTIMIZE}>)
+      $<$<CONFIG:Release,RelWithDebInfo,MinSizeRel>:${NAVLAB_TEST_OPTIMIZE}>
+      # At -O1 GCC 12 reports false -Wuninitialized inside its AVX-512
+      # intrinsics headers (Eigen's ptranspose: `__m512d __Y = __Y;`), on a
+      # machine with AVX-512 (-march=native) only.
+      -Wno-uninitialized)
   endif()
   # Eigen, GoogleTest and the standard library are ~170k lines in every test
   # unit: parsed once, into navlab_testing's precompiled header (the
