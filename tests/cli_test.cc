@@ -18,33 +18,18 @@
 
 #include "navlab/random.h"
 #include "registry.h"
+#include "testing/cli_testing.h"
 
 namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using Result = test_support::CliResult;
+using test_support::Cli;
+using test_support::ReadFile;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 using ::testing::Not;
-
-struct Result {
-  int code;
-  std::string out;
-  std::string err;
-};
-
-Result Cli(std::vector<std::string> args) {
-  std::ostringstream out, err;
-  const int code = RunCli(args, out, err);
-  return {code, out.str(), err.str()};
-}
-
-std::string Read(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 int Lines(const std::string& s) {
   return static_cast<int>(std::count(s.begin(), s.end(), '\n'));
@@ -124,7 +109,7 @@ TEST_F(CliTest, DescribeMatchesTheGoldenFile) {
     fs::create_directories(golden.parent_path());
     std::ofstream(golden) << r.out;
   }
-  EXPECT_EQ(r.out, Read(golden));
+  EXPECT_EQ(r.out, ReadFile(golden));
 }
 
 // An agent with per-phase parameters: the per-phase column, and the Markdown
@@ -138,7 +123,7 @@ TEST_F(CliTest, DescribeOfAnAgentMarksPerPhaseParameters) {
     fs::create_directories(golden.parent_path());
     std::ofstream(golden) << r.out;
   }
-  EXPECT_EQ(r.out, Read(golden));
+  EXPECT_EQ(r.out, ReadFile(golden));
   EXPECT_THAT(r.out, HasSubstr("per-phase"));
   const Result md = Cli({"describe", "drqn", "--markdown"});
   ASSERT_EQ(md.code, 0) << md.err;
@@ -173,7 +158,7 @@ TEST_F(CliTest, EveryShippedExperimentValidates) {
 
 TEST_F(CliTest, UnknownPluginParameterNamesFileLineAndSuggests) {
   const fs::path f = Small("");
-  Write("bad.toml", Read(f) + "\n[sweep]\n\"env.platform_radiu\" = [0.5]\n");
+  Write("bad.toml", ReadFile(f) + "\n[sweep]\n\"env.platform_radiu\" = [0.5]\n");
   const Result r = Cli({"validate", (dir_ / "bad.toml").string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, AllOf(HasSubstr("bad.toml:17:"), HasSubstr("platform_radiu"),
@@ -222,20 +207,20 @@ TEST_F(CliTest, RunWritesCompleteOutputs) {
   const Result r = Cli({"run", Small().string(), "--out", out.string()});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(fs::exists(out / "experiment.toml"));
-  const std::string trials = Read(out / "trials.csv");
+  const std::string trials = ReadFile(out / "trials.csv");
   EXPECT_EQ(Lines(trials), 3);
   EXPECT_THAT(trials, HasSubstr("\nseed_1,,1,circular_mwm,random,seed_1/episodes.csv\n"));
   for (const char* seed : {"seed_0", "seed_1"}) {
-    const std::string episodes = Read(out / seed / "episodes.csv");
+    const std::string episodes = ReadFile(out / seed / "episodes.csv");
     EXPECT_EQ(Lines(episodes), 4) << "header + 3 episodes";
     EXPECT_THAT(episodes, HasSubstr("episode,phase,steps,return,success"));
-    const std::string resolved = Read(out / seed / "resolved.toml");
+    const std::string resolved = ReadFile(out / seed / "resolved.toml");
     // Every parameter is written, defaults included.
     EXPECT_THAT(resolved, AllOf(HasSubstr("radius = 10.0"),
                                 HasSubstr("platform_radius = 0.75"),
                                 HasSubstr("dynamics = \"paper-code\"")));
     // Episodes 0 and 2 have trajectories.
-    const std::string traj = Read(out / seed / "trajectories.csv");
+    const std::string traj = ReadFile(out / seed / "trajectories.csv");
     EXPECT_THAT(traj, AllOf(HasSubstr("episode,step,x,y,heading,action,reward"),
                             HasSubstr("\n0,0,"), HasSubstr("\n2,0,"),
                             Not(HasSubstr("\n1,0,"))));
@@ -252,14 +237,14 @@ TEST_F(CliTest, SameFileAndSeedGiveIdenticalResultsWhateverTheJobs) {
   ASSERT_EQ(Cli({"run", f.string(), "--out", (dir_ / "b").string(), "--jobs", "2"}).code, 0);
   for (const char* file : {"seed_0/episodes.csv", "seed_1/episodes.csv",
                            "seed_1/trajectories.csv", "seed_1/resolved.toml"}) {
-    EXPECT_EQ(Read(dir_ / "a" / file), Read(dir_ / "b" / file)) << file;
+    EXPECT_EQ(ReadFile(dir_ / "a" / file), ReadFile(dir_ / "b" / file)) << file;
   }
   // Different seeds differ.
-  EXPECT_NE(Read(dir_ / "a/seed_0/episodes.csv"), Read(dir_ / "a/seed_1/episodes.csv"));
+  EXPECT_NE(ReadFile(dir_ / "a/seed_0/episodes.csv"), ReadFile(dir_ / "a/seed_1/episodes.csv"));
 }
 
 // FNV-1a of a file's bytes.
-uint64_t HashFile(const fs::path& p) { return HashName(Read(p)); }
+uint64_t HashFile(const fs::path& p) { return HashName(ReadFile(p)); }
 
 // Box2D-style determinism check: a fixed experiment's outputs hash to a
 // committed constant, with one and two jobs. A change in any environment,
@@ -305,7 +290,7 @@ TEST_F(CliTest, ResolvedTomlRerunsTheTrialExactly) {
   const Result r = Cli({"run", (dir_ / "a/seed_1/resolved.toml").string(), "--out",
                         (dir_ / "b").string()});
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_EQ(Read(dir_ / "a/seed_1/episodes.csv"), Read(dir_ / "b/seed_1/episodes.csv"));
+  EXPECT_EQ(ReadFile(dir_ / "a/seed_1/episodes.csv"), ReadFile(dir_ / "b/seed_1/episodes.csv"));
 }
 
 TEST_F(CliTest, ExistingOutputIsRefusedUnlessOverwrite) {
@@ -315,13 +300,13 @@ TEST_F(CliTest, ExistingOutputIsRefusedUnlessOverwrite) {
   Result r = Cli({"run", Small().string(), "--out", out.string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("--overwrite"));
-  EXPECT_EQ(Read(out / "precious.txt"), "keep me");
+  EXPECT_EQ(ReadFile(out / "precious.txt"), "keep me");
   // --overwrite deletes only what navlab wrote: refused while the folder
   // holds a file of the user's, nothing deleted
   r = Cli({"run", Small().string(), "--out", out.string(), "--overwrite"});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("precious.txt"));
-  EXPECT_EQ(Read(out / "precious.txt"), "keep me");
+  EXPECT_EQ(ReadFile(out / "precious.txt"), "keep me");
   EXPECT_TRUE(fs::exists(out / "seed_0/episodes.csv"));
   fs::remove(out / "precious.txt");
   r = Cli({"run", Small().string(), "--out", out.string(), "--overwrite"});
@@ -522,12 +507,12 @@ TEST_F(CliTest, OverwriteOnlyReplacesANavlabOutputFolder) {
   Result r = Cli({"run", Small().string(), "--out", notes.string(), "--overwrite"});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("not a navlab run folder"));
-  EXPECT_EQ(Read(notes / "thesis.txt"), "precious");
+  EXPECT_EQ(ReadFile(notes / "thesis.txt"), "precious");
 
   const fs::path file = Write("results.txt", "data");
   r = Cli({"run", Small().string(), "--out", file.string(), "--overwrite"});
   EXPECT_EQ(r.code, 2);
-  EXPECT_EQ(Read(file), "data");
+  EXPECT_EQ(ReadFile(file), "data");
 
   // A navlab output folder that contains the working folder is refused.
   const fs::path out = dir_ / "out";
@@ -541,13 +526,13 @@ TEST_F(CliTest, OverwriteOnlyReplacesANavlabOutputFolder) {
 }
 
 TEST_F(CliTest, TrialsCsvIsValidCsvWithSeveralSweepKeys) {
-  const fs::path f = Write("sweep.toml", Read(Small()) + R"(
+  const fs::path f = Write("sweep.toml", ReadFile(Small()) + R"(
 [sweep]
 "env.platform_radius" = [0.5]
 "env.start" = ["boundary", "random"]
 )");
   ASSERT_EQ(Cli({"run", f.string(), "--out", (dir_ / "out").string()}).code, 0);
-  const std::string csv = Read(dir_ / "out/trials.csv");
+  const std::string csv = ReadFile(dir_ / "out/trials.csv");
   EXPECT_THAT(csv, HasSubstr("trial,variant,env.platform_radius,env.start,seed"));
   EXPECT_THAT(csv, HasSubstr("\"env.platform_radius=0.5,env.start=random/seed_1\",,0.5,random,1,"));
 }
@@ -622,7 +607,7 @@ TEST_F(CliTest, PhasesRunInOrderWithTheirOverrides) {
   const Result r = Cli({"run", Write("phases.toml", kPhases).string(), "--out",
                         out.string()});
   ASSERT_EQ(r.code, 0) << r.err;
-  const auto rows = CsvRows(Read(out / "seed_0/episodes.csv"));
+  const auto rows = CsvRows(ReadFile(out / "seed_0/episodes.csv"));
   ASSERT_EQ(rows.size(), 8u) << "header + 3 + 2 + 2 episodes";
   const auto& h = rows[0];
   const std::vector<std::string> phases = {"acquisition", "acquisition",
@@ -650,7 +635,7 @@ TEST_F(CliTest, PhasesRunInOrderWithTheirOverrides) {
     EXPECT_LE(target, 1.0);
     EXPECT_FALSE(row[Column(h, "strategy")].empty());
   }
-  const std::string resolved = Read(out / "seed_0/resolved.toml");
+  const std::string resolved = ReadFile(out / "seed_0/resolved.toml");
   EXPECT_THAT(resolved,
               AllOf(HasSubstr("[[phase]]\nname = \"probe\"\nepisodes = 2\n"
                               "learn = false\n"),
@@ -662,10 +647,10 @@ TEST_F(CliTest, PhasesRunInOrderWithTheirOverrides) {
   const Result again = Cli({"run", (out / "seed_0/resolved.toml").string(),
                             "--out", (dir_ / "again").string()});
   ASSERT_EQ(again.code, 0) << again.err;
-  EXPECT_EQ(Read(out / "seed_0/episodes.csv"),
-            Read(dir_ / "again/seed_0/episodes.csv"));
-  EXPECT_EQ(Read(out / "seed_0/trajectories.csv"),
-            Read(dir_ / "again/seed_0/trajectories.csv"));
+  EXPECT_EQ(ReadFile(out / "seed_0/episodes.csv"),
+            ReadFile(dir_ / "again/seed_0/episodes.csv"));
+  EXPECT_EQ(ReadFile(out / "seed_0/trajectories.csv"),
+            ReadFile(dir_ / "again/seed_0/trajectories.csv"));
 }
 
 TEST_F(CliTest, AFrozenPhaseLearnsNothing) {
@@ -702,7 +687,7 @@ env.platform_present = false
   EXPECT_EQ(HashFile(dir_ / "a/seed_3/model.safetensors"),
             HashFile(dir_ / "b/seed_3/model.safetensors"));
   // and the acquisition did learn: its network is not the initial one
-  const auto rows = CsvRows(Read(dir_ / "b/seed_3/episodes.csv"));
+  const auto rows = CsvRows(ReadFile(dir_ / "b/seed_3/episodes.csv"));
   const size_t updates = Column(rows[0], "updates");
   double learned = 0;
   for (size_t k = 1; k <= 4; ++k) learned += std::stod(rows[k][updates]);
@@ -780,13 +765,13 @@ TEST_F(CliTest, EvalRunsAPhasesEnvironmentAndEndsTraceRowsWithTheFinalPose) {
   const Result r = Cli({"eval", (out / "seed_0").string(), "--episodes", "2",
                         "--phase", "probe"});
   ASSERT_EQ(r.code, 0) << r.err;
-  const auto rows = CsvRows(Read(out / "seed_0/eval/episodes.csv"));
+  const auto rows = CsvRows(ReadFile(out / "seed_0/eval/episodes.csv"));
   ASSERT_EQ(rows.size(), 3u);
   for (size_t k = 1; k < 3; ++k) {
     EXPECT_EQ(rows[k][Column(rows[0], "phase")], "probe");
     EXPECT_EQ(rows[k][Column(rows[0], "steps")], "30");
   }
-  const auto trace = CsvRows(Read(out / "seed_0/eval/trace.csv"));
+  const auto trace = CsvRows(ReadFile(out / "seed_0/eval/trace.csv"));
   // 30 decisions and the final pose per episode
   ASSERT_EQ(trace.size(), 1u + 2u * 31u);
   const auto& last = trace[31];

@@ -33,11 +33,13 @@
 #include "navlab/random.h"
 #include "registry.h"
 #include "validate.h"
+#include "testing/cli_testing.h"
 
 namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using test_support::ReadFile;
 
 #if defined(__SANITIZE_ADDRESS__)
 // ASan + UBSan: resolving parameters (many small allocations) is 10-20
@@ -67,13 +69,6 @@ uint64_t EnvNumber(const char* name, uint64_t fallback) {
   const char* v = std::getenv(name);
   if (!v || !*v) return fallback;
   return std::strtoull(v, nullptr, 10);
-}
-
-std::string Read(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
 }
 
 void WriteFile(const fs::path& p, const std::string& text) {
@@ -389,7 +384,7 @@ TEST(ConfigFuzzTest, MutatedExperimentFilesLoadOrFailCleanly) {
   ASSERT_GE(paths.size(), 10u);
   std::vector<std::string> corpus, names;
   for (const fs::path& p : paths) {
-    corpus.push_back(Read(p));
+    corpus.push_back(ReadFile(p));
     names.push_back(p.filename().string());
   }
   std::cerr << "config fuzz: seed " << seed << ", inputs " << first << ".."

@@ -23,36 +23,21 @@
 #include "navlab/safetensors.h"
 #include "registry.h"
 #include "runner.h"
+#include "testing/cli_testing.h"
 
 namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using Result = test_support::CliResult;
+using test_support::Cli;
+using test_support::ReadFile;
 using ::testing::AllOf;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 using ::testing::Not;
 
 const std::string kProbeDir = NAVLAB_BINARY_DIR "/test_plugins/agents";
-
-struct Result {
-  int code;
-  std::string out;
-  std::string err;
-};
-
-Result Cli(std::vector<std::string> args) {
-  std::ostringstream out, err;
-  const int code = RunCli(args, out, err);
-  return {code, out.str(), err.str()};
-}
-
-std::string Read(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 std::vector<std::string> Split(const std::string& s, char sep) {
   std::vector<std::string> out;
@@ -71,7 +56,7 @@ struct Csv {
 
 Csv ReadCsv(const fs::path& p) {
   Csv csv;
-  const std::vector<std::string> lines = Split(Read(p), '\n');
+  const std::vector<std::string> lines = Split(ReadFile(p), '\n');
   if (lines.empty()) return csv;
   csv.header = Split(lines[0], ',');
   for (size_t i = 1; i < lines.size(); ++i) {
@@ -178,9 +163,9 @@ TEST_F(EvalTest, CheckpointsAreSavedAfterEveryKthEpisode) {
                                {"--set", "experiment.episodes=5", "--set",
                                 "experiment.checkpoint_every=2"});
   // The probe saves how many episodes it has completed.
-  EXPECT_EQ(Read(trial / "checkpoints/episode_000002/state.txt"), "2");
-  EXPECT_EQ(Read(trial / "checkpoints/episode_000004/state.txt"), "4");
-  EXPECT_EQ(Read(trial / "state.txt"), "5") << "the final state, in the trial";
+  EXPECT_EQ(ReadFile(trial / "checkpoints/episode_000002/state.txt"), "2");
+  EXPECT_EQ(ReadFile(trial / "checkpoints/episode_000004/state.txt"), "4");
+  EXPECT_EQ(ReadFile(trial / "state.txt"), "5") << "the final state, in the trial";
   std::vector<std::string> folders;
   for (const auto& e : fs::directory_iterator(trial / "checkpoints")) {
     folders.push_back(e.path().filename().string());
@@ -188,15 +173,15 @@ TEST_F(EvalTest, CheckpointsAreSavedAfterEveryKthEpisode) {
   std::sort(folders.begin(), folders.end());
   EXPECT_THAT(folders, ElementsAre("episode_000002", "episode_000004"))
       << "no other folder, no temporary one left";
-  EXPECT_THAT(Read(trial / "resolved.toml"),
+  EXPECT_THAT(ReadFile(trial / "resolved.toml"),
               HasSubstr("\ncheckpoint_every = 2\n"));
 }
 
 TEST_F(EvalTest, WithoutCheckpointEveryOnlyTheFinalStateIsSaved) {
   const fs::path trial = Train("checkpoint_probe");
-  EXPECT_EQ(Read(trial / "state.txt"), "3");
+  EXPECT_EQ(ReadFile(trial / "state.txt"), "3");
   EXPECT_FALSE(fs::exists(trial / "checkpoints"));
-  EXPECT_THAT(Read(trial / "resolved.toml"),
+  EXPECT_THAT(ReadFile(trial / "resolved.toml"),
               HasSubstr("\ncheckpoint_every = 0\n"));
 }
 
@@ -334,8 +319,8 @@ TEST_F(EvalTest, EvalStartsDifferFromTrainingButThePlatformIsTheSame) {
                          (dir_ / "other").string()})
                 .code,
             0);
-  EXPECT_NE(Read(dir_ / "other/trace.csv"), Read(trial / "eval/trace.csv"));
-  EXPECT_THAT(Read(dir_ / "other/eval.toml"), HasSubstr("\nseed = 11"));
+  EXPECT_NE(ReadFile(dir_ / "other/trace.csv"), ReadFile(trial / "eval/trace.csv"));
+  EXPECT_THAT(ReadFile(dir_ / "other/eval.toml"), HasSubstr("\nseed = 11"));
 }
 
 TEST_F(EvalTest, EvalIsDeterministic) {
@@ -347,8 +332,8 @@ TEST_F(EvalTest, EvalIsDeterministic) {
       Eval(trial, {"--episodes", "3", "--output", (dir_ / "b").string()}).code,
       0);
   for (const char* file : {"trace.csv", "episodes.csv", "eval.toml"}) {
-    EXPECT_EQ(Read(dir_ / "a" / file), Read(dir_ / "b" / file)) << file;
-    EXPECT_FALSE(Read(dir_ / "a" / file).empty()) << file;
+    EXPECT_EQ(ReadFile(dir_ / "a" / file), ReadFile(dir_ / "b" / file)) << file;
+    EXPECT_FALSE(ReadFile(dir_ / "a" / file).empty()) << file;
   }
 }
 
@@ -378,10 +363,10 @@ TEST_F(EvalTest, SetOverridesAreApplied) {
   }
   EXPECT_EQ(episodes.rows[0].at("steps"), "7") << "a random walk times out";
   ExpectTraceMatchesEpisodes(ReadCsv(trial / "eval/trace.csv"), episodes);
-  const std::string config = Read(trial / "eval/eval.toml");
+  const std::string config = ReadFile(trial / "eval/eval.toml");
   EXPECT_THAT(config, AllOf(HasSubstr("\nmax_steps = 7\n"),
                             HasSubstr("overrides = [\"env.max_steps=7\"]")));
-  EXPECT_THAT(Read(trial / "resolved.toml"), Not(HasSubstr("max_steps = 7")));
+  EXPECT_THAT(ReadFile(trial / "resolved.toml"), Not(HasSubstr("max_steps = 7")));
 }
 
 TEST_F(EvalTest, EvalLoadsTheCheckpointAndWritesActionValues) {
@@ -395,7 +380,7 @@ TEST_F(EvalTest, EvalLoadsTheCheckpointAndWritesActionValues) {
   Csv episodes = ReadCsv(trial / "eval/episodes.csv");
   EXPECT_EQ(episodes.rows[0].at("loaded"), "2");
   EXPECT_EQ(episodes.rows[0].at("eval_mode"), "1");
-  EXPECT_THAT(Read(trial / "eval/eval.toml"),
+  EXPECT_THAT(ReadFile(trial / "eval/eval.toml"),
               HasSubstr("checkpoint = \"" +
                         fs::absolute(checkpoint).lexically_normal().string()));
   const Csv trace = ReadCsv(trial / "eval/trace.csv");
@@ -498,7 +483,7 @@ TEST_F(EvalTest, BadInputExitsTwoNamingTheFileOrKey) {
   EXPECT_EQ(Cli({"eval"}).code, 2);
 
   // An error in resolved.toml itself names its line.
-  std::string text = Read(trial / "resolved.toml");
+  std::string text = ReadFile(trial / "resolved.toml");
   text.replace(text.find("platform_radius = 0.75"), 22,
                "platform_radius = -1.0");
   std::ofstream(trial / "resolved.toml") << text;
@@ -530,7 +515,7 @@ TEST_F(EvalTest, ABadModelFileExitsTwoNamingTheFileAndWhy) {
                        {saved.Data(name).begin(), saved.Data(name).end()}});
   }
   ASSERT_GE(tensors.size(), 3u);
-  const std::string bytes = Read(model);
+  const std::string bytes = ReadFile(model);
 
   // label -> (checkpoint folder, what the message says)
   std::map<std::string, std::pair<fs::path, std::vector<std::string>>> cases;
@@ -649,7 +634,7 @@ TEST_F(EvalTest, AnExistingOutputIsRefusedUnlessOverwrite) {
   r = Eval(trial, {"--output", (dir_ / "notes").string(), "--overwrite"});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("not a navlab eval folder"));
-  EXPECT_EQ(Read(dir_ / "notes/thesis.txt"), "precious");
+  EXPECT_EQ(ReadFile(dir_ / "notes/thesis.txt"), "precious");
   // An eval folder that holds the trial is kept too.
   std::ofstream(dir_ / "train/eval.toml") << "";
   r = Eval(trial, {"--output", (dir_ / "train").string(), "--overwrite"});
@@ -745,8 +730,8 @@ TEST_F(EvalTest, AttentionCsvHoldsTheActingQuerysWeightsAndChangesNothing) {
   EXPECT_FALSE(fs::exists(trial / "eval/attention.csv"));
   EXPECT_FALSE(fs::exists(with / "hidden.csv"));
   // recording changes no result
-  EXPECT_EQ(Read(with / "episodes.csv"), Read(trial / "eval/episodes.csv"));
-  EXPECT_EQ(Read(with / "trace.csv"), Read(trial / "eval/trace.csv"));
+  EXPECT_EQ(ReadFile(with / "episodes.csv"), ReadFile(trial / "eval/episodes.csv"));
+  EXPECT_EQ(ReadFile(with / "trace.csv"), ReadFile(trial / "eval/trace.csv"));
   const Csv episodes = ReadCsv(with / "episodes.csv");
   EXPECT_GT(std::stoi(episodes.rows[0].at("steps")), 5)
       << "an episode longer than the context";
@@ -813,8 +798,8 @@ TEST_F(EvalTest, HiddenCsvHoldsTheStateTheQValuesCameFrom) {
                      "agent.acting=" + acting, "--output", out.string()});
     ASSERT_EQ(r.code, 0) << r.err;
     if (acting == "window") {
-      EXPECT_EQ(Read(out / "episodes.csv"), Read(trial / "eval/episodes.csv"));
-      EXPECT_EQ(Read(out / "trace.csv"), Read(trial / "eval/trace.csv"));
+      EXPECT_EQ(ReadFile(out / "episodes.csv"), ReadFile(trial / "eval/episodes.csv"));
+      EXPECT_EQ(ReadFile(out / "trace.csv"), ReadFile(trial / "eval/trace.csv"));
     }
     EXPECT_FALSE(fs::exists(out / "attention.csv"));
     const Csv hidden = ReadCsv(out / "hidden.csv");
@@ -882,8 +867,8 @@ TEST_F(EvalTest, BothFlagsWriteWhatTheAgentReports) {
     hidden +=
         fmt::format("{},{},{},{}\n", row.at("episode"), t, t, row.at("obs_d0"));
   }
-  EXPECT_EQ(Read(trial / "eval/attention.csv"), attention);
-  EXPECT_EQ(Read(trial / "eval/hidden.csv"), hidden);
+  EXPECT_EQ(ReadFile(trial / "eval/attention.csv"), attention);
+  EXPECT_EQ(ReadFile(trial / "eval/hidden.csv"), hidden);
 }
 
 TEST_F(EvalTest, AttentionOrHiddenForAnAgentWithoutThemExitsTwo) {

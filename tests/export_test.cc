@@ -31,21 +31,18 @@
 #include "cli.h"
 #include "navlab/error.h"
 #include "track_export.h"
+#include "testing/cli_testing.h"
 
 namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using Result = test_support::CliResult;
+using test_support::Cli;
+using test_support::ReadFile;
 using ::testing::HasSubstr;
 
 // --- independent readers -----------------------------------------------------
-
-std::string Read(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 void Write(const fs::path& p, const std::string& text) {
   fs::create_directories(p.parent_path());
@@ -99,7 +96,7 @@ struct Table {
 };
 
 Table ReadTable(const fs::path& p) {
-  const auto rows = ParseCsv(Read(p));
+  const auto rows = ParseCsv(ReadFile(p));
   Table t;
   if (rows.empty()) return t;
   t.header = rows[0];
@@ -136,7 +133,7 @@ struct Circle {
 // comment, blank lines skipped, white space around key and value stripped.
 std::map<std::string, std::string> ReadRtrackArena(const fs::path& p) {
   std::map<std::string, std::string> out;
-  std::istringstream in(Read(p));
+  std::istringstream in(ReadFile(p));
   for (std::string line; std::getline(in, line);) {
     line = Trim(line.substr(0, line.find('#')));
     if (line.empty()) continue;
@@ -169,7 +166,7 @@ struct Sample {
 
 // raw.tab: tab-separated with the header Time, X, Y.
 std::vector<Sample> ReadRawTab(const fs::path& p) {
-  std::istringstream in(Read(p));
+  std::istringstream in(ReadFile(p));
   std::string line;
   std::getline(in, line);
   EXPECT_EQ(line, "Time\tX\tY") << p;
@@ -195,7 +192,7 @@ double Signif4(double v) {
 // Pathfinder's settings lines "Label: value".
 std::map<std::string, std::string> ReadSettings(const fs::path& p) {
   std::map<std::string, std::string> out;
-  std::istringstream in(Read(p));
+  std::istringstream in(ReadFile(p));
   for (std::string line; std::getline(in, line);) {
     if (line.empty() || line[0] == '#') continue;
     const size_t colon = line.find(": ");
@@ -508,7 +505,7 @@ TEST_F(ExportTest, PathfinderFilesReadBackAsPathfinderReadsThem) {
     EXPECT_EQ(row.at("goal_position"), settings.at("Goal Position (x,y)"));
 
     // ezTrack: columns by name, time = Frame / FPS.
-    const auto rows = ParseCsv(Read(track));
+    const auto rows = ParseCsv(ReadFile(track));
     ASSERT_EQ(rows.size(), static_cast<size_t>(Steps(e) + 2));
     const auto& h = rows[0];
     auto col = [&](const char* name) {
@@ -607,7 +604,7 @@ TEST_F(ExportTest, OverwriteReplacesOnlyAnExportFolder) {
   EXPECT_THAT(ExpectUsageError(o), HasSubstr("not empty"));
   o.overwrite = true;
   EXPECT_THAT(ExpectUsageError(o), HasSubstr("not a navlab export folder"));
-  EXPECT_EQ(Read(o.output / "notes.txt"), "not navlab's");
+  EXPECT_EQ(ReadFile(o.output / "notes.txt"), "not navlab's");
 
   // The run folder itself is never replaced.
   o.output = run_;
@@ -627,17 +624,6 @@ TEST_F(ExportTest, OverwriteReplacesOnlyAnExportFolder) {
 }
 
 // --- the command line --------------------------------------------------------
-
-struct Result {
-  int code;
-  std::string out, err;
-};
-
-Result Cli(std::vector<std::string> args) {
-  std::ostringstream out, err;
-  const int code = RunCli(args, out, err);
-  return {code, out.str(), err.str()};
-}
 
 TEST_F(ExportTest, CommandLine) {
   Result r = Cli(
@@ -681,14 +667,14 @@ TEST_F(ExportTest, TheNavlabBinaryExports) {
   EXPECT_EQ(run(fmt::format("'{}' --format pathfinder --seconds-per-step 0.25",
                             run_.string())),
             0)
-      << Read(log);
-  EXPECT_THAT(Read(log), HasSubstr("13 track(s)"));
+      << ReadFile(log);
+  EXPECT_THAT(ReadFile(log), HasSubstr("13 track(s)"));
   EXPECT_EQ(ReadTable(run_ / "export_pathfinder" / "index.csv").rows.size(),
             13u);
   EXPECT_EQ(
       run(fmt::format("'{}' --format pathfinder", (dir_ / "nothing").string())),
       2);
-  EXPECT_THAT(Read(log), HasSubstr("does not exist"));
+  EXPECT_THAT(ReadFile(log), HasSubstr("does not exist"));
 }
 
 }  // namespace

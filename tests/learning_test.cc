@@ -16,11 +16,13 @@
 #include <unistd.h>
 
 #include "cli.h"
+#include "testing/cli_testing.h"
 
 namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using test_support::ReadFile;
 
 struct Summary {
   int episodes = 0;
@@ -29,13 +31,6 @@ struct Summary {
   double last_success = 0.0;     // over the last 50
   double best_block_steps = 1e9;  // the best of the 50-episode blocks
 };
-
-std::string Read(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 // The fields of one CSV line (no quoted fields in these files).
 std::vector<std::string> Fields(const std::string& line) {
@@ -92,8 +87,8 @@ void ExpectPrefix(const fs::path& full, const fs::path& part,
                   std::initializer_list<const char*> agents, const std::string& seed) {
   for (const char* agent : agents) {
     SCOPED_TRACE(agent);
-    const std::string whole = Read(full / agent / seed / "episodes.csv");
-    const std::string prefix = Read(part / agent / seed / "episodes.csv");
+    const std::string whole = ReadFile(full / agent / seed / "episodes.csv");
+    const std::string prefix = ReadFile(part / agent / seed / "episodes.csv");
     ASSERT_GT(prefix.size(), 100u);
     EXPECT_EQ(whole.substr(0, prefix.size()), prefix);
   }
@@ -179,8 +174,8 @@ TEST_F(LearningTest, LearnersWithBf16ProductsLearn) {
     }
     // fp32 and bf16 alike reach ~7-15 steps; random needs ~50
     EXPECT_LT(best, 0.5 * random.mean_steps);
-    EXPECT_NE(Read(dir_ / "a" / agent / "seed_0" / "episodes.csv"),
-              Read(dir_ / "h" / name / "seed_0" / "episodes.csv"));
+    EXPECT_NE(ReadFile(dir_ / "a" / agent / "seed_0" / "episodes.csv"),
+              ReadFile(dir_ / "h" / name / "seed_0" / "episodes.csv"));
   }
 }
 
@@ -204,10 +199,10 @@ TEST_F(LearningTest, TrainingIsReproducibleBitForBit) {
       << err2.str();
   for (const char* agent : {"dtqn", "drqn"}) {
     SCOPED_TRACE(agent);
-    EXPECT_EQ(Read(dir_ / "b" / agent / "seed_0" / "model.safetensors"),
-              Read(dir_ / "c" / agent / "seed_0" / "model.safetensors"));
-    EXPECT_EQ(Read(dir_ / "b" / agent / "seed_0" / "episodes.csv"),
-              Read(dir_ / "c" / agent / "seed_0" / "episodes.csv"));
+    EXPECT_EQ(ReadFile(dir_ / "b" / agent / "seed_0" / "model.safetensors"),
+              ReadFile(dir_ / "c" / agent / "seed_0" / "model.safetensors"));
+    EXPECT_EQ(ReadFile(dir_ / "b" / agent / "seed_0" / "episodes.csv"),
+              ReadFile(dir_ / "c" / agent / "seed_0" / "episodes.csv"));
   }
   // bf16 too: a shorter run with 1 job is a prefix of the 2-job run
   std::ostringstream out3, err3;

@@ -27,6 +27,7 @@
 #include "config.h"
 #include "registry.h"
 #include "runner.h"
+#include "testing/cli_testing.h"
 
 extern char** environ;
 
@@ -34,6 +35,9 @@ namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using Result = test_support::CliResult;
+using test_support::Cli;
+using test_support::ReadFile;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 using ::testing::Not;
@@ -41,30 +45,11 @@ using ::testing::StartsWith;
 
 const fs::path kNavlab = fs::path(NAVLAB_BINARY_DIR) / "bin" / "navlab";
 
-std::string Read(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 std::vector<std::string> Lines(const std::string& text) {
   std::vector<std::string> lines;
   std::istringstream in(text);
   for (std::string l; std::getline(in, l);) lines.push_back(l);
   return lines;
-}
-
-struct Result {
-  int code;
-  std::string out;
-  std::string err;
-};
-
-Result Cli(std::vector<std::string> args) {
-  std::ostringstream out, err;
-  const int code = RunCli(args, out, err);
-  return {code, out.str(), err.str()};
 }
 
 // Sets (or, with nullopt, unsets) an environment variable for a scope.
@@ -282,8 +267,8 @@ TEST_F(ReportTest, ACompleteRunMakesTheReportAndOverwriteReplacesIt) {
   EXPECT_EQ(Lines(r.out).back(),
             "report: " + (out / "report" / "index.html").string())
       << r.out;
-  EXPECT_THAT(Read(out / "report" / "index.html"), HasSubstr("<title>"));
-  EXPECT_THAT(Read(out / "report" / "navlab_report.toml"),
+  EXPECT_THAT(ReadFile(out / "report" / "index.html"), HasSubstr("<title>"));
+  EXPECT_THAT(ReadFile(out / "report" / "navlab_report.toml"),
               AllOf(HasSubstr("\"index.html\""), HasSubstr(out.string())));
   EXPECT_TRUE(Temporaries(out).empty());
 
@@ -303,7 +288,7 @@ TEST_F(ReportTest, ACompleteRunMakesTheReportAndOverwriteReplacesIt) {
   r = Cli({"report", out.string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, AllOf(HasSubstr("refuses"), HasSubstr("notes.txt")));
-  EXPECT_EQ(Read(out / "report" / "notes.txt"), "mine");
+  EXPECT_EQ(ReadFile(out / "report" / "notes.txt"), "mine");
   EXPECT_TRUE(fs::exists(out / "report" / "index.html"));
 
   // a folder navlab report did not make is not replaced either
@@ -311,7 +296,7 @@ TEST_F(ReportTest, ACompleteRunMakesTheReportAndOverwriteReplacesIt) {
   r = Cli({"report", out.string(), "--out", (dir_ / "other").string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("not made by navlab report"));
-  EXPECT_EQ(Read(dir_ / "other" / "keep.txt"), "mine");
+  EXPECT_EQ(ReadFile(dir_ / "other" / "keep.txt"), "mine");
 }
 
 TEST_F(ReportTest, NoReportAndIncompleteRunsSayHowToMakeIt) {
@@ -412,8 +397,8 @@ TEST_F(ReportTest, TheReportGetsItsCommandLineAndItsExitCodeIsTheReports) {
   Result r = Cli({"report", out.string(), "--out", report.string() + "/"});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(r.out, "report: " + (report / "index.html").string() + "\n");
-  const std::vector<std::string> args = Lines(Read(calls));
-  ASSERT_EQ(args.size(), 9u) << Read(calls);
+  const std::vector<std::string> args = Lines(ReadFile(calls));
+  ASSERT_EQ(args.size(), 9u) << ReadFile(calls);
   const fs::path package =
       fs::path(NAVLAB_BINARY_DIR) / "share" / "navlab" / "python";
   EXPECT_EQ(args[0], package.string() + ":/elsewhere");
@@ -432,7 +417,7 @@ TEST_F(ReportTest, TheReportGetsItsCommandLineAndItsExitCodeIsTheReports) {
   // the other arguments go on to the package; its exit code is the command's
   r = Cli({"report", out.string(), "--exit", "now"});
   EXPECT_EQ(r.code, 5);
-  EXPECT_EQ(Lines(Read(calls)).back(), "now");
+  EXPECT_EQ(Lines(ReadFile(calls)).back(), "now");
   EXPECT_FALSE(fs::exists(out / "report"));
   EXPECT_TRUE(Temporaries(out).empty());
 }

@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "navlab/random.h"
+#include "testing/cli_testing.h"
 
 extern char** environ;
 
@@ -30,16 +31,10 @@ namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using test_support::ReadFile;
 using ::testing::HasSubstr;
 
 const fs::path kNavlab = fs::path(NAVLAB_BINARY_DIR) / "bin" / "navlab";
-
-std::string Read(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 // A started `navlab` process, its stdout and stderr going to files.
 class Process {
@@ -98,7 +93,7 @@ std::map<std::string, std::string> Snapshot(const fs::path& dir) {
       continue;
     }
     if (!it->is_regular_file() || name == ".lock") continue;
-    out[it->path().lexically_relative(dir).generic_string()] = Read(it->path());
+    out[it->path().lexically_relative(dir).generic_string()] = ReadFile(it->path());
   }
   return out;
 }
@@ -151,7 +146,7 @@ class ResumeTest : public ::testing::Test {
       std::this_thread::sleep_for(std::chrono::milliseconds(delay));
       p.Signal(SIGKILL);
       if (p.Wait() == 128 + SIGKILL) ++killed_running;
-      const std::string status = Read(out / first_trial / "status.toml");
+      const std::string status = ReadFile(out / first_trial / "status.toml");
       const auto at = status.find("episodes_done = ");
       if (at != std::string::npos) {
         saved_at_max = std::max(saved_at_max, std::stoi(status.substr(at + 16)));
@@ -159,12 +154,12 @@ class ResumeTest : public ::testing::Test {
     }
     // Most kills must hit a running process, and some run must have resumed
     // from a saved state, or the test tests nothing.
-    EXPECT_GE(killed_running, kills / 2) << Read(log);
+    EXPECT_GE(killed_running, kills / 2) << ReadFile(log);
     EXPECT_GT(saved_at_max, 0) << "no kill came after a saved state";
     ASSERT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--resume", "--quiet"}, log), 0)
-        << Read(log);
+        << ReadFile(log);
     const auto resumed = Snapshot(out);
-    ASSERT_EQ(resumed.size(), reference.size()) << Read(log);
+    ASSERT_EQ(resumed.size(), reference.size()) << ReadFile(log);
     for (const auto& [name, bytes] : reference) {
       ASSERT_TRUE(resumed.count(name)) << name << " missing after resume";
       EXPECT_TRUE(resumed.at(name) == bytes) << name << " differs after resume";
@@ -198,7 +193,7 @@ TEST_F(ResumeTest, KilledDtqnRunsWithReplayAndDropoutResumeToTheSameBytes) {
   const fs::path ref = dir_ / "ref";
   const auto started = std::chrono::steady_clock::now();
   ASSERT_EQ(RunToEnd({"run", file.string(), "--out", ref.string(), "--quiet"}, dir_ / "log.txt"), 0)
-      << Read(dir_ / "log.txt");
+      << ReadFile(dir_ / "log.txt");
   const auto took = std::chrono::duration_cast<std::chrono::milliseconds>(
                         std::chrono::steady_clock::now() - started)
                         .count();
@@ -217,13 +212,13 @@ TEST_F(ResumeTest, SigtermSavesTheStateAndExitsResumable) {
     Process p({"run", file.string(), "--out", out.string(), "--quiet"}, log);
     std::this_thread::sleep_for(std::chrono::milliseconds(400));
     p.Signal(SIGTERM);
-    ASSERT_EQ(p.Wait(), 75) << Read(log);
+    ASSERT_EQ(p.Wait(), 75) << ReadFile(log);
   }
-  EXPECT_THAT(Read(log), HasSubstr("--resume"));
+  EXPECT_THAT(ReadFile(log), HasSubstr("--resume"));
   // A stopped trial has no episodes.csv (readers cannot take it for a
   // finished one) and a status that says where it is.
   EXPECT_FALSE(fs::exists(out / "seed_0" / "episodes.csv"));
-  EXPECT_THAT(Read(out / "seed_0" / "status.toml"), HasSubstr("state = \"partial\""));
+  EXPECT_THAT(ReadFile(out / "seed_0" / "status.toml"), HasSubstr("state = \"partial\""));
   EXPECT_TRUE(fs::exists(out / "seed_0" / "state.navlab"));
   ASSERT_EQ(RunToEnd({"status", out.string()}, log), 3);
   ASSERT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--resume", "--quiet"}, log), 0);
@@ -241,15 +236,15 @@ TEST_F(ResumeTest, ASecondRunIntoALockedFolderIsRefused) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--resume", "--quiet"}, log2), 2);
-  EXPECT_THAT(Read(log2), HasSubstr("in use by another navlab run"));
+  EXPECT_THAT(ReadFile(log2), HasSubstr("in use by another navlab run"));
   EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--overwrite", "--quiet"}, log2), 2);
   EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--shard", "1/2",
                       "--resume", "--quiet"},
                      log2),
             2);
-  EXPECT_EQ(first.Wait(), 0) << Read(log);
+  EXPECT_EQ(first.Wait(), 0) << ReadFile(log);
   // the first run's results are whole
-  EXPECT_THAT(Read(out / "seed_1" / "status.toml"), HasSubstr("state = \"complete\""));
+  EXPECT_THAT(ReadFile(out / "seed_1" / "status.toml"), HasSubstr("state = \"complete\""));
   // once it is done the folder is free (the kernel dropped the lock)
   EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--resume", "--quiet"}, log2), 0);
 }
@@ -271,7 +266,7 @@ TEST_F(ResumeTest, ConcurrentShardsFillOneFolderAsOneRunWould) {
                                    std::to_string(k) + "/3", "--resume", "--quiet"},
           log));
     }
-    for (auto& s : shards) EXPECT_EQ(s->Wait(), 0) << Read(log);
+    for (auto& s : shards) EXPECT_EQ(s->Wait(), 0) << ReadFile(log);
   }
   EXPECT_TRUE(Snapshot(out) == Snapshot(ref));
   EXPECT_EQ(RunToEnd({"status", out.string()}, log), 0);
@@ -283,7 +278,7 @@ TEST_F(ResumeTest, ResumeRefusesAFolderOfAnotherExperiment) {
             0);
   const fs::path other = Write("other.toml", fmt_random(30));
   EXPECT_EQ(RunToEnd({"run", other.string(), "--out", out.string(), "--resume", "--quiet"}, log), 2);
-  EXPECT_THAT(Read(log), HasSubstr("another experiment"));
+  EXPECT_THAT(ReadFile(log), HasSubstr("another experiment"));
   // --set makes another experiment too
   EXPECT_EQ(RunToEnd({"run", RandomExperiment(20).string(), "--set", "env.max_steps=50", "--out",
                       out.string(), "--resume", "--quiet"},
@@ -304,8 +299,8 @@ TEST_F(ResumeTest, OverwriteDeletesOnlyWhatNavlabWrote) {
                       "--overwrite", "--quiet"},
                      log),
             2);
-  EXPECT_EQ(Read(proj / "notes.txt"), "mine");
-  EXPECT_EQ(Read(proj / "data" / "keep.csv"), "a,b\n");
+  EXPECT_EQ(ReadFile(proj / "notes.txt"), "mine");
+  EXPECT_EQ(ReadFile(proj / "data" / "keep.csv"), "a,b\n");
   EXPECT_TRUE(fs::exists(proj / "experiment.toml"));
 
   // A navlab folder with one file added by hand inside a trial: refused,
@@ -315,12 +310,12 @@ TEST_F(ResumeTest, OverwriteDeletesOnlyWhatNavlabWrote) {
   std::ofstream(out / "seed_1" / "analysis.ipynb") << "{}";
   EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--overwrite", "--quiet"}, log),
             2);
-  EXPECT_THAT(Read(log), HasSubstr("seed_1/analysis.ipynb"));
+  EXPECT_THAT(ReadFile(log), HasSubstr("seed_1/analysis.ipynb"));
   EXPECT_TRUE(fs::exists(out / "seed_0" / "episodes.csv"));
   fs::remove(out / "seed_1" / "analysis.ipynb");
   EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--overwrite", "--quiet"}, log),
             0)
-      << Read(log);
+      << ReadFile(log);
 }
 
 }  // namespace

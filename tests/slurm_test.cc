@@ -17,33 +17,18 @@
 #include <vector>
 
 #include "cli.h"
+#include "testing/cli_testing.h"
 
 namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using Result = test_support::CliResult;
+using test_support::Cli;
+using test_support::ReadFile;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 using ::testing::Not;
-
-struct Result {
-  int code;
-  std::string out;
-  std::string err;
-};
-
-Result Cli(std::vector<std::string> args) {
-  std::ostringstream out, err;
-  const int code = RunCli(args, out, err);
-  return {code, out.str(), err.str()};
-}
-
-std::string Read(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 // A word for `sh -c`.
 std::string Quote(const std::string& s) {
@@ -145,7 +130,7 @@ TEST_F(SlurmTest, ScriptMatchesTheGoldenFile) {
   if (std::getenv("NAVLAB_UPDATE_GOLDEN")) {
     std::ofstream(golden) << text;
   }
-  EXPECT_EQ(text, Read(golden))
+  EXPECT_EQ(text, ReadFile(golden))
       << "rerun with NAVLAB_UPDATE_GOLDEN=1 if intended";
 }
 
@@ -158,7 +143,7 @@ TEST_F(SlurmTest, WritesTheScriptForAnExperiment) {
   ASSERT_EQ(r.code, 0) << r.err;
   const fs::path script = dir_ / "my runs" / "small.slurm.sh";
   EXPECT_THAT(r.out, HasSubstr("wrote " + script.string()));
-  const std::string text = Read(script);
+  const std::string text = ReadFile(script);
   EXPECT_THAT(text,
               AllOf(HasSubstr("\n" + std::string(kSlurmScriptMarker) + "\n"),
                     HasSubstr("\n#SBATCH --array=1-4%3\n"),
@@ -193,7 +178,7 @@ TEST_F(SlurmTest, WritesTheScriptForAnExperiment) {
            "--shards", "2", "--script", script.string()});
   ASSERT_EQ(again.code, 0) << again.err;
   EXPECT_THAT(
-      Read(script),
+      ReadFile(script),
       AllOf(HasSubstr("\n#SBATCH --array=1-2\n"), HasSubstr("\ntrials=3\n"),
             HasSubstr("\nshards=2\n"), HasSubstr("\nsets=()\n")));
 }
@@ -205,7 +190,7 @@ TEST_F(SlurmTest, DefaultsToTheRunFolderOfNavlabRun) {
   const Result r = Cli({"slurm", "exps/small.toml", "--script", "jobs/a.sh"});
   fs::current_path(cwd);
   ASSERT_EQ(r.code, 0) << r.err;
-  const std::string text = Read(dir_ / "jobs" / "a.sh");
+  const std::string text = ReadFile(dir_ / "jobs" / "a.sh");
   EXPECT_THAT(text, AllOf(HasSubstr("\nout='" +
                                     (dir_ / "runs" / "small").string() + "'\n"),
                           HasSubstr("\nfile='" + file.string() + "'\n")));
@@ -219,12 +204,12 @@ TEST_F(SlurmTest, RefusesToReplaceAFileItDidNotWrite) {
   EXPECT_THAT(r.err, AllOf(HasSubstr(notes.string()),
                            HasSubstr("was not written by `navlab slurm`"),
                            HasSubstr("hint: --script PATH")));
-  EXPECT_EQ(Read(notes), "echo my own job\n");
+  EXPECT_EQ(ReadFile(notes), "echo my own job\n");
 
   // nor the experiment file, nor a folder
   r = Cli({"slurm", Experiment().string(), "--script", Experiment().string()});
   EXPECT_EQ(r.code, 2);
-  EXPECT_THAT(Read(Experiment()), HasSubstr("name = \"small\""));
+  EXPECT_THAT(ReadFile(Experiment()), HasSubstr("name = \"small\""));
   fs::create_directories(dir_ / "folder");
   r = Cli(
       {"slurm", Experiment().string(), "--script", (dir_ / "folder").string()});
@@ -271,7 +256,7 @@ TEST_F(SlurmTest, RefusesARunFolderItCannotUse) {
   Write("file", "data");
   r = Cli({"slurm", Experiment().string(), "--out", (dir_ / "file").string()});
   EXPECT_EQ(r.code, 2);
-  EXPECT_EQ(Read(dir_ / "file"), "data");
+  EXPECT_EQ(ReadFile(dir_ / "file"), "data");
 }
 
 TEST_F(SlurmTest, BadOptionsExitTwoWithAHint) {
@@ -328,7 +313,7 @@ TEST_F(SlurmTest, SubmitRunsSbatchForTheArrayThenTheCheckJob) {
   EXPECT_THAT(r.out, AllOf(HasSubstr("submitted the job array 101 (3 task(s))"),
                            HasSubstr("submitted the check job 102")));
   const fs::path script = dir_ / "my runs" / "small.slurm.sh";
-  EXPECT_EQ(Read(calls),
+  EXPECT_EQ(ReadFile(calls),
             "--parsable " + script.string() + "\n" +
                 "--parsable --array=0 --dependency=afterany:101 "
                 "--job-name=navlab-small-check --cpus-per-task=1 --time=30 "
@@ -387,7 +372,7 @@ class SlurmTaskTest : public SlurmTest {
 
   std::vector<std::string> NavlabArgs() {
     std::vector<std::string> lines;
-    std::istringstream in(Read(args_));
+    std::istringstream in(ReadFile(args_));
     for (std::string line; std::getline(in, line);) lines.push_back(line);
     return lines;
   }
@@ -403,7 +388,7 @@ class SlurmTaskTest : public SlurmTest {
 };
 
 TEST_F(SlurmTaskTest, RunsItsShardWithTheSetsAndTheCores) {
-  ASSERT_EQ(RunTask(2, "exit 0\n"), 0) << Read(dir_ / "log");
+  ASSERT_EQ(RunTask(2, "exit 0\n"), 0) << ReadFile(dir_ / "log");
   // task 2 of 3 over 5 trials has trials 1 and 4: two jobs of one thread
   const std::vector<std::string> expected = {
       "run",
@@ -438,27 +423,27 @@ constexpr const char* kSavesOnTerm =
     "for i in $(seq 200); do sleep 0.05; done\nexit 0\n";
 
 TEST_F(SlurmTaskTest, BeforeTheTimeLimitNavlabSavesAndTheTaskRequeuesItself) {
-  EXPECT_EQ(RunTask(1, kSavesOnTerm, Stop::kWarning), 75) << Read(dir_ / "log");
-  EXPECT_EQ(Read(dir_ / "bin" / "saved"), "saved\n") << "navlab got one TERM";
-  EXPECT_EQ(Read(scontrol_), "requeue 7_1\n");
-  EXPECT_THAT(Read(dir_ / "log"),
+  EXPECT_EQ(RunTask(1, kSavesOnTerm, Stop::kWarning), 75) << ReadFile(dir_ / "log");
+  EXPECT_EQ(ReadFile(dir_ / "bin" / "saved"), "saved\n") << "navlab got one TERM";
+  EXPECT_EQ(ReadFile(scontrol_), "requeue 7_1\n");
+  EXPECT_THAT(ReadFile(dir_ / "log"),
               AllOf(HasSubstr("saved its state and stopped (exit 75)"),
                     HasSubstr("requeueing 7_1")));
 }
 
 TEST_F(SlurmTaskTest, StoppedBySlurmNavlabSavesAndSlurmDecidesTheRequeue) {
-  EXPECT_EQ(RunTask(1, kSavesOnTerm, Stop::kTermAll), 75) << Read(dir_ / "log");
+  EXPECT_EQ(RunTask(1, kSavesOnTerm, Stop::kTermAll), 75) << ReadFile(dir_ / "log");
   // the shell waited for navlab, and did not pass it a second TERM
-  EXPECT_EQ(Read(dir_ / "bin" / "saved"), "saved\n");
+  EXPECT_EQ(ReadFile(dir_ / "bin" / "saved"), "saved\n");
   EXPECT_FALSE(fs::exists(scontrol_));
-  EXPECT_THAT(Read(dir_ / "log"), HasSubstr("SLURM stopped the task"));
+  EXPECT_THAT(ReadFile(dir_ / "log"), HasSubstr("SLURM stopped the task"));
 }
 
 TEST_F(SlurmTaskTest, AFailedRunIsNotRequeued) {
   EXPECT_EQ(RunTask(1, "exit 1\n"), 1);
   EXPECT_FALSE(fs::exists(scontrol_));
   EXPECT_THAT(
-      Read(dir_ / "log"),
+      ReadFile(dir_ / "log"),
       AllOf(HasSubstr("navlab run failed (exit 1)"),
             HasSubstr("sbatch --array=1 '" +
                       (dir_ / "my runs" / "small.slurm.sh").string() + "'")));
