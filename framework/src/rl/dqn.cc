@@ -138,6 +138,16 @@ void GetValues(const StateReader& in, std::string_view prefix,
   }
 }
 
+// The state's Adam moments under their entry names ("adam.m/<tensor>",
+// "adam.v/<tensor>"), in the order SaveState writes them.
+template <typename AdamT, typename F>
+void ForEachMoment(AdamT& adam, const nn::ParameterList<float>& params, F&& f) {
+  for (size_t k = 0; k < params.size(); ++k) {
+    f("adam.m/" + params[k]->name, adam.first_moment(k));
+    f("adam.v/" + params[k]->name, adam.second_moment(k));
+  }
+}
+
 }  // namespace
 
 DqnConfig DqnConfig::FromParams(const ParamSet& p) {
@@ -661,6 +671,21 @@ void DqnAgent::Save(const std::filesystem::path& dir) const {
                       {"navlab.updates", std::to_string(updates_)}});
 }
 
+// The state's scalar entries, by name, in their order: SaveState and
+// LoadState walk the same list.
+template <typename Self, typename F>
+void DqnAgent::ForEachStateScalar(Self& self, F&& f) {
+  f("q_valid", self.q_valid_);
+  f("step_counted", self.step_counted_);
+  f("context_started", self.context_started_);
+  f("steps", self.steps_);
+  f("updates", self.updates_);
+  f("steps_since_train", self.steps_since_train_);
+  f("steps_since_target", self.steps_since_target_);
+  f("episode_loss_sum", self.episode_loss_sum_);
+  f("episode_updates", self.episode_updates_);
+}
+
 void DqnAgent::SaveState(StateWriter& out) const {
   // first, so that a network that cannot save its acting state fails
   // before anything is written
@@ -671,13 +696,9 @@ void DqnAgent::SaveState(StateWriter& out) const {
   PutValues(out, "online/", online_params_);
   PutValues(out, "target/", target_params_);
   const nn::Adam<float>& adam = optimizer_->adam;
-  for (size_t k = 0; k < online_params_.size(); ++k) {
-    const std::string& name = online_params_[k]->name;
-    out.PutArray("adam.m/" + name, adam.first_moment(k).data(),
-                 static_cast<size_t>(adam.first_moment(k).size()));
-    out.PutArray("adam.v/" + name, adam.second_moment(k).data(),
-                 static_cast<size_t>(adam.second_moment(k).size()));
-  }
+  ForEachMoment(adam, online_params_, [&](const std::string& name, const auto& moment) {
+    out.PutArray(name, moment.data(), static_cast<size_t>(moment.size()));
+  });
   out.Put("adam.steps", adam.steps());
   replay_.Save(out, "replay.");
   out.PutRng("rng.explore", explore_rng_);
@@ -693,15 +714,7 @@ void DqnAgent::SaveState(StateWriter& out) const {
   out.PutArray("train_window", train_window_.data(), static_cast<size_t>(train_window_.size()));
   out.Put("train_window_size", train_window_size_);
   out.PutVector("q", q_);
-  out.Put("q_valid", q_valid_);
-  out.Put("step_counted", step_counted_);
-  out.Put("context_started", context_started_);
-  out.Put("steps", steps_);
-  out.Put("updates", updates_);
-  out.Put("steps_since_train", steps_since_train_);
-  out.Put("steps_since_target", steps_since_target_);
-  out.Put("episode_loss_sum", episode_loss_sum_);
-  out.Put("episode_updates", episode_updates_);
+  ForEachStateScalar(*this, [&](const char* name, const auto& value) { out.Put(name, value); });
 }
 
 void DqnAgent::LoadState(const StateReader& in) {
@@ -755,13 +768,9 @@ void DqnAgent::LoadState(const StateReader& in) {
   GetValues(in, "online/", online_params_);
   GetValues(in, "target/", target_params_);
   nn::Adam<float>& adam = optimizer_->adam;
-  for (size_t k = 0; k < online_params_.size(); ++k) {
-    const std::string& name = online_params_[k]->name;
-    in.GetArray("adam.m/" + name, adam.first_moment(k).data(),
-                static_cast<size_t>(adam.first_moment(k).size()));
-    in.GetArray("adam.v/" + name, adam.second_moment(k).data(),
-                static_cast<size_t>(adam.second_moment(k).size()));
-  }
+  ForEachMoment(adam, online_params_, [&](const std::string& name, auto& moment) {
+    in.GetArray(name, moment.data(), static_cast<size_t>(moment.size()));
+  });
   adam.set_steps(in.Get<long>("adam.steps"));
   in.GetRng("rng.explore", explore_rng_);
   in.GetRng("rng.dropout", dropout_rng_);
@@ -778,16 +787,8 @@ void DqnAgent::LoadState(const StateReader& in) {
   in.GetArray("train_window", train_window_.data(), static_cast<size_t>(train_window_.size()));
   train_window_size_ = train_window_size;
   in.GetArray("q", q_.data(), q_.size());
-  in.Get("q_valid", q_valid_);
-  in.Get("step_counted", step_counted_);
-  in.Get("context_started", context_started_);
-  in.Get("steps", steps_);
-  in.Get("updates", updates_);
-  in.Get("steps_since_train", steps_since_train_);
-  in.Get("steps_since_target", steps_since_target_);
+  ForEachStateScalar(*this, [&](const char* name, auto& value) { in.Get(name, value); });
   target_draws_ = -1;
-  in.Get("episode_loss_sum", episode_loss_sum_);
-  in.Get("episode_updates", episode_updates_);
   config_ = saved;
   adam.set_lr(config_.lr);
   online_->LoadActingState(in);

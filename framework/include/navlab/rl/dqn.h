@@ -237,6 +237,10 @@ class NAVLAB_API DqnAgent : public Agent {
 
  private:
   int Greedy() const;
+  // f(name, field) over the scalar fields of the state (const or not, as
+  // `self` is): one list for SaveState and LoadState.
+  template <typename Self, typename F>
+  static void ForEachStateScalar(Self& self, F&& f);
 
   std::string plugin_;
   DqnConfig config_;
