@@ -487,6 +487,13 @@ std::string DescribePlugin(const PluginDescriptor& d) {
       }
     }
   }
+  if (d.records.attention || d.records.hidden) {
+    out += "\nrecords (navlab eval):";
+    if (d.records.attention) out += " attention (--attention)";
+    if (d.records.attention && d.records.hidden) out += ",";
+    if (d.records.hidden) out += " hidden state (--hidden)";
+    out += "\n";
+  }
   return out;
 }
 
