@@ -14,12 +14,22 @@
 #                                                    build, run the whole test
 #                                                    suite (Release, then
 #                                                    ASan+UBSan)
-#   scripts/dev.sh build                             set up and build only
+#   scripts/dev.sh build [TARGET]                    set up and build only
+#                                                    (Release; TARGET default
+#                                                    all, navlab_runtime: the
+#                                                    host and plugins only)
 #   scripts/dev.sh bench [OUT_DIR] [bench options]   set up (plus PyTorch for the
 #                                                    peer), build (Release), time
 #                                                    the agents against the
 #                                                    PyTorch peer:
 #                                                    scripts/bench_vs_torch.sh
+#   scripts/dev.sh crosscheck [options]             set up (plus PyTorch), build
+#                                                    (Release), check navlab's
+#                                                    networks against the
+#                                                    PyTorch peer's modules:
+#                                                    tests/crosscheck/
+#                                                    torch_crosscheck.py (needs
+#                                                    ../shared/bench)
 #   scripts/dev.sh report RUN_DIR [options]          set up (plus matplotlib,
 #                                                    pandas, scipy), build, write
 #                                                    RUN_DIR/report/index.html:
@@ -79,7 +89,7 @@ cmd=${1:-run}
 case "$cmd" in
   build)
     setup
-    release
+    release "$@"
     ;;
   run)
     setup "${report_packages[@]}"
@@ -115,13 +125,20 @@ case "$cmd" in
     release navlab_runtime
     exec scripts/bench_vs_torch.sh "$@"
     ;;
+  crosscheck)
+    # Not a ctest test: it needs the peer, which lives outside the
+    # repository, and PyTorch, which only this command and bench install.
+    setup python3-torch python3-numpy
+    release navlab_runtime
+    exec /usr/bin/python3 tests/crosscheck/torch_crosscheck.py --navlab build/bin/navlab "$@"
+    ;;
   report)
     setup "${report_packages[@]}"
     release navlab_runtime
     exec build/bin/navlab report "$@"
     ;;
   *)
-    echo "usage: scripts/dev.sh run [FILE] [options] | test | build | bench [OUT_DIR] [options] | report RUN_DIR" >&2
+    echo "usage: scripts/dev.sh run [FILE] [options] | test | build [TARGET] | bench [OUT_DIR] [options] | crosscheck [options] | report RUN_DIR" >&2
     exit 2
     ;;
 esac

@@ -107,33 +107,23 @@ set_target_properties(navlab_agent_checkpoint_probe PROPERTIES PREFIX ""
   LIBRARY_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/test_plugins/agents")
 add_dependencies(eval_test navlab_agent_checkpoint_probe)
 
-# navlab's networks against PyTorch (the peer's modules loaded with navlab's
-# weights): only where python3-torch is installed (scripts/dev.sh bench
-# installs it); the test suite does not need it.
-execute_process(COMMAND ${NAVLAB_PYTHON} -c "import torch, numpy"
-                RESULT_VARIABLE navlab_torch_status OUTPUT_QUIET ERROR_QUIET)
-set(navlab_torch_peer "${PROJECT_SOURCE_DIR}/../shared/bench/dtqn_torch.py")
-if(navlab_torch_status EQUAL 0 AND EXISTS "${navlab_torch_peer}" AND NOT NAVLAB_SANITIZE)
-  add_test(NAME torch_crosscheck
-           COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/crosscheck/torch_crosscheck.py
-                   --navlab $<TARGET_FILE:navlab> --peer ${navlab_torch_peer}
-                   --work ${PROJECT_BINARY_DIR}/torch_crosscheck)
-else()
-  message(STATUS "torch or the PyTorch peer not found: the torch cross-check is not registered")
-endif()
-
 # The report (framework/python/navlab_report; python3-matplotlib, -pandas,
 # -scipy and chromium, which scripts/dev.sh test installs; a missing one
 # fails the tests): its unit tests, an end-to-end report of a tiny run by the
-# navlab under test, and that report rendered in headless Chromium.
-add_test(NAME report_unit
-         COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_test.py)
+# navlab under test, and that report rendered in headless Chromium. The unit
+# tests (which run a fake navlab) and the browser test check the Python and
+# the page, the same in both builds: they run in the optimised build only;
+# the end-to-end test runs the navlab of each build.
 add_test(NAME report_e2e
          COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_e2e_test.py
                  --navlab $<TARGET_FILE:navlab> --work ${PROJECT_BINARY_DIR}/report_e2e)
-add_test(NAME report_browser
-         COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_browser_test.py
-                 --work ${PROJECT_BINARY_DIR}/report_e2e)
-set_tests_properties(report_e2e PROPERTIES FIXTURES_SETUP navlab_report_run)
-set_tests_properties(report_browser PROPERTIES FIXTURES_REQUIRED navlab_report_run)
-set_tests_properties(report_unit report_e2e report_browser PROPERTIES TIMEOUT 900)
+set_tests_properties(report_e2e PROPERTIES FIXTURES_SETUP navlab_report_run TIMEOUT 900)
+if(NOT NAVLAB_SANITIZE)
+  add_test(NAME report_unit
+           COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_test.py)
+  add_test(NAME report_browser
+           COMMAND ${NAVLAB_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_browser_test.py
+                   --work ${PROJECT_BINARY_DIR}/report_e2e)
+  set_tests_properties(report_browser PROPERTIES FIXTURES_REQUIRED navlab_report_run)
+  set_tests_properties(report_unit report_browser PROPERTIES TIMEOUT 900)
+endif()

@@ -2,7 +2,7 @@
 """Cross-check of navlab's networks against PyTorch.
 
     /usr/bin/python3 tests/crosscheck/torch_crosscheck.py [--navlab build/bin/navlab]
-                     [--peer ../shared/bench/dtqn_torch.py] [--work DIR]
+                     [--peer ../shared/bench/dtqn_torch.py] [--work NEW_DIR]
 
 1. Runs a short navlab trial of `dtqn` (the paper's network, with QKV biases
    and L = 75 so that it has exactly the PyTorch peer's parameters) and of
@@ -25,6 +25,7 @@ import importlib.util
 import os
 import subprocess
 import sys
+import tempfile
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
@@ -93,7 +94,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--navlab", default=os.path.join(ROOT, "build", "bin", "navlab"))
     ap.add_argument("--peer", default=os.path.join(ROOT, "..", "shared", "bench", "dtqn_torch.py"))
-    ap.add_argument("--work", default="/tmp/navlab_torch_crosscheck")
+    ap.add_argument("--work", default=None,
+                    help="a new folder for the runs (default: a new temporary folder)")
     ap.add_argument("--tolerance", type=float, default=1e-4)
     args = ap.parse_args()
 
@@ -101,7 +103,13 @@ def main():
     import safetensors_torch
 
     peer = load_peer(args.peer)
-    os.makedirs(args.work, exist_ok=True)
+    if args.work is None:
+        args.work = tempfile.mkdtemp(prefix="navlab_crosscheck_")
+    elif os.path.exists(args.work):
+        sys.exit(f"torch_crosscheck: --work {args.work} exists; give a new folder")
+    else:
+        os.makedirs(args.work)
+    print(f"torch_crosscheck: runs in {args.work}")
     exp = os.path.join(args.work, "crosscheck.toml")
     with open(exp, "w") as f:
         f.write(EXPERIMENT)
