@@ -57,9 +57,9 @@ def episodes(n, phase="acquisition", start=0, **values):
 
 def write_run(root, trials, sweep=("env.platform_seed",), name="run", header=HEADER):
     """trials: dicts arm, platform (a value or a tuple matching `sweep`), seed, rows
-    (None: no episodes.csv), optional resolved (text of resolved.toml), status
-    (text of status.toml), partial (rows of episodes.partial.csv), trajectories
-    (rows episode, step, x, y)."""
+    (None: no episodes.csv), optional env (trials.csv's env column), resolved (text
+    of resolved.toml), status (text of status.toml), partial (rows of
+    episodes.partial.csv), trajectories (rows episode, step, x, y)."""
     run = os.path.join(root, name)
     os.makedirs(run)
     with open(os.path.join(run, "trials.csv"), "w", newline="") as f:
@@ -71,7 +71,8 @@ def write_run(root, trials, sweep=("env.platform_seed",), name="run", header=HEA
             tid = "/".join(p for p in (t["arm"] if t.get("variant", True) else "", point,
                                        f"seed_{t['seed']}") if p)
             w.writerow([tid, t["arm"] if t.get("variant", True) else "", *keys, t["seed"],
-                        "circular_mwm", t.get("agent", "dtqn"), tid + "/episodes.csv"])
+                        t.get("env", "circular_mwm"), t.get("agent", "dtqn"),
+                        tid + "/episodes.csv"])
             d = os.path.join(run, tid)
             os.makedirs(d)
             for key, fname in (("resolved", "resolved.toml"), ("status", "status.toml")):
@@ -741,6 +742,203 @@ class Comparison(unittest.TestCase):
         code, err, _ = report(os.path.join(self.root, "none"))
         self.assertEqual(code, 2)
         self.assertIn("trials.csv not found", err)
+
+
+RESOLVED_SQUARE = ('[env]\nplugin = "square_mwm"\nradius = 5.0\n'
+                   '[arena]\nshape = "square"\ncentre = [0.0, 0.0]\nradius = 5.0\n'
+                   'platform = [1.0, 2.0]\nplatform_radius = 0.5\n')
+
+
+def reports(dirs, *args, figures=False):
+    """The report of several run folders, in this process; (exit code, stderr, out dir)."""
+    out = os.path.join(os.path.dirname(dirs[0]), "pooled_report")
+    argv = [dirs[0], "--out", out, *dirs[1:], "--bootstrap", "2000", "--quiet", *args]
+    if not figures:
+        argv.append("--no-figures")
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        try:
+            code = cli.main(argv)
+        except SystemExit as e:
+            code = e.code
+    return code, err.getvalue(), out
+
+
+def ok_reports(dirs, *args, figures=False):
+    code, err, out = reports(dirs, *args, figures=figures)
+    if code != 0:
+        raise AssertionError(f"report failed ({code}): {err}")
+    return out, err
+
+
+class PooledRuns(unittest.TestCase):
+    """--pool-runs: the arms of one name in several run folders are one arm,
+    paired over the blocks RUN/PLATFORM."""
+
+    def setUp(self):
+        self.tmp = tempfile.TemporaryDirectory()
+        self.root = self.tmp.name
+
+    def tearDown(self):
+        self.tmp.cleanup()
+
+    def two_mazes(self, platforms=range(3), arms=("A", "B"), **kwargs):
+        """Run folders `circle` and `square`: arm A 2 steps faster than B on
+        every platform, the square 100 steps slower for both."""
+        dirs = []
+        for name, env, off in (("circle", "circular_mwm", 0), ("square", "square_mwm", 100)):
+            trials = [dict(arm=arm, platform=p, seed=0, env=env,
+                           rows=episodes(5, latency=10 + off + p + 2 * k))
+                      for p in platforms for k, arm in enumerate(arms)]
+            dirs.append(write_run(self.root, trials, name=name, **kwargs))
+        return dirs
+
+    def test_arms_are_merged_and_paired_over_the_blocks(self):
+        dirs = self.two_mazes()
+        out, _ = ok_reports(dirs, "--pool-runs")
+        self.assertEqual([r["group"] for r in read_rows(os.path.join(out, "summary.csv"))],
+                         ["A", "B"])
+        trials = read_rows(os.path.join(out, "trials.csv"))
+        self.assertEqual(sorted({r["arm"] for r in trials}), ["A", "B"])
+        self.assertEqual(sorted({r["platform"] for r in trials}),
+                         ["circle/0", "circle/1", "circle/2", "square/0", "square/1",
+                          "square/2"])
+        values = read_rows(os.path.join(out, "trial_values.csv"))
+        self.assertIn("square/A/env.platform_seed=1/seed_0",
+                      {r["trial"] for r in values if r["platform"] == "square/1"})
+        # 2 runs x 3 platforms: 6 blocks, the smallest sign-flip p 2/2^6
+        row = pair(out, "A", "B", "latency")
+        self.assertEqual((row["design"], row["n"], float(row["mean_diff"])), ("paired", "6", -2.0))
+        self.assertEqual(float(row["smallest_p"]), 2 / 64)
+        self.assertEqual(float(row["p"]), 2 / 64)
+        self.assertEqual(arm_value(out, "A", "latency")[2], 6)
+        md = summary_md(out)
+        self.assertIn("`A` vs `B`: paired over 6 shared blocks; the exact two-sided sign-flip "
+                      "test can reach p = 2/2^6 = 0.03125 at best.", md)
+        self.assertIn("smallest adjusted p the design can give is 14 × 0.03125", md)
+        self.assertIn("Run folders pooled (`--pool-runs`): `circle`, `square`", md)
+        self.assertIn("Unit of pairing: the block `RUN/PLATFORM`, the run folder and its "
+                      "platform, `env.platform_seed` (6 blocks: 3 of `circle`, 3 of `square`)",
+                      md)
+        self.assertIn("`env` differs between the pooled run folders (held fixed within each "
+                      "block, not a stratum): `circular_mwm` in `circle`; `square_mwm` in "
+                      "`square`.", md)
+        self.assertIn("Blocks per arm: `A` 6 (6 trials); `B` 6 (6 trials).", md)
+        self.assertNotIn("Compared separately", md)
+        # without --pool-runs the runs stay apart: 3 platforms per pair
+        out, _ = ok_reports(dirs)
+        self.assertEqual(pair(out, "circle: A", "circle: B", "latency")["n"], "3")
+        self.assertEqual(pair(out, "circle: A", "square: A", "latency")["n"], "3")
+        self.assertNotIn("pooled", summary_md(out))
+
+    def test_paired_difference_by_hand(self):
+        # latency of (arm, run, platform, seed); seeds are averaged per block
+        lat = {("A", "circle", 0): (30, 34), ("A", "circle", 1): (40, 40),
+               ("A", "square", 0): (50, 54), ("A", "square", 1): (62, 64),
+               ("B", "circle", 0): (30, 30), ("B", "circle", 1): (36, 38),
+               ("B", "square", 0): (53, 53), ("B", "square", 1): (59, 59)}
+        dirs = []
+        for name in ("circle", "square"):
+            dirs.append(write_run(self.root, [
+                dict(arm=arm, platform=p, seed=s, rows=episodes(4, latency=lat[(arm, name, p)][s]))
+                for arm in ("A", "B") for p in range(2) for s in range(2)], name=name))
+        out, _ = ok_reports(dirs, "--pool-runs", "--tests", "latency")
+        # blocks circle/0, circle/1, square/0, square/1: A 32, 40, 52, 63; B 30, 37, 53, 59
+        d = [2, 3, -1, 4]
+        row = pair(out, "A", "B", "latency")
+        self.assertEqual((row["n"], float(row["mean_diff"])), ("4", 2.0))
+        # sd of 2, 3, -1, 4: sqrt((0 + 1 + 9 + 4) / 3)
+        self.assertAlmostEqual(float(row["effect"]), 2 / math.sqrt(14 / 3))
+        # |±2 ±3 ±1 ±4| >= 8 when the negated values sum to 0, 1, 9 or 10: 4 of 16
+        self.assertEqual(float(row["p"]), 4 / 16)
+        self.assertEqual(float(row["p_holm"]), 4 / 16)  # one test
+        self.assertAlmostEqual(float(row["p_rank"]), sps.wilcoxon(d).pvalue)
+        lo, hi = float(row["ci_low"]), float(row["ci_high"])
+        self.assertTrue(-1 <= lo <= 2 <= hi <= 4, (lo, hi))
+        self.assertEqual(arm_value(out, "A", "latency")[:1], ((32 + 40 + 52 + 63) / 4,))
+
+    def test_one_run_folder_is_an_error(self):
+        (run,) = self.two_mazes()[:1]
+        code, err, _ = reports([run], "--pool-runs")
+        self.assertEqual(code, 2)
+        self.assertIn("--pool-runs pools the arms of several run folders; one was given", err)
+        self.assertIn("hint:", err)
+        code, err, _ = reports([run, run], "--pool-runs")
+        self.assertEqual(code, 2)
+        self.assertIn("the same run folder is given twice", err)
+
+    def test_a_run_without_the_platform_column_has_seed_blocks(self):
+        swept = write_run(self.root, [dict(arm=arm, platform=p, seed=0,
+                                           rows=episodes(5, latency=10 + 3 * k))
+                                      for p in range(3) for k, arm in enumerate("AB")],
+                          name="swept")
+        seeds = write_run(self.root, [dict(arm=arm, platform=0.5, seed=s,
+                                           rows=episodes(5, latency=20 + 3 * k))
+                                      for s in range(3) for k, arm in enumerate("AB")],
+                          sweep=("agent.context_length",), name="seeds")
+        out, _ = ok_reports([swept, seeds], "--pool-runs")
+        self.assertIn("`seeds` has no `env.platform_seed` column: its `seed` is the platform.",
+                      summary_md(out))
+        self.assertEqual(sorted({r["platform"] for r in read_rows(os.path.join(out, "trials.csv"))
+                                 if r["run"] == "seeds"}),
+                         ["seeds/seed 0", "seeds/seed 1", "seeds/seed 2"])
+        row = pair(out, "A", "B", "latency")
+        self.assertEqual((row["design"], row["n"], float(row["mean_diff"])), ("paired", "6", -3.0))
+
+    def test_strata_within_a_run_folder_and_arms_of_one_folder(self):
+        # context_length: 5 in one run folder, 45 in the other (held by the
+        # blocks); env.maze varies within each folder (a stratum); C only in `b`
+        sweep = ("env.maze", "env.platform_seed", "agent.context_length")
+        dirs = []
+        for name, length, arms in (("a", 5, "AB"), ("b", 45, "ABC")):
+            dirs.append(write_run(self.root, [
+                dict(arm=arm, platform=(maze, p, length), seed=0,
+                     rows=episodes(5, latency=10 + p + 2 * k))
+                for maze in ("m1", "m2") for p in range(3) for k, arm in enumerate(arms)],
+                sweep=sweep, name=name))
+        out, _ = ok_reports(dirs, "--pool-runs")
+        md = summary_md(out)
+        self.assertIn("Compared separately for each value of: `env.maze`", md)
+        self.assertIn("`agent.context_length` differs between the pooled run folders (held "
+                      "fixed within each block, not a stratum): `5` in `a`; `45` in `b`.", md)
+        self.assertIn("`C` is only in `b`: it is paired with the other arms over those blocks.",
+                      md)
+        for maze in ("m1", "m2"):
+            row = [r for r in read_rows(os.path.join(out, "stats.csv"))
+                   if (r["a"], r["b"], r["measure"], r["stratum"])
+                   == ("A", "B", "latency", f"env.maze={maze}")]
+            self.assertEqual([(r["n"], float(r["mean_diff"])) for r in row], [("6", -2.0)])
+            row = [r for r in read_rows(os.path.join(out, "stats.csv"))
+                   if (r["a"], r["b"], r["measure"], r["stratum"])
+                   == ("B", "C", "latency", f"env.maze={maze}")]
+            self.assertEqual([(r["n"], float(r["mean_diff"])) for r in row], [("3", -2.0)])
+        self.assertIn("Blocks of one arm only, left out of the pair: 3.", md)
+        self.assertEqual([r["group"] for r in read_rows(os.path.join(out, "summary.csv"))],
+                         ["A, env.maze=m1", "A, env.maze=m2", "B, env.maze=m1",
+                          "B, env.maze=m2", "C, env.maze=m1", "C, env.maze=m2"])
+
+    def test_figures_and_an_occupancy_panel_per_arena(self):
+        phases = ('[[phase]]\nname = "acquisition"\nepisodes = 6\n'
+                  '[[phase]]\nname = "probe"\nepisodes = 2\nlearn = false\n')
+        traj = [(e, s, 0.1 * s, 0.2 * s) for e in range(8) for s in range(6)]
+        dirs = []
+        for name, env, resolved in (("circle", "circular_mwm", RESOLVED_ARENA),
+                                    ("square", "square_mwm", RESOLVED_SQUARE)):
+            dirs.append(write_run(self.root, [
+                dict(arm=arm, platform=p, seed=0, env=env, resolved=resolved + phases,
+                     trajectories=traj,
+                     rows=episodes(6, latency=10 + p + k)
+                     + episodes(2, phase="probe", start=6, platform_present=0))
+                for p in range(3) for k, arm in enumerate("AB")], name=name))
+        out, _ = ok_reports(dirs, "--pool-runs", "--no-eval", figures=True)
+        occ = read_rows(os.path.join(out, "occupancy_probe.csv"))
+        self.assertEqual([(r["group"], r["arena"], r["trials"]) for r in occ],
+                         [("A", "circular_mwm", "3"), ("A", "square_mwm", "3"),
+                          ("B", "circular_mwm", "3"), ("B", "square_mwm", "3")])
+        for f in ("curves_episode", "phase_acquisition", "phase_probe", "gallery",
+                  "occupancy_probe", "strategies"):
+            self.assertTrue(os.path.exists(os.path.join(out, f + ".png")), f)
+        self.assertEqual(pair(out, "A", "B", "latency", "acquisition")["n"], "6")
 
 
 class Reading(unittest.TestCase):

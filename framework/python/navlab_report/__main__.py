@@ -6,8 +6,9 @@ trajectories, attention maps / hidden states, the paired statistics of every
 pair of arms, and the summary per group; every figure as PNG and SVG, every
 table as CSV, DIR/summary.md (the tables in Markdown) and DIR/measures.html
 (docs/measures.md). Several RUN_DIRs are reported side by side (arms named
-RUN: ARM). The same input gives byte-identical files. Reference:
-docs/report.md.
+RUN: ARM), or pooled with --pool-runs (the arms of one name are one arm,
+paired over the blocks RUN/PLATFORM). The same input gives byte-identical
+files. Reference: docs/report.md.
 """
 import argparse
 import os
@@ -44,6 +45,10 @@ def parse(argv):
                     "episode)")
     ap.add_argument("--platform-key", default=None, metavar="KEY",
                     help="column of trials.csv that identifies the platform")
+    ap.add_argument("--pool-runs", action="store_true",
+                    help="with several RUN_DIRs: the arms of one name in them are one arm, and "
+                    "the unit of pairing is the block RUN/PLATFORM (run folder and platform), "
+                    "so that two arms are paired over the blocks they share")
     ap.add_argument("--episodes", default=None, metavar="E1,E2,...",
                     help="episodes of the trajectory gallery (default: first, middle, last "
                     "recorded of each learning phase, first of each other phase)")

@@ -97,7 +97,7 @@ class PhaseAnalysis:
         self.plats = {a: list(acc[a].keys()) for a in self.arms}
         self.ntrials = {a: sum(1 for t, _ in per_trial if t.arm == a) for a in self.arms}
         if self.window:
-            short = [t.id for t, rows in per_trial if len(rows) < self.window]
+            short = [t.name for t, rows in per_trial if len(rows) < self.window]
             if short:
                 self.notes.append(
                     f"{len(short)} trial(s) have fewer than {self.window} episodes in this "
@@ -169,14 +169,16 @@ class PhaseAnalysis:
         self.m_tests = sum(1 for t in self.tests if not math.isnan(t["p"]))
         self.family = (f"the {self.m_tests} pair × measure tests of {self.label}")
 
-        # what the design can reach
+        # what the design can reach (per platform, or per block RUN/PLATFORM
+        # of pooled runs)
+        unit = self.run.unit
         self.design = []  # (text, warning or None)
         pair_warnings = []
         for a, b, shared in self.pair_info:
             if shared:
                 n = len(shared)
                 pmin = stats.smallest_sign_flip_p(n)
-                line = (f"`{a}` vs `{b}`: paired over {n} shared platforms; the exact "
+                line = (f"`{a}` vs `{b}`: paired over {n} shared {unit}s; the exact "
                         f"two-sided sign-flip test can reach p = 2/2^{n} = {fp(pmin)} at best")
                 if n > stats.EXACT_SIGN_FLIP_MAX_N:
                     line += (f" (n > {stats.EXACT_SIGN_FLIP_MAX_N}: Monte Carlo with "
@@ -184,18 +186,19 @@ class PhaseAnalysis:
                 line += "."
                 only = [p for p in plats[a] + plats[b] if p not in shared]
                 if only:
-                    line += f" Platforms of one arm only, left out of the pair: {len(only)}."
+                    line += (f" {unit.capitalize()}s of one arm only, left out of the "
+                             f"pair: {len(only)}.")
                 warn = None
                 if pmin > stats.ALPHA:
-                    warn = (f"`{a}` vs `{b}` ({self.label}): with {n} platforms the smallest "
+                    warn = (f"`{a}` vs `{b}` ({self.label}): with {n} {unit}s the smallest "
                             f"possible p is {fp(pmin)} > {stats.ALPHA}: no difference can be "
                             "significant.")
             else:
                 na, nb = len(plats[a]), len(plats[b])
                 pmin = stats.smallest_unpaired_p(na, nb)
-                line = (f"`{a}` vs `{b}`: NO SHARED PLATFORM: unpaired permutation test over "
-                        f"{na} + {nb} platforms (difference of means, Cohen's d_s with pooled "
-                        f"sd); smallest possible p = {fp(pmin)}.")
+                line = (f"`{a}` vs `{b}`: NO SHARED {unit.upper()}: unpaired permutation "
+                        f"test over {na} + {nb} {unit}s (difference of means, Cohen's d_s "
+                        f"with pooled sd); smallest possible p = {fp(pmin)}.")
                 warn = None
                 if pmin > stats.ALPHA:
                     warn = (f"`{a}` vs `{b}` ({self.label}): the smallest possible p is "
@@ -370,7 +373,7 @@ def evaluation(run, name):
                   for e, w in zip(eps["episode"], succ) if not w]
         n = len(eps)
         per_trial.append(OrderedDict(
-            group=t.group, trial=t.id, episodes=n,
+            group=t.group, trial=t.name, episodes=n,
             success_rate=stats.mean_of(succ),
             mean_steps_success=stats.mean_of(steps[succ > 0]) if (succ > 0).any() else math.nan,
             mean_steps=stats.mean_of(steps),

@@ -293,7 +293,7 @@ def centre_scan(run, options):
             if os.path.exists(path):
                 paths = centre_scan_mod.read_paths(path)
                 if paths is None:
-                    missing_columns.append(t.id)
+                    missing_columns.append(t.name)
                 else:
                     labels = centre_scan_mod.label_paths(arena, paths, t.episodes)
                     for p in run.learning_phases():
@@ -388,7 +388,7 @@ def gallery(run, options, notes):
             chosen = [e for e in options.episodes if e in set(recorded)]
             absent = [e for e in options.episodes if e not in set(recorded)]
             if absent:
-                notes.append(f"`{trial.id}`: episodes " + ", ".join(map(str, absent))
+                notes.append(f"`{trial.name}`: episodes " + ", ".join(map(str, absent))
                              + " are not recorded in trajectories.csv.")
         else:
             for p in run.phase_order:
@@ -422,7 +422,7 @@ def gallery(run, options, notes):
                                                           path["y"].to_numpy()),
                                platform=p, radius=platform_radius(trial, row), present=present,
                                old=old, colour=gi, title=f"episode {e} ({phase})\n{what}"))
-            table.append(OrderedDict(group=g, trial=trial.id, episode=e, phase=phase,
+            table.append(OrderedDict(group=g, trial=trial.name, episode=e, phase=phase,
                                      steps=int(row["steps"]) if row is not None else "",
                                      success=int(row["success"]) if row is not None and
                                      "success" in row else "", samples=len(path)))
@@ -431,62 +431,80 @@ def gallery(run, options, notes):
     return rows, pd.DataFrame(table)
 
 
+def arenas_of(trials):
+    """[(label, trials)]: the trials split by their arena (pooled run folders
+    of two mazes); label "" when they share one, else the env plugin."""
+    by_arena = OrderedDict()
+    for t in trials:
+        by_arena.setdefault(json.dumps(t.arena(), sort_keys=True), []).append(t)
+    if len(by_arena) == 1:
+        return [("", trials)]
+    labels = [sub[0].arena()["plugin"] or sub[0].arena()["shape"] for sub in by_arena.values()]
+    if len(set(labels)) < len(labels):
+        labels = [f"arena {k + 1}" for k in range(len(labels))]
+    return list(zip(labels, by_arena.values()))
+
+
 def occupancy(run, phase, bins=24):
     panels, table = [], []
     for g in run.groups:
         trials = [t for t in run.complete if t.group == g and t.trajectories() is not None]
         trials = [t for t in trials if t.arena() is not None]
-        if not trials:
-            continue
-        arena = trials[0].arena()
-        c, R = arena["centre"], arena["radius"]
-        refs = [reference_platform(t) for t in trials]
-        rotated = any(r is None or refs[0] is None or
-                      math.hypot(r[0] - refs[0][0], r[1] - refs[0][1]) > 1e-6 for r in refs)
-        xs, ys = [], []
-        probe_site = None
-        for t, q in zip(trials, refs):
-            rows = rundir.phase_rows(t.episodes, phase)
-            tr = t.trajectories()
-            sel = tr[tr["episode"].isin(set(rows["episode"].tolist()))]
-            if not len(sel):
-                continue
-            x, y = sel["x"].to_numpy() - c[0], sel["y"].to_numpy() - c[1]
-            site = platform_of(rows.iloc[0])
-            if rotated and q is not None:
-                ang = math.pi / 2 - math.atan2(q[1] - c[1], q[0] - c[0])
-                ca, sa = math.cos(ang), math.sin(ang)
-                x, y = ca * x - sa * y, sa * x + ca * y
-                if site is not None and probe_site is None:
-                    sx, sy = site[0] - c[0], site[1] - c[1]
-                    probe_site = (c[0] + ca * sx - sa * sy, c[1] + sa * sx + ca * sy)
-            elif site is not None and probe_site is None:
-                probe_site = site
-            xs.append(x + c[0])
-            ys.append(y + c[1])
-        if not xs:
-            continue
-        x, y = np.concatenate(xs), np.concatenate(ys)
-        edges = np.linspace(-R, R, bins + 1)
-        hist, _, _ = np.histogram2d(x - c[0], y - c[1], bins=[edges, edges])
-        hist = hist / max(1, len(x))
-        if arena["shape"] == "circle":
-            mid = (edges[:-1] + edges[1:]) / 2
-            mx, my = np.meshgrid(mid, mid, indexing="ij")
-            hist[np.hypot(mx, my) > R * (1 + 1.0 / bins)] = np.nan
-        q = refs[0]
-        if rotated and q is not None:
-            q = (c[0], c[1] + math.hypot(q[0] - c[0], q[1] - c[1]))
-        if probe_site is not None and q is not None and \
-                math.hypot(probe_site[0] - q[0], probe_site[1] - q[1]) < 1e-6:
-            probe_site = None
-        panels.append(dict(group=g, arena=arena, hist=hist,
-                           extent=(c[0] - R, c[0] + R, c[1] - R, c[1] + R), ref=q,
-                           probe=probe_site, radius=platform_radius(trials[0]), n=len(x),
-                           rotated=rotated))
-        table.append(OrderedDict(group=g, phase=phase, trials=len(xs), samples=len(x),
-                                 rotated=int(rotated)))
+        for label, sub in arenas_of(trials):
+            occupancy_panel(g, label, sub, phase, bins, panels, table)
     return panels, pd.DataFrame(table)
+
+
+def occupancy_panel(g, label, trials, phase, bins, panels, table):
+    """Appends the occupancy of one group's trials in one arena."""
+    arena = trials[0].arena()
+    c, R = arena["centre"], arena["radius"]
+    refs = [reference_platform(t) for t in trials]
+    rotated = any(r is None or refs[0] is None or
+                  math.hypot(r[0] - refs[0][0], r[1] - refs[0][1]) > 1e-6 for r in refs)
+    xs, ys = [], []
+    probe_site = None
+    for t, q in zip(trials, refs):
+        rows = rundir.phase_rows(t.episodes, phase)
+        tr = t.trajectories()
+        sel = tr[tr["episode"].isin(set(rows["episode"].tolist()))]
+        if not len(sel):
+            continue
+        x, y = sel["x"].to_numpy() - c[0], sel["y"].to_numpy() - c[1]
+        site = platform_of(rows.iloc[0])
+        if rotated and q is not None:
+            ang = math.pi / 2 - math.atan2(q[1] - c[1], q[0] - c[0])
+            ca, sa = math.cos(ang), math.sin(ang)
+            x, y = ca * x - sa * y, sa * x + ca * y
+            if site is not None and probe_site is None:
+                sx, sy = site[0] - c[0], site[1] - c[1]
+                probe_site = (c[0] + ca * sx - sa * sy, c[1] + sa * sx + ca * sy)
+        elif site is not None and probe_site is None:
+            probe_site = site
+        xs.append(x + c[0])
+        ys.append(y + c[1])
+    if not xs:
+        return
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    edges = np.linspace(-R, R, bins + 1)
+    hist, _, _ = np.histogram2d(x - c[0], y - c[1], bins=[edges, edges])
+    hist = hist / max(1, len(x))
+    if arena["shape"] == "circle":
+        mid = (edges[:-1] + edges[1:]) / 2
+        mx, my = np.meshgrid(mid, mid, indexing="ij")
+        hist[np.hypot(mx, my) > R * (1 + 1.0 / bins)] = np.nan
+    q = refs[0]
+    if rotated and q is not None:
+        q = (c[0], c[1] + math.hypot(q[0] - c[0], q[1] - c[1]))
+    if probe_site is not None and q is not None and \
+            math.hypot(probe_site[0] - q[0], probe_site[1] - q[1]) < 1e-6:
+        probe_site = None
+    panels.append(dict(group=f"{g} ({label})" if label else g, arena=arena, hist=hist,
+                       extent=(c[0] - R, c[0] + R, c[1] - R, c[1] + R), ref=q,
+                       probe=probe_site, radius=platform_radius(trials[0]), n=len(x),
+                       rotated=rotated))
+    table.append(OrderedDict(group=g, arena=arena["plugin"], phase=phase, trials=len(xs),
+                             samples=len(x), rotated=int(rotated)))
 
 
 # ------------------------------------------------------------- introspection
@@ -606,7 +624,7 @@ def introspection(run, options, w, doc, written):
         if os.path.isdir(out):
             w.folder(out_rel)
         doc.h(3, f"`{g}`: {'attention' if t.agent == 'dtqn' else 'hidden states'} "
-              f"(`{t.id}`)", f"inside-{slug(g)}", md=False)
+              f"(`{t.name}`)", f"inside-{slug(g)}", md=False)
         if not ok:
             doc.note(f"Figure skipped: {msg}.")
             continue
@@ -626,7 +644,7 @@ def introspection(run, options, w, doc, written):
             fig = F.attention_figure(maps, tp, t.arena(), plat,
                                            f"{g}: attention of evaluation episode {ep}")
             F.save(fig, w.dir, name, written)
-            doc.figure(name, f"Attention of `{t.id}` in evaluation episode {ep}: per layer "
+            doc.figure(name, f"Attention of `{t.name}` in evaluation episode {ep}: per layer "
                        "and head, the acting query's softmax weights (colour) over the keys "
                        "of its window, by step (rows) and lag = step − key step (columns); "
                        "right: the episode's path (the longest of the three). Data: "
@@ -647,7 +665,7 @@ def introspection(run, options, w, doc, written):
                                         f"{g}: hidden states of {hd['episode'].nunique()} "
                                         "evaluation episodes")
             F.save(fig, w.dir, name, written)
-            doc.figure(name, f"The {width} hidden units of `{t.id}` over its evaluation "
+            doc.figure(name, f"The {width} hidden units of `{t.name}` over its evaluation "
                        "episodes, projected on their first two principal components (lines "
                        "join consecutive steps); colour: step (left), distance to the platform "
                        f"(right). Data: `{out_rel}/hidden.csv`.")
@@ -664,7 +682,8 @@ def ci_cell(mean, half, n):
 
 
 def build(options):
-    run = rundir.Run(options.runs, options.platform_key)
+    run = rundir.Run(options.runs, options.platform_key, options.pool_runs)
+    u = run.unit  # what a value per arm is drawn from: a platform, or a block
     out_dir = options.out or os.path.join(options.runs[0], "report")
     w = Writer(out_dir, options.runs[0])
     written = w.written
@@ -685,11 +704,28 @@ def build(options):
     doc.h(2, "The run", "run")
     arm_desc = ("variant" if run.arm_column == "variant" else
                 "agent (the run has no variants)" if run.arm_column == "agent" else "one arm")
-    items = [f"Arms ({arm_desc}): " + ", ".join(f"`{a}`" for a in run.arms),
-             f"Unit of pairing: the platform, `{run.platform_key}`; the trials of one arm on "
-             "one platform (seeds) are averaged first.",
-             "Groups (arm × every sweep key but the platform's): "
-             + ", ".join(f"`{g}`" for g in run.groups)]
+    items = [f"Arms ({arm_desc}): " + ", ".join(f"`{a}`" for a in run.arms)]
+    if run.pooled:
+        blocks = run.blocks()
+        items.insert(0, "Run folders pooled (`--pool-runs`): " + ", ".join(
+            f"`{r}`" for r in blocks) + "; the arms of one name in them are one arm.")
+        items.append(f"Unit of pairing: the block `RUN/PLATFORM`, the run folder and its "
+                     f"platform, `{run.platform_key}` ({sum(blocks.values())} blocks: "
+                     + ", ".join(f"{n} of `{r}`" for r, n in blocks.items())
+                     + "); two arms are paired over the blocks they share, so that what tells "
+                     "the run folders apart is the same on both sides of each difference; the "
+                     "trials of one arm in one block (seeds) are averaged first.")
+        for k, per_run in run.run_differences:
+            items.append(f"`{k}` differs between the pooled run folders (held fixed within "
+                         "each block, not a stratum): " + "; ".join(
+                             (", ".join(f"`{v}`" if v else "—" for v in vals) + f" in `{r}`"
+                              if vals != [None] else f"no such column in `{r}`")
+                             for r, vals in per_run) + ".")
+    else:
+        items.append(f"Unit of pairing: the platform, `{run.platform_key}`; the trials of one "
+                     "arm on one platform (seeds) are averaged first.")
+    items.append("Groups (arm × every sweep key but the platform's): "
+                 + ", ".join(f"`{g}`" for g in run.groups))
     if run.strata_keys:
         items.append("Compared separately for each value of: "
                      + ", ".join(f"`{k}`" for k in run.strata_keys))
@@ -751,17 +787,17 @@ def build(options):
     if run.incomplete:
         doc.warning([f"{len(run.incomplete)} trial(s) not complete: flagged below and left "
                      "out of every table and figure, never averaged."])
-        doc.table(["trial", "group", "platform", "seed", "state", "what is missing"],
-                  [[f"`{t.id}`", f"`{t.group}`", t.platform, t.seed, t.state, t.reason]
+        doc.table(["trial", "group", u, "seed", "state", "what is missing"],
+                  [[f"`{t.name}`", f"`{t.group}`", t.platform, t.seed, t.state, t.reason]
                    for t in run.incomplete], "trials.csv")
         for t in run.incomplete:
-            warnings.append(f"incomplete trial left out: {t.id} ({t.reason})")
+            warnings.append(f"incomplete trial left out: {t.name} ({t.reason})")
     else:
         doc.p(f"All {len(run.trials)} trials are complete (`trials.csv` lists them with their "
               "state).")
     problems = [(t, p) for t in run.trials for p in t.problems]
     if problems:
-        doc.ul([f"`{t.id}`: {p}" for t, p in problems])
+        doc.ul([f"`{t.name}`: {p}" for t, p in problems])
 
     # ---- learning curves
     doc.h(2, "Learning curves", "curves")
@@ -807,16 +843,16 @@ def build(options):
     doc.h(2, "Measures per phase", "phases")
     doc.p("Each trial's value of a measure in a phase is its mean over the phase's episodes "
           f"(the last {options.last} of a phase that learns, all of one that does not; "
-          "--phase-window changes it); the trials of an arm on one platform are averaged, "
-          "so each arm has one value per platform: the points. Black: mean ± 95% Student t "
-          "interval over platforms. Definitions and units: [measures](measures.html).")
+          f"--phase-window changes it); the trials of an arm on one {u} are averaged, "
+          f"so each arm has one value per {u}: the points. Black: mean ± 95% Student t "
+          f"interval over {u}s. Definitions and units: [measures](measures.html).")
     pv_rows, pm_rows = [], []
     for a in analyses:
         for t, vals in a.trial_values:
             for m, v in vals.items():
                 pv_rows.append(OrderedDict(stratum=run.stratum_label(a.stratum), phase=a.phase,
                                            arm=t.arm, group=t.group, platform=t.platform,
-                                           seed=t.seed, trial=t.id, measure=m, value=v))
+                                           seed=t.seed, trial=t.name, measure=m, value=v))
         for arm in a.arms:
             for m in a.names:
                 mean, half, n = a.per_arm[(arm, m)]
@@ -853,13 +889,13 @@ def build(options):
             F.save(F.phase_figure(groups, measures, values,
                                               f"{name}: phase {phase}", UNITS),
                          w.dir, fname, written)
-            doc.figure(fname, f"Phase `{phase}`: one point per platform (seeds averaged), "
-                       "mean ± 95% t interval over platforms, per group. "
+            doc.figure(fname, f"Phase `{phase}`: one point per {u} (seeds averaged), "
+                       f"mean ± 95% t interval over {u}s, per group. "
                        + ", ".join(mlink(m) for m in measures) + ".")
         for a in here:
             if run.strata_keys:
                 doc.p(f"**{run.stratum_label(a.stratum)}**")
-            doc.p("Platforms per arm: " + "; ".join(
+            doc.p(f"{u.capitalize()}s per arm: " + "; ".join(
                 f"`{arm}` {len(a.plats[arm])} ({a.ntrials[arm]} trials)" for arm in a.arms)
                 + ".")
             if a.absent:
@@ -963,13 +999,14 @@ def build(options):
 
     # ---- statistics
     doc.h(2, "Statistics", "statistics")
+    units = (f"{u}s (`RUN/PLATFORM`, the run folders pooled)" if run.pooled else f"{u}s")
     doc.p("Per stratum and phase, for every pair of arms (a listed first) and measure: the mean "
-          "paired difference a − b over the platforms both arms have; its percentile bootstrap "
-          f"95% CI ({options.bootstrap} resamples of platforms); Cohen's d_z = mean / sd of the "
+          f"paired difference a − b over the {units} both arms have; its percentile bootstrap "
+          f"95% CI ({options.bootstrap} resamples of {u}s); Cohen's d_z = mean / sd of the "
           "differences; the two-sided exact sign-flip p of the mean difference (all 2^n sign "
           "patterns); Holm's correction over the family of all pair × measure tests of the "
           "phase (in a stratum); and the Wilcoxon signed-rank p beside it (not corrected). "
-          "Arms that share no platform are compared unpaired: permutation test of the "
+          f"Arms that share no {u} are compared unpaired: permutation test of the "
           "difference of means, bootstrap resampling each arm, Cohen's d_s, Mann-Whitney U. "
           "Definitions: docs/report.md.")
     st_rows = []

@@ -132,6 +132,7 @@ class Trial:
         self.run_name = run_name
         self.row = row
         self.id = row["trial"]
+        self.name = self.id  # what the page and its tables call it; RUN/ID when pooled
         self.dir = os.path.join(run_dir, self.id)
         path = row.get("path") or os.path.join(self.id, "episodes.csv")
         self.episodes_path = os.path.join(run_dir, path)
@@ -247,10 +248,30 @@ class Trial:
 
 class Run:
     """One or more run folders: their trials grouped into arms, strata,
-    platforms and groups, with the phases and what the folders lack."""
+    platforms and groups, with the phases and what the folders lack.
 
-    def __init__(self, run_dirs, platform_key=None):
+    Several folders keep their arms apart (`RUN: ARM`) unless `pool`: then
+    the arms of one name are one arm and the unit of pairing is the block
+    `RUN/PLATFORM`, so that whatever tells the folders apart (the maze, say)
+    is held fixed within each pair of values."""
+
+    def __init__(self, run_dirs, platform_key=None, pool=False):
         self.dirs = list(run_dirs)
+        if pool and len(self.dirs) < 2:
+            raise InputError(
+                f"--pool-runs pools the arms of several run folders; one was given "
+                f"({', '.join(self.dirs)})\n  hint: name the others too, e.g. navlab report "
+                "runs/protocol_circle runs/protocol_square --pool-runs --out "
+                "runs/protocol_pooled; or drop --pool-runs")
+        if pool:
+            real = [os.path.realpath(d) for d in self.dirs]
+            twice = [d for d, r in zip(self.dirs, real) if real.count(r) > 1]
+            if twice:
+                # its blocks would count twice and shrink every p
+                raise InputError("--pool-runs: the same run folder is given twice ("
+                                 + ", ".join(twice) + ")")
+        self.pooled = pool
+        self.unit = "block" if pool else "platform"
         self.notes = []
         self.trials = []
         self.infos = []  # per run folder: name, dir, marker (run.toml), experiment
@@ -291,7 +312,8 @@ class Run:
                     row.setdefault(c, "")
                 self.trials.append(Trial(info["dir"], info["name"], row))
 
-        # Arms: variants, else agents, else one arm; run name first with several runs.
+        # Arms: variants, else agents, else one arm; run name first with several
+        # runs unless they are pooled.
         if any(t.row.get("variant") for t in self.trials):
             self.arm_column = "variant"
         elif any(t.row.get("agent") for t in self.trials):
@@ -301,7 +323,7 @@ class Run:
         for t in self.trials:
             arm = t.row.get(self.arm_column, "") if self.arm_column else "all"
             arm = arm or t.agent or "all"
-            t.arm = f"{t.run_name}: {arm}" if self.multi else arm
+            t.arm = f"{t.run_name}: {arm}" if self.multi and not pool else arm
 
         # The unit of pairing.
         if platform_key:
@@ -330,18 +352,31 @@ class Run:
         for t in self.trials:
             t.platform = (t.row.get(self.platform_key, "") if own[t.run_name]
                           else f"seed {t.row.get('seed', '')}")
+            if pool:
+                t.platform = f"{t.run_name}/{t.platform}"
+                t.name = f"{t.run_name}/{t.id}"
 
         self.arms = list(OrderedDict.fromkeys(t.arm for t in self.trials))
         # Sweep keys other than the platform split the analysis into strata
-        # when they vary within an arm; those fixed by the arm do not.
+        # when they vary within an arm of one run folder; those fixed by the
+        # arm do not, nor (pooled) those fixed by the run folder: the block
+        # holds them.
         self.group_keys = [k for k in self.sweep_keys if k != self.platform_key]
         self.strata_keys = []
         for k in self.group_keys:
             per_arm = {}
             for t in self.trials:
-                per_arm.setdefault(t.arm, set()).add(t.row[k])
+                per_arm.setdefault((t.run_name, t.arm), set()).add(t.row[k])
             if any(len(v) > 1 for v in per_arm.values()):
                 self.strata_keys.append(k)
+        self.run_differences = self._run_differences() if pool else []
+        if pool:
+            for a in self.arms:
+                runs = [i["name"] for i in self.infos
+                        if any(t.arm == a and t.run_name == i["name"] for t in self.trials)]
+                if len(runs) < len(self.infos):
+                    self.notes.append(f"`{a}` is only in " + ", ".join(f"`{r}`" for r in runs)
+                                      + ": it is paired with the other arms over those blocks.")
         for t in self.trials:
             t.stratum = tuple((k, t.row[k]) for k in self.strata_keys)
             t.group = t.arm + "".join(f", {k}={v}" for k, v in t.stratum)
@@ -381,6 +416,32 @@ class Run:
         if missing and self.complete:
             self.notes.append("Not in episodes.csv (left out of the tables and figures): "
                               + ", ".join(f"`{m}`" for m in missing) + ".")
+
+    def _run_differences(self):
+        """[(key, [(run name, values)])] of the columns (trials.csv's env and
+        agent, the sweep keys that are not strata) whose values an arm has
+        differ between the pooled run folders."""
+        keys = ["env", "agent"] + [k for k in self.group_keys if k not in self.strata_keys]
+        columns = {i["name"]: i["columns"] for i in self.infos}
+        out = []
+        for k in keys:
+            per_run = OrderedDict((i["name"], OrderedDict()) for i in self.infos)
+            per_arm = {}
+            for t in self.trials:
+                v = t.row[k] if k in columns[t.run_name] else None
+                per_run[t.run_name].setdefault(v, None)
+                per_arm.setdefault(t.arm, {}).setdefault(t.run_name, set()).add(v)
+            if any(len({frozenset(v) for v in runs.values()}) > 1
+                   for runs in per_arm.values()):
+                out.append((k, [(r, list(vals)) for r, vals in per_run.items() if vals]))
+        return out
+
+    def blocks(self):
+        """Run name -> the number of its blocks (pooled runs)."""
+        out = OrderedDict((i["name"], set()) for i in self.infos)
+        for t in self.trials:
+            out[t.run_name].add(t.platform)
+        return OrderedDict((r, len(b)) for r, b in out.items())
 
     def columns_seen_raw(self):
         seen = set()
