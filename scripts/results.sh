@@ -6,8 +6,12 @@
 #   scripts/results.sh NAME RUN_DIR [navlab report options]
 #
 # e.g. scripts/results.sh quickstart runs/quickstart
+#      scripts/results.sh protocol_pooled runs/protocol_circle \
+#        --out runs/protocol_pooled runs/protocol_square --pool-runs
+# The options go to navlab report as they are (more run folders among them).
 # The whole report (every figure as PNG and SVG, every table as CSV) is left
-# in RUN_DIR/report/. Only the files listed below are written into
+# in RUN_DIR/report/, or in the folder of --out DIR (the last one given, as
+# navlab report reads it). Only the files listed below are written into
 # docs/results/NAME/; nothing else there is touched.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,7 +20,18 @@ name=$1 run=$2
 shift 2
 navlab=${NAVLAB:-build/bin/navlab}
 "$navlab" report "$run" "$@"
+# where navlab report wrote: its --out DIR or --out=DIR, the last one winning
 report=$run/report
+take_out=0
+for a in "$@"; do
+  if [ "$take_out" = 1 ]; then
+    report=$a take_out=0
+  elif [ "$a" = --out ]; then
+    take_out=1
+  elif [[ $a == --out=* ]]; then
+    report=${a#--out=}
+  fi
+done
 dest=docs/results/$name
 mkdir -p "$dest"
 copied=()
