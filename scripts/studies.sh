@@ -6,7 +6,8 @@
 #                                     DIR/navlab-<commit>/ (once), copy its
 #                                     experiments/, then run the studies one
 #                                     after the other in the background
-#                                     (nice 19, --jobs 2, a state save every
+#                                     (nice 19, also for its scheduler
+#                                     autogroup; --jobs 2, a state save every
 #                                     5 minutes), each with --resume when its
 #                                     folder exists; survives the end of the
 #                                     shell; a second start while it runs is
@@ -71,6 +72,10 @@ case "$cmd" in
 set -u
 exec 9>"$DIR/driver.lock"
 flock -n 9 || exit 2
+# setsid made a new session, and with it a scheduler autogroup of its own,
+# which competes with the user's builds as an equal whatever nice says;
+# the autogroup's nice is what yields to them.
+echo 19 > /proc/self/autogroup 2>/dev/null || true
 for s in $STUDIES; do
   name=${s%%:*} file=$PREFIX/experiments/${s#*:}
   resume=()
