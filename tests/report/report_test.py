@@ -673,6 +673,15 @@ class Comparison(unittest.TestCase):
         out, _ = ok_report(run, "--platform-key", "env.platform_seed")
         self.assertIn("Unit of pairing: the platform, `env.platform_seed`", summary_md(out))
 
+    def test_abbreviated_options_are_refused(self):
+        # the host finds the report folder by the exact `--out`; an
+        # abbreviation (`--ou`) would make the package write elsewhere
+        trials = [dict(arm="A", platform=0.5, seed=0, rows=episodes(3))]
+        run = write_run(self.root, trials)
+        code, err, _ = report(run, "--las", "2")
+        self.assertEqual(code, 2)
+        self.assertIn("--las", err)
+
     def test_agents_are_the_arms_without_variants(self):
         trials = []
         for p in range(6):

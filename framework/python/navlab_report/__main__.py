@@ -26,7 +26,7 @@ DEFAULT_MEASURES = next((p for p in MEASURES_CANDIDATES if os.path.exists(p)),
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="navlab report", description=__doc__,
+    ap = argparse.ArgumentParser(prog="navlab report", allow_abbrev=False, description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="+", metavar="RUN_DIR", help="navlab output folder(s)")
     ap.add_argument("--out", default=None, metavar="DIR",
