@@ -33,7 +33,10 @@ inline void ExpectReadmeDescribes(const std::string& readme_path,
   const std::string described = DescribePlugin(descriptor);
   const size_t presets = described.find("\npresets (");
   if (presets == std::string::npos) return;
-  const std::string block = described.substr(presets + 1);
+  // up to what follows the presets (the internals an agent records)
+  const size_t end = described.find("\nrecords (", presets + 1);
+  const std::string block =
+      described.substr(presets + 1, end == std::string::npos ? end : end - presets - 1);
   EXPECT_NE(readme.find(block), std::string::npos)
       << readme_path << ": missing or stale (`navlab describe " << descriptor.name
       << "` prints it):\n"
