@@ -189,7 +189,8 @@ say "one-node cluster up ($hardware)"
 
 # --- the experiment -----------------------------------------------------------
 
-# 4 trials of a few seconds each: a tiny platform, so that the random agent
+# 4 trials of several seconds each (7 s on one core of the 2026 test
+# machine): a tiny platform, so that the random agent
 # swims to the step limit; max_steps comes from --set, which every task must
 # get as well.
 mkdir -p "$tmp/exp dir"
@@ -198,8 +199,8 @@ cat >"$exp" <<'EOF'
 [experiment]
 name = "slurm-test"
 seeds = [0, 1, 2, 3]
-episodes = 5000
-trajectory_every = 1250
+episodes = 15000
+trajectory_every = 3750
 
 [env]
 plugin = "circular_mwm"
@@ -214,11 +215,11 @@ plugin = "random"
 
 [[phase]]
 name = "acquisition"
-episodes = 4000
+episodes = 12000
 
 [[phase]]
 name = "probe"
-episodes = 1000
+episodes = 3000
 env.platform_present = false
 EOF
 sets=(--set env.max_steps=5000)
@@ -244,10 +245,9 @@ task_state() { scontrol -o show job "${array}_$1" 2>/dev/null | sed -n 's/.*JobS
 # and exits 75; SLURM runs the task again). Task 2 gets the shell's warning
 # that SLURM sends before a time limit (USR1, passed on to navlab as TERM;
 # navlab saves and exits 75; the task requeues itself).
-running_since=
 while :; do
   ((SECONDS - start < 90)) ||
-    fail "tasks 1 and 2 did not run together for 1.5 s within 90 s ($(task_state 1), $(task_state 2))"
+    fail "the trials of tasks 1 and 2 did not run together within 90 s ($(task_state 1), $(task_state 2))"
   both=1
   for k in 1 2; do
     state=$(task_state "$k")
@@ -256,11 +256,12 @@ while :; do
       PENDING | CONFIGURING) both= ;;
       *) fail "task $k ended ($state) before it could be stopped: see its log below" ;;
     esac
+    # navlab catches TERM from when its trials start (the trial's
+    # status.toml; task k runs trial k - 1, seed k - 1); a task that SLURM
+    # shows RUNNING may still be loading, and a TERM then ends it unsaved
+    [ -f "$run/seed_$((k - 1))/status.toml" ] || both=
   done
-  if [ -n "$both" ]; then
-    [ -n "$running_since" ] || running_since=$(date +%s%N)
-    (($(date +%s%N) - running_since >= 1500000000)) && break
-  fi
+  [ -n "$both" ] && break
   sleep 0.2
 done
 # SLURM 22.05 signals the task of an array that has pending tasks, but
