@@ -94,10 +94,11 @@ def write_run(root, trials, sweep=("env.platform_seed",), name="run", header=HEA
     return run
 
 
-def report(run, *args, figures=False):
-    """Runs the report in this process; (exit code, stderr, out dir)."""
-    out = os.path.join(os.path.dirname(run), os.path.basename(run) + "_report")
-    argv = [run, "--out", out, "--bootstrap", "2000", "--quiet", *args]
+def reports(dirs, *args, figures=False, out=None):
+    """The report of run folders `dirs`, in this process; (exit code, stderr,
+    out dir). `out` defaults to the folder `pooled_report` beside the first."""
+    out = out or os.path.join(os.path.dirname(dirs[0]), "pooled_report")
+    argv = [dirs[0], "--out", out, *dirs[1:], "--bootstrap", "2000", "--quiet", *args]
     if not figures:
         argv.append("--no-figures")
     err = io.StringIO()
@@ -109,11 +110,20 @@ def report(run, *args, figures=False):
     return code, err.getvalue(), out
 
 
-def ok_report(run, *args, figures=False):
-    code, err, out = report(run, *args, figures=figures)
+def ok_reports(dirs, *args, figures=False, out=None):
+    code, err, out = reports(dirs, *args, figures=figures, out=out)
     if code != 0:
         raise AssertionError(f"report failed ({code}): {err}")
     return out, err
+
+
+def report(run, *args, figures=False):
+    """The report of run folder `run` into RUN_report beside it."""
+    return reports([run], *args, figures=figures, out=run + "_report")
+
+
+def ok_report(run, *args, figures=False):
+    return ok_reports([run], *args, figures=figures, out=run + "_report")
 
 
 def read_rows(path):
@@ -756,28 +766,6 @@ class Comparison(unittest.TestCase):
 RESOLVED_SQUARE = ('[env]\nplugin = "square_mwm"\nradius = 5.0\n'
                    '[arena]\nshape = "square"\ncentre = [0.0, 0.0]\nradius = 5.0\n'
                    'platform = [1.0, 2.0]\nplatform_radius = 0.5\n')
-
-
-def reports(dirs, *args, figures=False):
-    """The report of several run folders, in this process; (exit code, stderr, out dir)."""
-    out = os.path.join(os.path.dirname(dirs[0]), "pooled_report")
-    argv = [dirs[0], "--out", out, *dirs[1:], "--bootstrap", "2000", "--quiet", *args]
-    if not figures:
-        argv.append("--no-figures")
-    err = io.StringIO()
-    with redirect_stderr(err), redirect_stdout(io.StringIO()):
-        try:
-            code = cli.main(argv)
-        except SystemExit as e:
-            code = e.code
-    return code, err.getvalue(), out
-
-
-def ok_reports(dirs, *args, figures=False):
-    code, err, out = reports(dirs, *args, figures=figures)
-    if code != 0:
-        raise AssertionError(f"report failed ({code}): {err}")
-    return out, err
 
 
 class PooledRuns(unittest.TestCase):
