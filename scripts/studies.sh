@@ -3,75 +3,88 @@
 # resumable.
 #
 #   scripts/studies.sh start [DIR]    build and install this commit into
-#                                     DIR/navlab-<commit>/ (once), copy its
+#                                     DIR/navlab-<commit>/ (once), with its
 #                                     experiments/, then run the studies one
 #                                     after the other in the background
 #                                     (nice 19, also for its scheduler
 #                                     autogroup; --jobs 2, a state save every
-#                                     5 minutes), each with --resume when its
-#                                     folder exists; survives the end of the
-#                                     shell; a second start while it runs is
-#                                     refused
-#   scripts/studies.sh status [DIR]   which driver runs, navlab status of each
-#                                     study
-#   scripts/studies.sh stop [DIR]     SIGTERM: every trial saves its state,
-#                                     `start` continues it
+#                                     5 minutes), each with --resume once its
+#                                     folder holds a run; survives the end of
+#                                     the shell; refused while a driver runs
+#   scripts/studies.sh status [DIR]   whether the driver runs, navlab status of
+#                                     each study
+#   scripts/studies.sh stop [DIR]     SIGTERM to the driver and its navlab:
+#                                     every trial saves its state and `start`
+#                                     continues it
 #
-# DIR defaults to runs/studies. Once DIR holds an installed build, every later
-# `start` uses that build and its copy of the experiments, whatever the
-# checkout holds now: every trial of a study runs the same binary (and a state
-# file is only valid for the build that wrote it). To move the studies to a
-# newer commit, start them in a new DIR.
+# DIR (default runs/studies of the repository; a relative DIR is taken from
+# the current folder). Once DIR holds an installed build, every later `start`
+# uses that build and its copy of the experiments, whatever the checkout holds
+# then: every trial of a study runs the same binary (and a state file is only
+# valid for the build that wrote it; the build is -march=native, for this
+# machine's CPU). To move the studies to a newer commit, start them in a new
+# DIR.
 #
 # The studies, in order (DIR/<name>/): experiments/paper/paper.toml,
-# experiments/compare/protocol_circle.toml and protocol_square.toml. The
-# report of each: NAVLAB=DIR/navlab-<commit>/bin/navlab scripts/results.sh
-# <name> DIR/<name>.
+# experiments/compare/protocol_circle.toml and protocol_square.toml. Their
+# reports need no particular build (docs/RESULTS.md gives the commands):
+# scripts/results.sh <name> DIR/<name> --out DIR/<name>_report.
 set -euo pipefail
-cd "$(dirname "$0")/.."
-repo=$PWD
+
+cmd=${1:-status}
+repo=$(CDPATH='' cd -- "$(dirname -- "$0")/.." && pwd)
+dir=${2:-$repo/runs/studies}
+case "$dir" in /*) ;; *) dir=$PWD/$dir ;; esac
+cd "$repo"
 
 studies=(paper:paper/paper.toml
          protocol_circle:compare/protocol_circle.toml
          protocol_square:compare/protocol_square.toml)
 
-cmd=${1:-status}
-dir=${2:-runs/studies}
-mkdir -p "$dir"
-dir=$(cd "$dir" && pwd)
+# The installed build of DIR (a folder navlab-<commit> with its commit file),
+# or nothing.
+installed() {
+  local d
+  for d in "$dir"/navlab-*/; do
+    [ -f "${d}commit" ] && { echo "${d%/}"; return 0; }
+  done
+  return 0
+}
 
-# The installed build of DIR, or nothing.
-installed() { ls -d "$dir"/navlab-*/ 2>/dev/null | head -n 1 | sed 's#/$##'; }
+# Whether a driver holds DIR's lock.
+driver_runs() {
+  [ -f "$dir/driver.lock" ] && ! flock -n "$dir/driver.lock" true
+}
 
 case "$cmd" in
   start)
+    mkdir -p "$dir"
+    # The lock, held from here on and handed to the driver (it inherits the
+    # open file, and a flock lock lives as long as the file stays open).
+    exec 9>>"$dir/driver.lock"
+    if ! flock -n 9; then
+      echo "studies.sh: a driver already runs on $dir (scripts/studies.sh status $dir)" >&2
+      exit 2
+    fi
     prefix=$(installed)
     if [ -z "$prefix" ]; then
-      if [ -n "$(git status --porcelain --untracked-files=no)" ]; then
-        echo "studies.sh: the checkout has uncommitted changes; a study runs one commit: commit or stash them" >&2
+      if [ -n "$(git status --porcelain)" ]; then
+        echo "studies.sh: the checkout has uncommitted or untracked files; a study runs one commit: commit or stash them" >&2
         exit 2
       fi
       commit=$(git rev-parse --short=7 HEAD)
       scripts/dev.sh build navlab_runtime
       prefix=$dir/navlab-$commit
+      rm -rf "$prefix.tmp"  # an earlier start's, cut off
       cmake --install build --prefix "$prefix.tmp" >/dev/null
-      cp -r experiments "$prefix.tmp/experiments"
+      git archive HEAD experiments | tar -x -C "$prefix.tmp"
       git rev-parse HEAD > "$prefix.tmp/commit"
       mv "$prefix.tmp" "$prefix"
     fi
     echo "studies.sh: build $(cat "$prefix/commit")"
-    # The driver: one at a time (flock on DIR/driver.lock, held until it ends).
-    exec 9>"$dir/driver.lock"
-    if ! flock -n 9; then
-      echo "studies.sh: a driver already runs on $dir (scripts/studies.sh status $dir)" >&2
-      exit 2
-    fi
-    flock -u 9
-    exec 9>&-
     driver=$(cat <<'EOF'
 set -u
-exec 9>"$DIR/driver.lock"
-flock -n 9 || exit 2
+echo $$ > "$DIR/driver.pid"
 # setsid made a new session, and with it a scheduler autogroup of its own,
 # which competes with the user's builds as an equal whatever nice says;
 # the autogroup's nice is what yields to them.
@@ -97,7 +110,7 @@ EOF
     prefix=$(installed)
     [ -n "$prefix" ] || { echo "studies.sh: no studies in $dir (scripts/studies.sh start)"; exit 0; }
     echo "build: $(cat "$prefix/commit")"
-    if flock -n "$dir/driver.lock" true 2>/dev/null; then echo "driver: not running"; else echo "driver: running"; fi
+    if driver_runs; then echo "driver: running"; else echo "driver: not running"; fi
     for s in "${studies[@]}"; do
       name=${s%%:*}
       [ -d "$dir/$name" ] || { echo "$name: not started"; continue; }
@@ -106,7 +119,14 @@ EOF
     done
     ;;
   stop)
-    pkill -TERM -f "$dir/navlab-.*/bin/navlab run" || echo "studies.sh: nothing runs on $dir"
+    if ! driver_runs || [ ! -f "$dir/driver.pid" ]; then
+      echo "studies.sh: no driver runs on $dir"
+      exit 0
+    fi
+    # the driver leads its own process group (setsid): TERM to the group
+    # stops the driver and reaches navlab, which saves and exits 75
+    kill -TERM -- "-$(cat "$dir/driver.pid")"
+    echo "studies.sh: stopping (navlab saves every running trial's state first)"
     ;;
   *)
     echo "usage: scripts/studies.sh start|status|stop [DIR]" >&2
