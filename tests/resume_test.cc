@@ -227,6 +227,39 @@ TEST_F(ResumeTest, SigtermSavesTheStateAndExitsResumable) {
   ASSERT_EQ(RunToEnd({"status", out.string()}, log), 0);
 }
 
+TEST_F(ResumeTest, SigtermWhileThePapersNetworkTrainsSavesTheState) {
+  // The paper's network (L = 5) on one thread spends most of its time in
+  // oneDNN's JIT GEMM kernels, where a signal handler, run on the
+  // interrupted stack, once wrote its frame over the heap and the state
+  // save aborted. Signals are now taken by a thread of their own.
+  const fs::path file = fs::path(NAVLAB_SOURCE_DIR) / "experiments" / "paper" / "L5.toml";
+  for (int round = 0; round < 2; ++round) {
+    const fs::path out = dir_ / ("out" + std::to_string(round)), log = dir_ / "log.txt";
+    const fs::path trial = out / "agent.context_length=5" / "seed_0";
+    Process p({"run", file.string(), "--out", out.string(), "--set", "experiment.seeds=[0]",
+               "--jobs", "1", "--threads", "1", "--state-every", "1ep", "--quiet",
+               "--no-report"},
+              log);
+    ASSERT_TRUE(p.started());
+    // past the replay's pre-fill (1,000 steps): training
+    const int past = 3 + round;
+    bool training = false;
+    for (int i = 0; i < 3000 && !training; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      const std::string status = ReadFile(trial / "status.toml");
+      const size_t at = status.find("episodes_done = ");
+      training = at != std::string::npos &&
+                 std::stoi(status.substr(at + std::string("episodes_done = ").size())) >= past;
+    }
+    ASSERT_TRUE(training) << ReadFile(log);
+    std::this_thread::sleep_for(std::chrono::milliseconds(100 + 150 * round));
+    p.Signal(SIGTERM);
+    ASSERT_EQ(p.Wait(), 75) << ReadFile(log);
+    EXPECT_TRUE(fs::exists(trial / "state.navlab"));
+    EXPECT_THAT(ReadFile(trial / "status.toml"), HasSubstr("state = \"partial\""));
+  }
+}
+
 TEST_F(ResumeTest, ASecondRunIntoALockedFolderIsRefused) {
   const fs::path file = RandomExperiment(4000);
   const fs::path out = dir_ / "out", log = dir_ / "log.txt", log2 = dir_ / "log2.txt";

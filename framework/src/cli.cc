@@ -1,9 +1,11 @@
 #include "cli.h"
 
 #include <fmt/format.h>
+#include <pthread.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <csignal>
 #include <cstdlib>
@@ -12,6 +14,7 @@
 #include <fstream>
 #include <optional>
 #include <sstream>
+#include <thread>
 
 #include "bench.h"
 #include "config.h"
@@ -668,16 +671,71 @@ void ParseShard(const std::string& value, RunOptions& options) {
   options.shard_count = static_cast<int>(n);
 }
 
-extern "C" void OnStopSignal(int signal) {
-  RequestStop();
-  // A second Ctrl-C stops at once.
-  if (signal == SIGINT) std::signal(SIGINT, SIG_DFL);
-  constexpr char kMessage[] =
-      "\nnavlab: stopping: each running trial saves its state at its next "
-      "episode boundary (Ctrl-C again to stop at once)\n";
-  const ssize_t ignored = write(STDERR_FILENO, kMessage, sizeof kMessage - 1);
-  (void)ignored;
-}
+// SIGTERM and SIGINT while `navlab run` runs: blocked in every thread and
+// taken by one thread of their own (sigtimedwait), never by a thread that
+// computes. A handler would run on the stack of whichever thread the signal
+// interrupts, and oneDNN's JIT kernels run with the stack pointer in memory
+// of their own: a SIGTERM that landed in one wrote its signal frame (several
+// KB with the AVX-512 state) over the heap, and the state save that followed
+// aborted ("corrupted size vs. prev_size"). The first signal asks the trials
+// to stop (RequestStop); a second SIGINT ends the process at once, as Ctrl-C
+// does. Build one before the threads start (they inherit the mask); the
+// destructor restores the mask, so that a signal after the run acts as
+// before it.
+class StopSignals {
+ public:
+  StopSignals() {
+    sigemptyset(&signals_);
+    sigaddset(&signals_, SIGTERM);
+    sigaddset(&signals_, SIGINT);
+    pthread_sigmask(SIG_BLOCK, &signals_, &old_mask_);
+    thread_ = std::thread([this] { Wait(); });
+  }
+  ~StopSignals() {
+    done_.store(true);
+    // wakes the thread (the signal is blocked, so it only reaches its wait)
+    pthread_kill(thread_.native_handle(), SIGTERM);
+    thread_.join();
+    pthread_sigmask(SIG_SETMASK, &old_mask_, nullptr);
+  }
+  StopSignals(const StopSignals&) = delete;
+  StopSignals& operator=(const StopSignals&) = delete;
+
+ private:
+  void Wait() {
+    bool stopping = false;
+    const timespec tick{1, 0};  // in case a wake-up is missed
+    while (!done_.load()) {
+      const int signal = sigtimedwait(&signals_, nullptr, &tick);
+      if (done_.load()) break;  // the destructor's wake-up
+      if (signal < 0) continue;  // the tick (EAGAIN) or EINTR
+      if (signal == SIGINT && stopping) {
+        // A second Ctrl-C stops at once: SIGINT's default action.
+        std::signal(SIGINT, SIG_DFL);
+        sigset_t only;
+        sigemptyset(&only);
+        sigaddset(&only, SIGINT);
+        pthread_sigmask(SIG_UNBLOCK, &only, nullptr);
+        raise(SIGINT);
+        _exit(128 + SIGINT);  // if SIGINT was ignored when navlab started
+      }
+      RequestStop();
+      if (!stopping) {
+        constexpr char kMessage[] =
+            "\nnavlab: stopping: each running trial saves its state at its next "
+            "episode boundary (Ctrl-C again to stop at once)\n";
+        const ssize_t ignored = write(STDERR_FILENO, kMessage, sizeof kMessage - 1);
+        (void)ignored;
+      }
+      stopping = true;
+    }
+  }
+
+  sigset_t signals_{};
+  sigset_t old_mask_{};
+  std::atomic<bool> done_{false};
+  std::thread thread_;  // last: it uses the members above
+};
 
 // Whether NAVLAB_NO_REPORT asks `navlab run` for no report: set, and not
 // empty or "0".
@@ -781,6 +839,8 @@ int CmdRun(Registry& registry, ArgReader& args,
     throw UsageError("--resume and --overwrite exclude each other\n  hint: --resume "
                      "continues a run, --overwrite deletes it and starts again");
   }
+  // before anything that may start a thread
+  std::optional<StopSignals> stop_signals(std::in_place);
   const Experiment experiment = LoadExperiment(e.file, e.sets);
   registry.LoadFor(experiment);
   options.output = OutputFolder(experiment, out_dir);
@@ -789,22 +849,8 @@ int CmdRun(Registry& registry, ArgReader& args,
   options.progress = quiet                        ? ProgressOutput::kNone
                      : isatty(STDERR_FILENO) != 0 ? ProgressOutput::kTerminal
                                                   : ProgressOutput::kLog;
-  struct sigaction action {};
-  action.sa_handler = OnStopSignal;
-  sigemptyset(&action.sa_mask);
-  struct sigaction old_term {}, old_int {};
-  sigaction(SIGTERM, &action, &old_term);
-  sigaction(SIGINT, &action, &old_int);
-  RunReport report;
-  try {
-    report = RunExperiment(registry, experiment, options);
-  } catch (...) {
-    sigaction(SIGTERM, &old_term, nullptr);
-    sigaction(SIGINT, &old_int, nullptr);
-    throw;
-  }
-  sigaction(SIGTERM, &old_term, nullptr);
-  sigaction(SIGINT, &old_int, nullptr);
+  const RunReport report = RunExperiment(registry, experiment, options);
+  stop_signals.reset();
   const std::string shard =
       options.shard_count > 1
           ? fmt::format(" (shard {}/{})", options.shard_index + 1, options.shard_count)
