@@ -23,7 +23,7 @@
 #                                                    the agents against the
 #                                                    PyTorch peer:
 #                                                    scripts/bench_vs_torch.sh
-#   scripts/dev.sh crosscheck [options]             set up (plus PyTorch), build
+#   scripts/dev.sh crosscheck [options]              set up (plus PyTorch), build
 #                                                    (Release), check navlab's
 #                                                    networks against the
 #                                                    PyTorch peer's modules:

@@ -206,12 +206,7 @@ class JsonReader {
   size_t i_ = 0;
 };
 
-Json ReadJson(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return JsonReader(s.str()).Read();
-}
+Json ReadJson(const fs::path& p) { return JsonReader(test_support::ReadFile(p)).Read(); }
 
 bool Loaded(const std::string& agent) {
   const Registry registry = Registry::LoadDefault();

@@ -25,11 +25,14 @@
 #include "config.h"
 #include "registry.h"
 #include "validate.h"
+#include "testing/cli_testing.h"
 
 namespace navlab {
 namespace {
 
 namespace fs = std::filesystem;
+using Result = test_support::CliResult;
+using test_support::Cli;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 using ::testing::StartsWith;
@@ -124,16 +127,6 @@ class LoaderLimitsTest : public ::testing::Test {
     return LoadExperiment(Write("exp.toml", text), sets, expand);
   }
   std::string ExpPath() const { return (dir_ / "exp.toml").string(); }
-
-  struct Result {
-    int code;
-    std::string out, err;
-  };
-  Result Cli(const std::vector<std::string>& args) {
-    std::ostringstream out, err;
-    const int code = RunCli(args, out, err);
-    return {code, out.str(), err.str()};
-  }
 
   fs::path dir_;
 };

@@ -24,6 +24,7 @@
 #include <sstream>
 
 #include "navlab/error.h"
+#include "testing/cli_testing.h"
 
 namespace navlab::safetensors {
 namespace {
@@ -34,12 +35,7 @@ using ::testing::AllOf;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 
-std::string ReadBytes(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using test_support::ReadFile;
 
 void WriteBytes(const fs::path& p, std::string_view bytes) {
   std::ofstream(p, std::ios::binary)
@@ -197,13 +193,13 @@ TEST_F(SafetensorsTest, TinyFileHasExactlyTheseBytes) {
       "   "
       "\x00\x00\x80\x3f\x00\x00\x00\xc0"
       "\x00\x00\x00\x3f"sv;
-  EXPECT_EQ(ReadBytes(p), expected);
+  EXPECT_EQ(ReadFile(p), expected);
 }
 
 TEST_F(SafetensorsTest, NoTensorsAndNoMetadataIsTheChecksumAlone) {
   const fs::path p = dir_ / "empty.safetensors";
   Write(p, {});
-  EXPECT_EQ(ReadBytes(p),
+  EXPECT_EQ(ReadFile(p),
             "\x38\0\0\0\0\0\0\0"
             R"({"__metadata__":{"navlab.checksum":"crc32:00000000"}}   )"sv);
   const File f = File::Read(p);
@@ -221,7 +217,7 @@ TEST_F(SafetensorsTest, DataStartsEightByteAlignedAfterSpacePadding) {
     const std::vector<TensorView> tensors = {{std::string(len, 'x'), {2}, v}};
     const fs::path p = dir_ / "aligned.safetensors";
     Write(p, tensors);
-    const std::string bytes = ReadBytes(p);
+    const std::string bytes = ReadFile(p);
     uint64_t n = 0;
     std::memcpy(&n, bytes.data(), 8);
     EXPECT_EQ((8 + n) % 8, 0u);
@@ -333,7 +329,7 @@ TEST_F(SafetensorsTest, TruncatedFileIsAnError) {
   const std::vector<TensorView> tensors = {{"w", {6}, v}};
   const fs::path p = dir_ / "m.safetensors";
   Write(p, tensors);
-  const std::string bytes = ReadBytes(p);
+  const std::string bytes = ReadFile(p);
   EXPECT_THAT(ReadError(bytes.substr(0, bytes.size() - 4)),
               AllOf(HasSubstr("\"w\""), HasSubstr("truncated")));
   EXPECT_THAT(ReadError(bytes.substr(0, 20)),
@@ -547,7 +543,7 @@ TEST_F(SafetensorsTest, TheChecksumCoversEveryDataByte) {
   const fs::path p = dir_ / "m.safetensors";
   // a value given for the key is replaced by the real checksum
   Write(p, tensors, {{kChecksumKey, "crc32:00000000"}, {"note", "x"}});
-  const std::string bytes = ReadBytes(p);
+  const std::string bytes = ReadFile(p);
   const File f = File::Read(p);
   EXPECT_THAT(f.metadata().at(kChecksumKey),
               ::testing::MatchesRegex("crc32:[0-9a-f]{8}"));
@@ -650,10 +646,10 @@ TEST_F(SafetensorsTest, FailedWriteKeepsTheExistingFile) {
   const fs::path p = dir_ / "model.safetensors";
   const std::vector<TensorView> good = {{"w", {2}, v}};
   Write(p, good, {{"version", "1"}});
-  const std::string before = ReadBytes(p);
+  const std::string before = ReadFile(p);
   const std::vector<TensorView> bad = {{"w", {2}, v}, {"w", {2}, v}};
   EXPECT_THROW(Write(p, bad), Error);
-  EXPECT_EQ(ReadBytes(p), before);
+  EXPECT_EQ(ReadFile(p), before);
   EXPECT_THAT(Listing(), ElementsAre("model.safetensors"));
 }
 
@@ -784,8 +780,8 @@ TEST_F(SafetensorsTest, PythonNumpyReadsWhatNavlabWrites) {
       log.string());
   const int status = std::system(command.c_str());
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << command << "\n"
-                                                             << ReadBytes(log);
-  EXPECT_EQ(ReadBytes(log), "ok\n");
+                                                             << ReadFile(log);
+  EXPECT_EQ(ReadFile(log), "ok\n");
 #endif
 }
 

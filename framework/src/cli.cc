@@ -96,7 +96,8 @@ constexpr const char* kDescribeHelp = R"(usage: navlab describe NAME [--markdown
 
 Prints plugin NAME's summary, its parameters (type, default, unit, allowed
 range or values, whether it may change between protocol phases, one-line
-doc) and its presets.
+doc), its presets and, for an agent, what it records for navlab eval
+(--attention, --hidden).
   --markdown   only the parameter table, as the plugin READMEs show it
 )";
 

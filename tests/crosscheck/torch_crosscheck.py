@@ -17,7 +17,7 @@
 3. Prints the largest absolute and relative difference and fails above
    1e-4 (float32; the two use different summation orders).
 
-Needs python3-torch and python3-numpy (scripts/dev.sh bench installs them).
+Needs python3-torch and python3-numpy (scripts/dev.sh crosscheck installs them).
 """
 import argparse
 import csv

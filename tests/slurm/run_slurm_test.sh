@@ -189,9 +189,9 @@ say "one-node cluster up ($hardware)"
 
 # --- the experiment -----------------------------------------------------------
 
-# 4 trials of several seconds each (7 s on one core of the 2026 test
-# machine): a tiny platform, so that the random agent
-# swims to the step limit; max_steps comes from --set, which every task must
+# 4 trials of several seconds each, long enough that the requeue below
+# reaches tasks 1 and 2 while their trials run: a tiny platform, so that the
+# random agent swims to the step limit; max_steps comes from --set, which every task must
 # get as well.
 mkdir -p "$tmp/exp dir"
 exp="$tmp/exp dir/slurm test.toml"

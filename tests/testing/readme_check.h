@@ -13,17 +13,15 @@
 #include <string>
 
 #include "cli.h"
+#include "testing/cli_testing.h"
 #include "navlab/plugin.h"
 
 namespace navlab::test_support {
 
 inline void ExpectReadmeDescribes(const std::string& readme_path,
                                   const PluginDescriptor& descriptor) {
-  std::ifstream in(readme_path);
-  ASSERT_TRUE(in) << readme_path;
-  std::stringstream text;
-  text << in.rdbuf();
-  const std::string readme = "\n" + text.str();
+  ASSERT_TRUE(std::ifstream(readme_path)) << readme_path;
+  const std::string readme = "\n" + ReadFile(readme_path);
   for (const std::string& line : ParamTableMarkdown(descriptor.params)) {
     EXPECT_NE(readme.find("\n" + line + "\n"), std::string::npos)
         << readme_path << ": missing or stale (`navlab describe " << descriptor.name

@@ -237,8 +237,8 @@ class NAVLAB_API DqnAgent : public Agent {
 
  private:
   int Greedy() const;
-  // f(name, field) over the scalar fields of the state (const or not, as
-  // `self` is): one list for SaveState and LoadState.
+  // Calls f(name, field) for each scalar field of the state, const or not
+  // as `self` is, so that SaveState and LoadState walk one list.
   template <typename Self, typename F>
   static void ForEachStateScalar(Self& self, F&& f);
 
