@@ -210,7 +210,10 @@ TEST_F(ResumeTest, SigtermSavesTheStateAndExitsResumable) {
   ASSERT_EQ(RunToEnd({"run", file.string(), "--out", ref.string(), "--quiet"}, log), 0);
   {
     Process p({"run", file.string(), "--out", out.string(), "--quiet"}, log);
-    std::this_thread::sleep_for(std::chrono::milliseconds(400));
+    // once the trials run (a fixed wait can outlast a run on a fast machine)
+    for (int i = 0; i < 1000 && !fs::exists(out / "seed_0" / "status.toml"); ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
     p.Signal(SIGTERM);
     ASSERT_EQ(p.Wait(), 75) << ReadFile(log);
   }
