@@ -264,7 +264,9 @@ TEST_F(ResumeTest, SigtermWhileThePapersNetworkTrainsSavesTheState) {
 }
 
 TEST_F(ResumeTest, ASecondRunIntoALockedFolderIsRefused) {
-  const fs::path file = RandomExperiment(4000);
+  // long enough that the first run still holds the folder while three other
+  // navlab processes try it, on a fast machine too
+  const fs::path file = RandomExperiment(20000);
   const fs::path out = dir_ / "out", log = dir_ / "log.txt", log2 = dir_ / "log2.txt";
   Process first({"run", file.string(), "--out", out.string(), "--quiet"}, log);
   // wait until the first run holds the folder
