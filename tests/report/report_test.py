@@ -705,6 +705,32 @@ class Comparison(unittest.TestCase):
         self.assertNotIn("Compared separately", md)
         self.assertEqual(float(pair(out, "dtqn", "drqn", "latency")["mean_diff"]), -10.0)
 
+    def test_arm_key_compares_the_values_of_a_sweep_key_paired(self):
+        # the paper's design: one agent, context lengths swept, the seed draws
+        # the platform
+        trials = []
+        for seed in range(5):
+            for length, v in ((5, 30 + seed), (45, 20)):
+                trials.append(dict(arm="dtqn", variant=False, platform=(length,), seed=seed,
+                                   rows=episodes(4, latency=v)))
+        run = write_run(self.root, trials, sweep=("agent.context_length",))
+        out, _ = ok_report(run)
+        self.assertIn("Compared separately for each value of: `agent.context_length`",
+                      summary_md(out))
+        self.assertFalse(os.path.exists(os.path.join(out, "stats.csv")))  # one arm: no pair
+        out, _ = ok_report(run, "--arm-key", "agent.context_length")
+        md = summary_md(out)
+        self.assertIn("`dtqn, agent.context_length=5`, `dtqn, agent.context_length=45`", md)
+        self.assertNotIn("Compared separately", md)
+        row = pair(out, "dtqn, agent.context_length=5", "dtqn, agent.context_length=45",
+                   "latency")
+        self.assertEqual(row["n"], "5")
+        self.assertAlmostEqual(float(row["mean_diff"]), 12.0)  # mean of 10..14
+        self.assertAlmostEqual(float(row["p"]), 2 / 32)
+        code, err, _ = report(run, "--arm-key", "agent.lr")
+        self.assertEqual(code, 2)
+        self.assertIn("not a sweep key", err)
+
     def test_two_run_folders_side_by_side(self):
         # as the former analyze.py's runs/paper_L5 runs/paper_L45: seeds are the platforms
         a = write_run(self.root, [dict(arm="dtqn", platform=0.5, seed=s,

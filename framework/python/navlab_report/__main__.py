@@ -49,6 +49,9 @@ def parse(argv):
                     help="with several RUN_DIRs: the arms of one name in them are one arm, and "
                     "the unit of pairing is the block RUN/PLATFORM (run folder and platform), "
                     "so that two arms are paired over the blocks they share")
+    ap.add_argument("--arm-key", default=None, metavar="KEY",
+                    help="a sweep key whose values are compared as arms (ARM, KEY=VALUE), "
+                    "paired over the platforms, e.g. agent.context_length")
     ap.add_argument("--episodes", default=None, metavar="E1,E2,...",
                     help="episodes of the trajectory gallery (default: first, middle, last "
                     "recorded of each learning phase, first of each other phase)")

@@ -682,7 +682,7 @@ def ci_cell(mean, half, n):
 
 
 def build(options):
-    run = rundir.Run(options.runs, options.platform_key, options.pool_runs)
+    run = rundir.Run(options.runs, options.platform_key, options.pool_runs, options.arm_key)
     u = run.unit  # what a value per arm is drawn from: a platform, or a block
     out_dir = options.out or os.path.join(options.runs[0], "report")
     w = Writer(out_dir, options.runs[0])
@@ -704,6 +704,8 @@ def build(options):
     doc.h(2, "The run", "run")
     arm_desc = ("variant" if run.arm_column == "variant" else
                 "agent (the run has no variants)" if run.arm_column == "agent" else "one arm")
+    if run.arm_key:
+        arm_desc += f" × the values of `{run.arm_key}` (`--arm-key`)"
     items = [f"Arms ({arm_desc}): " + ", ".join(f"`{a}`" for a in run.arms)]
     if run.pooled:
         blocks = run.blocks()

@@ -255,8 +255,9 @@ class Run:
     `RUN/PLATFORM`, so that whatever tells the folders apart (the maze, say)
     is held fixed within each pair of values."""
 
-    def __init__(self, run_dirs, platform_key=None, pool=False):
+    def __init__(self, run_dirs, platform_key=None, pool=False, arm_key=None):
         self.dirs = list(run_dirs)
+        self.arm_key = arm_key
         if pool and len(self.dirs) < 2:
             raise InputError(
                 f"--pool-runs pools the arms of several run folders; one was given "
@@ -325,6 +326,16 @@ class Run:
             arm = arm or t.agent or "all"
             t.arm = f"{t.run_name}: {arm}" if self.multi and not pool else arm
 
+        # A sweep key whose values are compared as arms (--arm-key), e.g. the
+        # context lengths of one agent: ARM, KEY=VALUE.
+        if arm_key:
+            if arm_key not in self.sweep_keys:
+                raise InputError(f"--arm-key {arm_key}: not a sweep key of trials.csv (sweep "
+                                 f"keys: {', '.join(self.sweep_keys) or 'none'})\n  hint: "
+                                 "e.g. --arm-key agent.context_length")
+            for t in self.trials:
+                t.arm = f"{t.arm}, {arm_key}={t.row[arm_key]}"
+
         # The unit of pairing.
         if platform_key:
             if platform_key not in columns:
@@ -342,6 +353,10 @@ class Run:
                 self.platform_key = "seed"
                 self.notes.append("No sweep key names a platform: the `seed` column is the "
                                   "platform (in the mazes the seed draws the platform).")
+        if arm_key and arm_key == self.platform_key:
+            raise InputError(f"--arm-key {arm_key} is the unit of pairing (the platform): "
+                             "arms must share platforms\n  hint: give the platform's key with "
+                             "--platform-key")
         # a run folder without that column (reported beside one with it): its
         # seed is the platform, as in the mazes the seed draws it
         for info in self.infos:
@@ -361,7 +376,7 @@ class Run:
         # when they vary within an arm of one run folder; those fixed by the
         # arm do not, nor (pooled) those fixed by the run folder: the block
         # holds them.
-        self.group_keys = [k for k in self.sweep_keys if k != self.platform_key]
+        self.group_keys = [k for k in self.sweep_keys if k not in (self.platform_key, arm_key)]
         self.strata_keys = []
         for k in self.group_keys:
             per_arm = {}
