@@ -1024,6 +1024,30 @@ class Reading(unittest.TestCase):
         self.assertIn("episodes 5 are not recorded", text(os.path.join(out2, "index.html")))
 
 
+class AttentionTargets(unittest.TestCase):
+    def test_weights_by_kind_of_key_and_the_uniform_baseline(self):
+        import pandas as pd
+        from navlab_report import report as R
+        rows = []  # episode, step, layer, head, key_step, lag, weight
+        for key_step, w in ((-2, 0.2), (-1, 0.3), (0, 0.5)):  # step 0
+            rows.append((0, 0, 0, 0, key_step, 0 - key_step, w))
+        for key_step, w in ((-1, 0.1), (0, 0.4), (1, 0.5)):  # step 1
+            rows.append((0, 1, 0, 0, key_step, 1 - key_step, w))
+        df = pd.DataFrame(rows, columns=["episode", "step", "layer", "head", "key_step", "lag",
+                                         "weight"])
+        out = R.attention_targets(df)
+        head = out[out["layer"] == 0].iloc[0]
+        # per step (current, episode, previous last, earlier): (.5, 0, .3, .2), (.5, .4, .1, 0)
+        for k, v in (("current", 0.5), ("episode", 0.2), ("previous_last", 0.2),
+                     ("earlier_episodes", 0.1)):
+            self.assertAlmostEqual(head[k], v, msg=k)
+        self.assertEqual(head["steps"], 2)
+        uniform = out[out["layer"] == "uniform"].iloc[0]
+        for k, v in (("current", 1 / 3), ("episode", 1 / 6), ("previous_last", 1 / 3),
+                     ("earlier_episodes", 1 / 6)):
+            self.assertAlmostEqual(uniform[k], v, msg=k)
+
+
 class Introspection(unittest.TestCase):
     def setUp(self):
         self.tmp = tempfile.TemporaryDirectory()

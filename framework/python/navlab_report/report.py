@@ -568,6 +568,42 @@ def attention_maps(df):
     return maps, ep
 
 
+ATTENTION_TARGETS = (("current", "this step"), ("episode", "earlier in this episode"),
+                     ("previous_last", "the previous episode's last step"),
+                     ("earlier_episodes", "other steps of earlier episodes"))
+
+
+def attention_targets(df):
+    """Where each layer's and head's attention goes, from attention.csv: for
+    every step the weight summed over the keys of each kind (ATTENTION_TARGETS;
+    key_step < 0: an observation from before the episode, in a context kept
+    across episodes), averaged over the steps of every episode. One row per
+    layer and head."""
+    kind = np.select([df["lag"] == 0, df["key_step"] >= 0, df["key_step"] == -1],
+                     ["current", "episode", "previous_last"], "earlier_episodes")
+    per_step = (df.assign(kind=kind)
+                .groupby(["layer", "head", "episode", "step", "kind"])["weight"].sum()
+                .unstack("kind", fill_value=0.0))
+    for k, _ in ATTENTION_TARGETS:
+        if k not in per_step.columns:
+            per_step[k] = 0.0
+    out = per_step.groupby(["layer", "head"])[[k for k, _ in ATTENTION_TARGETS]].mean()
+    out["steps"] = per_step.groupby(["layer", "head"]).size()
+    out = out.reset_index()
+    # the baseline: equal weights on every key of the window
+    first = df[(df["layer"] == df["layer"].min()) & (df["head"] == df["head"].min())]
+    uniform = (first.assign(kind=kind[first.index], weight=1.0)
+               .groupby(["episode", "step", "kind"])["weight"].sum()
+               .unstack("kind", fill_value=0.0))
+    for k, _ in ATTENTION_TARGETS:
+        if k not in uniform.columns:
+            uniform[k] = 0.0
+    uniform = uniform.div(uniform.sum(axis=1), axis=0)
+    row = {"layer": "uniform", "head": "uniform", "steps": len(uniform)}
+    row.update({k: float(uniform[k].mean()) for k, _ in ATTENTION_TARGETS})
+    return pd.concat([out, pd.DataFrame([row])], ignore_index=True)
+
+
 def hidden_pca(df):
     cols = [c for c in df.columns if c.startswith("h") and c[1:].isdigit()]
     cols.sort(key=lambda c: int(c[1:]))
@@ -636,7 +672,8 @@ def introspection(run, options, w, doc, written):
             if not os.path.exists(path):
                 doc.note(f"Figure skipped: `{out_rel}/attention.csv` was not written.")
                 continue
-            maps, ep = attention_maps(pd.read_csv(path))
+            att = pd.read_csv(path)
+            maps, ep = attention_maps(att)
             tp = None
             if trace is not None:
                 tt = trace[trace["episode"] == ep].sort_values("step", kind="stable")
@@ -649,6 +686,17 @@ def introspection(run, options, w, doc, written):
                        "of its window, by step (rows) and lag = step − key step (columns); "
                        "right: the episode's path (the longest of the three). Data: "
                        f"`{out_rel}/attention.csv`.")
+            targets = attention_targets(att)
+            csv_name = w.csv(f"attention_targets_{slug(g)}.csv", targets)
+            doc.p(f"`{g}` (`{t.name}`, {targets['steps'].iloc[0]} steps of "
+                  f"{att['episode'].nunique()} evaluation episodes): where each head's "
+                  "attention goes, the weight on each kind of key summed per step and "
+                  "averaged over the steps (a row sums to 1); last row: equal weights on "
+                  "every key of the window, the baseline.")
+            doc.table(["layer", "head"] + [f"{label}" for _, label in ATTENTION_TARGETS],
+                      [[str(r["layer"]), str(r["head"])]
+                       + [f"{r[k]:.3f}" for k, _ in ATTENTION_TARGETS]
+                       for _, r in targets.iterrows()], csv_name)
         else:
             path = os.path.join(out, "hidden.csv")
             if not os.path.exists(path):
