@@ -579,30 +579,26 @@ def attention_targets(df):
     key_step < 0: an observation from before the episode, in a context kept
     across episodes), averaged over the steps of every episode. One row per
     layer and head."""
-    kind = np.select([df["lag"] == 0, df["key_step"] >= 0, df["key_step"] == -1],
-                     ["current", "episode", "previous_last"], "earlier_episodes")
-    per_step = (df.assign(kind=kind)
-                .groupby(["layer", "head", "episode", "step", "kind"])["weight"].sum()
-                .unstack("kind", fill_value=0.0))
-    for k, _ in ATTENTION_TARGETS:
-        if k not in per_step.columns:
-            per_step[k] = 0.0
-    out = per_step.groupby(["layer", "head"])[[k for k, _ in ATTENTION_TARGETS]].mean()
-    out["steps"] = per_step.groupby(["layer", "head"]).size()
+    kinds = [k for k, _ in ATTENTION_TARGETS]
+    d = df.assign(kind=np.select([df["lag"] == 0, df["key_step"] >= 0, df["key_step"] == -1],
+                                 ["current", "episode", "previous_last"], "earlier_episodes"))
+
+    def per_step(frame, by):
+        """Per step (and `by`), the weight summed over each kind of key."""
+        return (frame.groupby(by + ["episode", "step", "kind"])["weight"].sum()
+                .unstack("kind", fill_value=0.0).reindex(columns=kinds, fill_value=0.0))
+
+    heads = per_step(d, ["layer", "head"])
+    out = heads.groupby(["layer", "head"]).mean()
+    out["steps"] = heads.groupby(["layer", "head"]).size()
     out = out.reset_index()
     # the baseline: equal weights on every key of the window
-    first = df[(df["layer"] == df["layer"].min()) & (df["head"] == df["head"].min())]
-    uniform = (first.assign(kind=kind[first.index], weight=1.0)
-               .groupby(["episode", "step", "kind"])["weight"].sum()
-               .unstack("kind", fill_value=0.0))
-    for k, _ in ATTENTION_TARGETS:
-        if k not in uniform.columns:
-            uniform[k] = 0.0
+    first = d[(d["layer"] == d["layer"].min()) & (d["head"] == d["head"].min())]
+    uniform = per_step(first.assign(weight=1.0), [])
     uniform = uniform.div(uniform.sum(axis=1), axis=0)
     row = {"layer": "uniform", "head": "uniform", "steps": len(uniform)}
-    row.update({k: float(uniform[k].mean()) for k, _ in ATTENTION_TARGETS})
+    row.update({k: float(uniform[k].mean()) for k in kinds})
     return pd.concat([out, pd.DataFrame([row])], ignore_index=True)
-
 
 def hidden_pca(df):
     cols = [c for c in df.columns if c.startswith("h") and c[1:].isdigit()]
