@@ -600,6 +600,7 @@ def attention_targets(df):
     row.update({k: float(uniform[k].mean()) for k in kinds})
     return pd.concat([out, pd.DataFrame([row])], ignore_index=True)
 
+
 def hidden_pca(df):
     cols = [c for c in df.columns if c.startswith("h") and c[1:].isdigit()]
     cols.sort(key=lambda c: int(c[1:]))
