@@ -14,6 +14,7 @@ import sys
 import tempfile
 import tomllib
 import unittest
+from collections import OrderedDict
 from contextlib import redirect_stderr, redirect_stdout
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -140,11 +141,14 @@ def pair(out, a, b, measure, phase=None):
     return rows[0]
 
 
-def arm_value(out, arm, measure, phase=None, stratum=None):
+def arm_value(out, arm, measure, phase=None, stratum=None, run="all"):
+    """(mean, half-width, n) of an arm; pooled reports: over the blocks of all
+    run folders (`run` "all") or of one."""
     rows = [r for r in read_rows(os.path.join(out, "phase_measures.csv"))
             if (r["arm"], r["measure"]) == (arm, measure)
             and (phase is None or r["phase"] == phase)
-            and (stratum is None or r["stratum"] == stratum)]
+            and (stratum is None or r["stratum"] == stratum)
+            and r.get("run", "all") == run]
     if len(rows) != 1:
         raise AssertionError(f"{len(rows)} rows for {arm} {measure} {phase}")
     r = rows[0]
@@ -819,8 +823,17 @@ class PooledRuns(unittest.TestCase):
     def test_arms_are_merged_and_paired_over_the_blocks(self):
         dirs = self.two_mazes()
         out, _ = ok_reports(dirs, "--pool-runs")
-        self.assertEqual([r["group"] for r in read_rows(os.path.join(out, "summary.csv"))],
-                         ["A", "B"])
+        # the summary: each arm over both folders, then over each (the mazes apart)
+        summ = read_rows(os.path.join(out, "summary.csv"))
+        self.assertEqual([(r["group"], r["run"], r["trials"]) for r in summ],
+                         [("A", "all", "6"), ("A", "circle", "3"), ("A", "square", "3"),
+                          ("B", "all", "6"), ("B", "circle", "3"), ("B", "square", "3")])
+        # latency of A: 10 + p in circle, 110 + p in square (p = 0, 1, 2)
+        self.assertEqual([float(r["latency_mean"]) for r in summ if r["group"] == "A"],
+                         [61.0, 11.0, 111.0])
+        self.assertEqual(arm_value(out, "A", "latency", run="circle")[::2], (11.0, 3))
+        self.assertEqual(arm_value(out, "A", "latency", run="square")[::2], (111.0, 3))
+        self.assertEqual(arm_value(out, "B", "latency", run="square")[::2], (113.0, 3))
         trials = read_rows(os.path.join(out, "trials.csv"))
         self.assertEqual(sorted({r["arm"] for r in trials}), ["A", "B"])
         self.assertEqual(sorted({r["platform"] for r in trials}),
@@ -880,6 +893,18 @@ class PooledRuns(unittest.TestCase):
         self.assertTrue(-1 <= lo <= 2 <= hi <= 4, (lo, hi))
         self.assertEqual(arm_value(out, "A", "latency")[:1], ((32 + 40 + 52 + 63) / 4,))
 
+    def test_blocks_without_a_complete_trial_are_counted_apart(self):
+        dirs = self.two_mazes()
+        # the square's platform 2: both arms' trials cut off
+        for arm in ("A", "B"):
+            t = os.path.join(dirs[1], arm, "env.platform_seed=2", "seed_0")
+            with open(os.path.join(t, "status.toml"), "w", encoding="utf-8") as f:
+                f.write('state = "partial"\nepisodes_done = 3\nepisodes = 5\n')
+        out, _ = ok_reports(dirs, "--pool-runs")
+        self.assertIn("(6 blocks: 3 of `circle`, 3 of `square`; with a complete trial: 3 of "
+                      "`circle`, 2 of `square`)", summary_md(out))
+        self.assertEqual(pair(out, "A", "B", "latency")["n"], "5")
+
     def test_one_run_folder_is_an_error(self):
         (run,) = self.two_mazes()[:1]
         code, err, _ = reports([run], "--pool-runs")
@@ -936,9 +961,16 @@ class PooledRuns(unittest.TestCase):
                    == ("B", "C", "latency", f"env.maze={maze}")]
             self.assertEqual([(r["n"], float(r["mean_diff"])) for r in row], [("3", -2.0)])
         self.assertIn("Blocks of one arm only, left out of the pair: 3.", md)
-        self.assertEqual([r["group"] for r in read_rows(os.path.join(out, "summary.csv"))],
-                         ["A, env.maze=m1", "A, env.maze=m2", "B, env.maze=m1",
-                          "B, env.maze=m2", "C, env.maze=m1", "C, env.maze=m2"])
+        self.assertEqual([(r["group"], r["run"]) for r in
+                          read_rows(os.path.join(out, "summary.csv"))],
+                         [("A, env.maze=m1", "all"), ("A, env.maze=m1", "a"),
+                          ("A, env.maze=m1", "b"), ("A, env.maze=m2", "all"),
+                          ("A, env.maze=m2", "a"), ("A, env.maze=m2", "b"),
+                          ("B, env.maze=m1", "all"), ("B, env.maze=m1", "a"),
+                          ("B, env.maze=m1", "b"), ("B, env.maze=m2", "all"),
+                          ("B, env.maze=m2", "a"), ("B, env.maze=m2", "b"),
+                          ("C, env.maze=m1", "all"), ("C, env.maze=m1", "b"),
+                          ("C, env.maze=m2", "all"), ("C, env.maze=m2", "b")])
 
     def test_figures_and_an_occupancy_panel_per_arena(self):
         phases = ('[[phase]]\nname = "acquisition"\nepisodes = 6\n'
@@ -958,6 +990,15 @@ class PooledRuns(unittest.TestCase):
         self.assertEqual([(r["group"], r["arena"], r["trials"]) for r in occ],
                          [("A", "circular_mwm", "3"), ("A", "square_mwm", "3"),
                           ("B", "circular_mwm", "3"), ("B", "square_mwm", "3")])
+        # a gallery row per arm and maze
+        self.assertEqual(list(OrderedDict.fromkeys(
+            (r["group"], r["trial"]) for r in read_rows(os.path.join(out, "gallery.csv")))),
+            [("A, circular_mwm", "circle/A/env.platform_seed=0/seed_0"),
+             ("A, square_mwm", "square/A/env.platform_seed=0/seed_0"),
+             ("B, circular_mwm", "circle/B/env.platform_seed=0/seed_0"),
+             ("B, square_mwm", "square/B/env.platform_seed=0/seed_0")])
+        md = summary_md(out)  # each arm's values per maze under the pooled ones
+        self.assertIn("| ↳ in `circle` | steps | 11.000 ± 2.484 (3) | 12.000 ± 2.484 (3) |", md)
         for f in ("curves_episode", "phase_acquisition", "phase_probe", "gallery",
                   "occupancy_probe", "strategies"):
             self.assertTrue(os.path.exists(os.path.join(out, f + ".png")), f)

@@ -108,6 +108,17 @@ class PhaseAnalysis:
             for m in names:
                 v = list(self.value[a][m].values())
                 self.per_arm[(a, m)] = (*stats.t_interval(v), len(v))
+        # pooled run folders: the same over each folder's blocks (the mazes
+        # apart), run name -> (arm, measure) -> (mean, half-width, n)
+        self.per_arm_run = OrderedDict()
+        if run.pooled:
+            block_run = {t.platform: t.run_name for t, _ in per_trial}
+            for r in OrderedDict.fromkeys(t.run_name for t, _ in per_trial):
+                self.per_arm_run[r] = {}
+                for a in self.arms:
+                    for m in names:
+                        v = [x for b, x in self.value[a][m].items() if block_run[b] == r]
+                        self.per_arm_run[r][(a, m)] = (*stats.t_interval(v), len(v))
         self._pairs(options)
 
     @property
@@ -256,14 +267,23 @@ def analyse(run, options):
 def summary(run, last):
     """One row per group: trials, success and latency over the last `last`
     episodes of the last learning phase (mean ± 95% t CI over trials), and the
-    target-quadrant share of every phase that does not learn."""
+    target-quadrant share of every phase that does not learn. Pooled run
+    folders: column `run`, the group over all of them ("all"), then over each
+    one's trials (the mazes apart)."""
     learning = run.learning_phases()
     probes = run.probe_phases()
     rows = []
-    for g in run.groups:
-        trials = [t for t in run.trials if t.group == g]
+    parts = [("all", None)] + [(i["name"], i["name"]) for i in run.infos] if run.pooled \
+        else [(None, None)]
+    for g, (label, only) in ((g, p) for g in run.groups for p in parts):
+        trials = [t for t in run.trials if t.group == g and only in (None, t.run_name)]
+        if label is not None and only is not None and not trials:
+            continue
         done = [t for t in trials if t.complete]
-        row = OrderedDict(group=g, trials=len(trials), complete=len(done))
+        row = OrderedDict(group=g)
+        if label is not None:
+            row["run"] = label
+        row.update(trials=len(trials), complete=len(done))
         lphase = None
         for p in reversed(learning):
             if any((t.episodes["phase"] == p).any() for t in done):

@@ -374,61 +374,67 @@ def platform_radius(t, row=None):
 
 
 def gallery(run, options, notes):
+    """One row per group (and arena, when pooled run folders hold two mazes):
+    the first complete trial's recorded paths."""
     rows, table = [], []
     for gi, g in enumerate(run.groups):
-        trial = next((t for t in run.complete if t.group == g and t.trajectories() is not None),
-                     None)
-        if trial is None:
-            continue
-        tr = trial.trajectories()
-        eps = trial.episodes.set_index("episode", drop=False)
-        recorded = sorted(set(int(e) for e in tr["episode"].unique()))
-        chosen = []
-        if options.episodes:
-            chosen = [e for e in options.episodes if e in set(recorded)]
-            absent = [e for e in options.episodes if e not in set(recorded)]
-            if absent:
-                notes.append(f"`{trial.name}`: episodes " + ", ".join(map(str, absent))
-                             + " are not recorded in trajectories.csv.")
-        else:
-            for p in run.phase_order:
-                rec = [e for e in recorded if e in eps.index and eps.loc[e, "phase"] == p]
-                if not rec:
-                    continue
-                pick = [rec[0], rec[len(rec) // 2], rec[-1]] if run.learns(p)[0] else [rec[0]]
-                chosen += list(OrderedDict.fromkeys(pick))
-        q = reference_platform(trial)
-        panels = []
-        groups = {e: df for e, df in tr.groupby("episode", sort=True)}
-        for e in chosen:
-            path = groups[e].sort_values("step", kind="stable")
-            row = eps.loc[e] if e in eps.index else None
-            p = platform_of(row) if row is not None else None
-            present = bool(row["platform_present"]) if row is not None and \
-                "platform_present" in row and not math.isnan(float(row["platform_present"])) \
-                else True
-            old = q if (q is not None and p is not None and
-                        math.hypot(p[0] - q[0], p[1] - q[1]) > 1e-6) else None
-            phase = row["phase"] if row is not None else "?"
-            if row is None:
-                what = ""
-            elif not present:
-                what = f"probe, {int(row['steps'])} steps"
-            elif "success" in row and row["success"] > 0:
-                what = f"found in {int(row['steps'])} steps"
-            else:
-                what = f"not found, {int(row['steps'])} steps"
-            panels.append(dict(arena=trial.arena(), path=(path["x"].to_numpy(),
-                                                          path["y"].to_numpy()),
-                               platform=p, radius=platform_radius(trial, row), present=present,
-                               old=old, colour=gi, title=f"episode {e} ({phase})\n{what}"))
-            table.append(OrderedDict(group=g, trial=trial.name, episode=e, phase=phase,
-                                     steps=int(row["steps"]) if row is not None else "",
-                                     success=int(row["success"]) if row is not None and
-                                     "success" in row else "", samples=len(path)))
-        if panels:
-            rows.append((g, panels))
+        with_paths = [t for t in run.complete if t.group == g and t.trajectories() is not None]
+        for label, sub in arenas_of(with_paths) if with_paths else []:
+            gallery_row(run, options, notes, gi, f"{g}, {label}" if label else g, sub[0],
+                        rows, table)
     return rows, pd.DataFrame(table)
+
+
+def gallery_row(run, options, notes, gi, g, trial, rows, table):
+    """Appends the gallery's row of one trial."""
+    tr = trial.trajectories()
+    eps = trial.episodes.set_index("episode", drop=False)
+    recorded = sorted(set(int(e) for e in tr["episode"].unique()))
+    chosen = []
+    if options.episodes:
+        chosen = [e for e in options.episodes if e in set(recorded)]
+        absent = [e for e in options.episodes if e not in set(recorded)]
+        if absent:
+            notes.append(f"`{trial.name}`: episodes " + ", ".join(map(str, absent))
+                         + " are not recorded in trajectories.csv.")
+    else:
+        for p in run.phase_order:
+            rec = [e for e in recorded if e in eps.index and eps.loc[e, "phase"] == p]
+            if not rec:
+                continue
+            pick = [rec[0], rec[len(rec) // 2], rec[-1]] if run.learns(p)[0] else [rec[0]]
+            chosen += list(OrderedDict.fromkeys(pick))
+    q = reference_platform(trial)
+    panels = []
+    groups = {e: df for e, df in tr.groupby("episode", sort=True)}
+    for e in chosen:
+        path = groups[e].sort_values("step", kind="stable")
+        row = eps.loc[e] if e in eps.index else None
+        p = platform_of(row) if row is not None else None
+        present = bool(row["platform_present"]) if row is not None and \
+            "platform_present" in row and not math.isnan(float(row["platform_present"])) \
+            else True
+        old = q if (q is not None and p is not None and
+                    math.hypot(p[0] - q[0], p[1] - q[1]) > 1e-6) else None
+        phase = row["phase"] if row is not None else "?"
+        if row is None:
+            what = ""
+        elif not present:
+            what = f"probe, {int(row['steps'])} steps"
+        elif "success" in row and row["success"] > 0:
+            what = f"found in {int(row['steps'])} steps"
+        else:
+            what = f"not found, {int(row['steps'])} steps"
+        panels.append(dict(arena=trial.arena(), path=(path["x"].to_numpy(),
+                                                      path["y"].to_numpy()),
+                           platform=p, radius=platform_radius(trial, row), present=present,
+                           old=old, colour=gi, title=f"episode {e} ({phase})\n{what}"))
+        table.append(OrderedDict(group=g, trial=trial.name, episode=e, phase=phase,
+                                 steps=int(row["steps"]) if row is not None else "",
+                                 success=int(row["success"]) if row is not None and
+                                 "success" in row else "", samples=len(path)))
+    if panels:
+        rows.append((g, panels))
 
 
 def arenas_of(trials):
@@ -439,7 +445,8 @@ def arenas_of(trials):
         by_arena.setdefault(json.dumps(t.arena(), sort_keys=True), []).append(t)
     if len(by_arena) == 1:
         return [("", trials)]
-    labels = [sub[0].arena()["plugin"] or sub[0].arena()["shape"] for sub in by_arena.values()]
+    labels = [(a.get("plugin") or a.get("shape") or "arena") if a else "no arena"
+              for a in (sub[0].arena() for sub in by_arena.values())]
     if len(set(labels)) < len(labels):
         labels = [f"arena {k + 1}" for k in range(len(labels))]
     return list(zip(labels, by_arena.values()))
@@ -753,12 +760,15 @@ def build(options):
         arm_desc += f" × the values of `{run.arm_key}` (`--arm-key`)"
     items = [f"Arms ({arm_desc}): " + ", ".join(f"`{a}`" for a in run.arms)]
     if run.pooled:
-        blocks = run.blocks()
+        blocks, done = run.blocks(), run.blocks(complete=True)
         items.insert(0, "Run folders pooled (`--pool-runs`): " + ", ".join(
             f"`{r}`" for r in blocks) + "; the arms of one name in them are one arm.")
         items.append(f"Unit of pairing: the block `RUN/PLATFORM`, the run folder and its "
                      f"platform, `{run.platform_key}` ({sum(blocks.values())} blocks: "
                      + ", ".join(f"{n} of `{r}`" for r, n in blocks.items())
+                     + ("" if done == blocks else
+                        "; with a complete trial: " + ", ".join(
+                            f"{n} of `{r}`" for r, n in done.items()))
                      + "); two arms are paired over the blocks they share, so that what tells "
                      "the run folders apart is the same on both sides of each difference; the "
                      "trials of one arm in one block (seeds) are averaged first.")
@@ -798,7 +808,8 @@ def build(options):
     summ, learning, probes = analysis.summary(run, options.last)
     if len(summ):
         w.csv("summary.csv", summ)
-        header = ["group", "trials (complete)"]
+        pooled_rows = "run" in summ.columns
+        header = ["group"] + (["run folder"] if pooled_rows else []) + ["trials (complete)"]
         lp = [p for p in summ["learning_phase"].unique() if p]
         lp_text = f"`{lp[0]}`" if len(lp) == 1 else "the last learning phase"
         header += [f"{mlink('success')} ({lp_text}, last {options.last})",
@@ -806,7 +817,10 @@ def build(options):
         header += [f"{mlink('target_quadrant_share')} (`{p}`)" for p in probes]
         rows = []
         for _, r in summ.iterrows():
-            row = [f"`{r['group']}`", f"{r['trials']} ({r['complete']})"]
+            row = [f"`{r['group']}`"]
+            if pooled_rows:
+                row.append("all" if r["run"] == "all" else f"`{r['run']}`")
+            row.append(f"{r['trials']} ({r['complete']})")
             row += [ci_cell(r[f"{m}_mean"], r[f"{m}_ci"], r[f"{m}_n"])
                     for m in ("success", "latency")]
             row += [ci_cell(r[f"target_quadrant_share_{p}_mean"],
@@ -818,7 +832,10 @@ def build(options):
               f"latency over the last {options.last} episodes of "
               + (lp_text if lp else "the last learning phase (none)")
               + "; the target-quadrant share over all episodes of each phase that does not "
-              "learn (0.25 is chance).")
+              "learn (0.25 is chance)."
+              + (" Pooled run folders: each group over all of them (all), then over each "
+                 "folder's trials alone, since what tells the folders apart (a maze) can "
+                 "move every value." if pooled_rows else ""))
         doc.table(header, rows, "summary.csv")
 
     # ---- incomplete trials
@@ -902,10 +919,15 @@ def build(options):
                                            seed=t.seed, trial=t.name, measure=m, value=v))
         for arm in a.arms:
             for m in a.names:
-                mean, half, n = a.per_arm[(arm, m)]
-                pm_rows.append(OrderedDict(stratum=run.stratum_label(a.stratum), phase=a.phase,
-                                           arm=arm, measure=m, platforms=n, mean=mean,
-                                           ci_half_width=half))
+                parts = [("all" if run.pooled else None, a.per_arm[(arm, m)])]
+                parts += [(r, per[(arm, m)]) for r, per in a.per_arm_run.items()]
+                for r, (mean, half, n) in parts:
+                    row = OrderedDict(stratum=run.stratum_label(a.stratum), phase=a.phase,
+                                      arm=arm)
+                    if r is not None:
+                        row["run"] = r
+                    row.update(measure=m, platforms=n, mean=mean, ci_half_width=half)
+                    pm_rows.append(row)
     if pv_rows:
         w.csv("trial_values.csv", pd.DataFrame(pv_rows))
         w.csv("phase_measures.csv", pd.DataFrame(pm_rows))
@@ -948,9 +970,15 @@ def build(options):
             if a.absent:
                 doc.p("Arms without a complete trial in this phase: "
                       + ", ".join(f"`{x}`" for x in a.absent) + ".")
-            doc.table(["measure", "unit"] + [f"`{arm}`" for arm in a.arms],
-                      [[mlink(m), UNITS.get(m, "share" if m.startswith("strategy_") else "")]
-                       + [ci_cell(*a.per_arm[(arm, m)]) for arm in a.arms] for m in a.names],
+            table = []
+            for m in a.names:
+                unit = UNITS.get(m, "share" if m.startswith("strategy_") else "")
+                table.append([mlink(m), unit] + [ci_cell(*a.per_arm[(arm, m)])
+                                                 for arm in a.arms])
+                for r, per in a.per_arm_run.items():  # pooled: each folder's blocks
+                    table.append([f"↳ in `{r}`", unit] + [ci_cell(*per[(arm, m)])
+                                                          for arm in a.arms])
+            doc.table(["measure", "unit"] + [f"`{arm}`" for arm in a.arms], table,
                       "phase_measures.csv")
 
     # ---- strategies
@@ -980,7 +1008,8 @@ def build(options):
         F.save(F.gallery_figure(grows, "recorded episodes"), w.dir, "gallery",
                      written)
         doc.figure("gallery", "Paths of the first complete trial with trajectories of each "
-                   "group (rows): " + ("the episodes of `--episodes`" if options.episodes else
+                   "group (rows; pooled run folders of several mazes: each group in each "
+                   "maze): " + ("the episodes of `--episodes`" if options.episodes else
                                        "the first, middle and last recorded episode of each "
                                        "phase that learns, the first of each other phase")
                    + ". Orange: the landmark arc or poster; blue disc: the platform (dashed: "

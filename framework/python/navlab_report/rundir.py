@@ -451,10 +451,11 @@ class Run:
                 out.append((k, [(r, list(vals)) for r, vals in per_run.items() if vals]))
         return out
 
-    def blocks(self):
-        """Run name -> the number of its blocks (pooled runs)."""
+    def blocks(self, complete=False):
+        """Run name -> the number of its blocks (pooled runs): of the design
+        (every trial of trials.csv), or those with a complete trial."""
         out = OrderedDict((i["name"], set()) for i in self.infos)
-        for t in self.trials:
+        for t in self.complete if complete else self.trials:
             out[t.run_name].add(t.platform)
         return OrderedDict((r, len(b)) for r, b in out.items())
 
