@@ -38,7 +38,7 @@ fail() {
 [ -f "$peer" ] || fail "no PyTorch peer at $peer (set NAVLAB_TORCH_PEER)"
 [ -x "$python" ] || fail "no $python (apt-get install python3)"
 "$python" -c "import torch, numpy" 2>/dev/null ||
-  fail "$python cannot import torch and numpy (scripts/dev.sh bench installs python3-torch python3-numpy libtcmalloc-minimal4)"
+  fail "$python cannot import torch and numpy (scripts/dev.sh bench installs python3-torch python3-numpy libtcmalloc-minimal4 libopenblas0-pthread)"
 
 mkdir -p "$out"
 echo "== navlab bench ($navlab)" >&2

@@ -138,7 +138,7 @@ case "$cmd" in
     exec build/bin/navlab report "$@"
     ;;
   *)
-    echo "usage: scripts/dev.sh run [FILE] [options] | test | build [TARGET] | bench [OUT_DIR] [options] | crosscheck [options] | report RUN_DIR" >&2
+    echo "usage: scripts/dev.sh run [FILE] [options] | test | build [TARGET] | bench [OUT_DIR] [options] | crosscheck [options] | report RUN_DIR [options]" >&2
     exit 2
     ;;
 esac

@@ -44,11 +44,12 @@ usage: navlab [--plugin-path DIR]... COMMAND [ARGS]
 commands:
   plugins [--kind env|encoder|agent] [--verbose]
                      list the plugins found (with --verbose: their files)
-  describe NAME      print a plugin's parameters: type, default, unit, range, doc
+  describe NAME [--markdown]
+                     print a plugin's parameters: type, default, unit, range, doc
   validate FILE [--set KEY=VALUE]... [--out DIR]
                      check an experiment file against the plugins; run nothing
-  run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--resume | --overwrite]
-      [--shard K/N] [--no-report] [--quiet]
+  run FILE [--set KEY=VALUE]... [--out DIR] [--jobs N] [--threads N]
+      [--resume | --overwrite] [--state-every T] [--shard K/N] [--no-report] [--quiet]
                      run every trial of an experiment file; print a summary
                      table and make the report
   status RUN_DIR     which trials of a run are complete, partial, not started
@@ -66,9 +67,10 @@ commands:
                      write a run's tracks for Rtrack or Pathfinder
   replay ENV [--set KEY=VALUE]... [--seed N] --actions 3,3,1,... | --actions @FILE
                      step an environment through actions, print a CSV trace
-  bench [--only env|train|act] [--filter TEXT] [--lengths 5,45,75] [--json FILE]
-                     speed, one core: environment (+ encoder) steps; the
-                     learning agents' training and acting steps
+  bench [--only peak|env|train|act] [--filter TEXT] [--seconds S] [--lengths 5,45,75]
+        [--batch B] [--reps N] [--warmup N] [--precision P] [--threads N] [--json FILE]
+                     speed, one core unless --threads: environment (+ encoder)
+                     steps; the learning agents' training and acting steps
 
 options:
   --plugin-path DIR  also load plugins from DIR (before the default folders;
@@ -201,10 +203,12 @@ constexpr const char* kSlurmHelp = R"(usage: navlab slurm FILE [--out DIR] [--sc
 
 Checks experiment FILE as `navlab validate` does, then writes a bash script
 for sbatch: a job array whose task K of N runs
-  navlab run FILE --out DIR --shard K/N --resume [--set ...]
-with this navlab binary. 120 s before a task's time limit SLURM signals it
-(USR1, passed on to navlab as TERM): navlab saves its state and exits 75, and
-the task requeues itself and resumes. On scancel, preemption or scontrol
+  navlab [--plugin-path DIR]... run FILE --out DIR --shard K/N --resume
+      --jobs J --threads T [--set ...]
+with this navlab binary and its plugin folders (J trials of the shard at
+once, T cores each). 120 s before a task's time limit SLURM signals it (USR1,
+passed on to navlab as TERM): navlab saves its state and exits 75, and the
+task requeues itself and resumes. On scancel, preemption or scontrol
 requeue navlab gets TERM and saves too; a requeued task resumes. Run with
 bash (or --submit), the script submits the array and a check job that runs
 `navlab status DIR` once every task has ended and, when every trial is

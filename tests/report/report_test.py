@@ -10,6 +10,7 @@ import csv
 import io
 import math
 import os
+import re
 import sys
 import tempfile
 import tomllib
@@ -1165,14 +1166,27 @@ class MarkdownAndPage(unittest.TestCase):
         self.assertIn("<pre><code>a &lt; b</code></pre>", body)
         self.assertEqual(ids, ["latency", "stuck", "title-one"])
 
+    def test_an_html_anchor_gives_a_row_its_id(self):
+        body, ids = markdown.render('| column | unit |\n|---|---|\n'
+                                    '| <a id="path_length"></a>`path_length` (x) | units |\n')
+        self.assertIn('<tr id="path_length"><td><code>path_length</code> (x)</td>', body)
+        self.assertEqual(ids, ["path_length"])
+
     def test_every_measure_link_has_its_anchor(self):
         with open(os.path.join(ROOT, "docs", "measures.md"), encoding="utf-8") as f:
-            _, ids = markdown.render(f.read())
+            text = f.read()
+        _, ids = markdown.render(text)
+        # on GitHub (docs/results/*/summary.md link to measures.md#MEASURE): a
+        # heading's slug or an explicit <a id>
+        github = set(re.findall(r'<a id="([\w\-.]+)"></a>', text))
+        github |= {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+                   for h in re.findall(r"^#+ (.*)$", text, re.M)}
         from navlab_report import report as rp
         for m in list(analysis.known_measures()) + ["return", "strategy"]:
             a = rp.measure_anchor(m)
             if a is not None:
                 self.assertIn(a, ids, m)
+                self.assertIn(a, github, m)
 
     def test_folder_ownership(self):
         with tempfile.TemporaryDirectory() as root:

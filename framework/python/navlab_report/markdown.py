@@ -79,6 +79,16 @@ def _code_cell(cell):
     return m.group(1) if m else None
 
 
+_ANCHOR = re.compile(r'\s*<a id="([\w\-.]+)"></a>\s*')
+
+
+def _anchor_cell(cell):
+    """(id, rest) of a cell that starts with an HTML anchor `<a id="X"></a>`
+    (how a table row gets an anchor on GitHub); else (None, cell)."""
+    m = _ANCHOR.match(cell)
+    return (m.group(1), cell[m.end():]) if m else (None, cell)
+
+
 def render(text, link_map=None):
     """Markdown text -> (HTML body, list of ids)."""
     lines = text.splitlines()
@@ -130,7 +140,10 @@ def render(text, link_map=None):
             t = ["<table><thead><tr>" + "".join(f"<th>{inline(c, link_map)}</th>"
                                                  for c in header) + "</tr></thead><tbody>"]
             for r in rows:
-                rid = _code_cell(r[0]) if r else None
+                anchor = None
+                if r:
+                    anchor, r[0] = _anchor_cell(r[0])
+                rid = anchor or (_code_cell(r[0]) if r else None)
                 attr = ""
                 if rid and rid not in ids and re.fullmatch(r"[\w\-.]+", rid):
                     ids.add(rid)
