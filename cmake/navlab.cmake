@@ -70,8 +70,9 @@ function(navlab_test_options target)
       $<$<CONFIG:Release,RelWithDebInfo,MinSizeRel>:${NAVLAB_TEST_OPTIMIZE}>
       # At -O1 GCC 12 reports false -Wuninitialized inside its AVX-512
       # intrinsics headers (Eigen's ptranspose: `__m512d __Y = __Y;`), on a
-      # machine with AVX-512 (-march=native) only.
-      -Wno-uninitialized)
+      # machine with AVX-512 (-march=native) only; a Debug build keeps the
+      # warning.
+      $<$<CONFIG:Release,RelWithDebInfo,MinSizeRel>:-Wno-uninitialized>)
   endif()
   # Eigen, GoogleTest and the standard library are ~170k lines in every test
   # unit: parsed once, into navlab_testing's precompiled header (the
