@@ -223,8 +223,17 @@ TEST_F(ResumeTest, SigtermSavesTheStateAndExitsResumable) {
   EXPECT_FALSE(fs::exists(out / "seed_0" / "episodes.csv"));
   EXPECT_THAT(ReadFile(out / "seed_0" / "status.toml"), HasSubstr("state = \"partial\""));
   EXPECT_TRUE(fs::exists(out / "seed_0" / "state.navlab"));
+  const std::string status = ReadFile(out / "seed_0" / "status.toml");
+  const size_t at = status.find("episodes_done = ");
+  ASSERT_NE(at, std::string::npos) << status;
+  const int saved = std::stoi(status.substr(at + 16));
+  ASSERT_GE(saved, 1);  // it stops at an episode's end
   ASSERT_EQ(RunToEnd({"status", out.string()}, log), 3);
-  ASSERT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--resume", "--quiet"}, log), 0);
+  // not --quiet: off a terminal, a line per trial, which says where it resumed
+  ASSERT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--resume"}, log), 0);
+  EXPECT_THAT(ReadFile(log), HasSubstr("trial seed_0: complete, 4000 episodes in "));
+  EXPECT_THAT(ReadFile(log),
+              HasSubstr(" s (resumed at episode " + std::to_string(saved) + "; "));
   EXPECT_TRUE(Snapshot(out) == Snapshot(ref));
   EXPECT_FALSE(fs::exists(out / "seed_0" / "state.navlab"));
   ASSERT_EQ(RunToEnd({"status", out.string()}, log), 0);

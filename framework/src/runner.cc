@@ -461,6 +461,13 @@ std::vector<std::string> SplitLines(const std::string& text) {
 
 enum class TrialOutcome { kComplete, kStopped };
 
+// Where a trial's run began: the episode it resumed at (0 for a fresh start)
+// and the wall time its earlier runs had spent.
+struct TrialStart {
+  int episode = 0;
+  double seconds_before = 0.0;
+};
+
 // What starts a message printed while the run goes on: a line break after
 // the terminal's progress line, nothing in a log.
 const char* LineBreak(const RunOptions& options) {
@@ -469,10 +476,10 @@ const char* LineBreak(const RunOptions& options) {
 
 // Runs one trial into `dir` (which exists, is locked by this process and
 // holds nothing but what an earlier run of the same trial wrote), from its
-// saved state if there is one.
+// saved state if there is one; `start` says where it began.
 TrialOutcome RunTrial(const Registry& registry, const ResolvedTrial& trial,
                       const fs::path& dir, int agent_threads, const RunOptions& options,
-                      RunProgress& progress) {
+                      RunProgress& progress, TrialStart& start) {
   using run_folder::TrialStatus;
   const auto started = std::chrono::steady_clock::now();
   TrialObjects objects(registry, trial, agent_threads);
@@ -514,6 +521,7 @@ TrialOutcome RunTrial(const Registry& registry, const ResolvedTrial& trial,
     status.files = {"resolved.toml"};
   }
   status.episodes_done = first;
+  start = {first, seconds_before};
   WriteFileAtomic(dir / "resolved.toml",
                   ResolvedToml(trial) + ArenaToml(objects.env().spec(),
                                                   objects.reference_platform()));
@@ -1012,24 +1020,31 @@ RunReport RunExperiment(const Registry& registry, const Experiment& experiment,
       }
       const auto started = std::chrono::steady_clock::now();
       try {
+        TrialStart start;
         const TrialOutcome outcome =
-            RunTrial(registry, trial, dir, agent_threads, options, progress);
+            RunTrial(registry, trial, dir, agent_threads, options, progress, start);
         std::lock_guard<std::mutex> lock(mutex);
         ++(outcome == TrialOutcome::kComplete ? report.completed : report.stopped);
         if (options.progress == ProgressOutput::kLog) {
           const double seconds = std::chrono::duration<double>(
                                      std::chrono::steady_clock::now() - started)
                                      .count();
+          // a resumed trial: its whole wall time, and this run's part
+          const std::string resumed =
+              start.episode > 0
+                  ? fmt::format(" (resumed at episode {}; {:.1f} s in this run)",
+                                start.episode, seconds)
+                  : "";
           std::cerr
               << (outcome == TrialOutcome::kComplete
                       ? fmt::format(
-                            "trial {}: complete, {} episodes in {:.1f} s\n",
+                            "trial {}: complete, {} episodes in {:.1f} s{}\n",
                             trial.config.id, trial.config.experiment.episodes,
-                            seconds)
+                            start.seconds_before + seconds, resumed)
                       : fmt::format(
-                            "trial {}: stopped after {:.1f} s, its state "
+                            "trial {}: stopped after {:.1f} s{}, its state "
                             "saved for --resume\n",
-                            trial.config.id, seconds));
+                            trial.config.id, start.seconds_before + seconds, resumed));
         }
       } catch (const std::exception& e) {
         std::lock_guard<std::mutex> lock(mutex);
