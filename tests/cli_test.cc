@@ -75,12 +75,30 @@ plugin = "random"
 };
 
 TEST_F(CliTest, HelpForEveryCommand) {
-  for (const char* c : {"plugins", "describe", "validate", "run", "eval", "replay"}) {
+  for (const char* c : {"plugins", "describe", "validate", "run", "status", "report", "slurm",
+                        "eval", "export", "replay", "bench"}) {
     const Result r = Cli({c, "--help"});
     EXPECT_EQ(r.code, 0) << c;
     EXPECT_THAT(r.out, HasSubstr(std::string("usage: navlab ") + c));
+    // `navlab help COMMAND` prints the same
+    const Result h = Cli({"help", c});
+    EXPECT_EQ(h.code, 0) << c;
+    EXPECT_EQ(h.out, r.out) << c;
   }
   EXPECT_EQ(Cli({"--help"}).code, 0);
+  const Result main_help = Cli({"help"});
+  EXPECT_EQ(main_help.code, 0);
+  EXPECT_EQ(main_help.out, Cli({"--help"}).out);
+  EXPECT_THAT(main_help.out, HasSubstr("commands:"));
+}
+
+TEST_F(CliTest, HelpForAnUnknownCommandIsAnError) {
+  Result r = Cli({"help", "rn"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("did you mean `run`?"));
+  r = Cli({"help", "run", "eval"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("navlab help takes one command"));
 }
 
 TEST_F(CliTest, UnknownCommandSuggestsTheNearest) {

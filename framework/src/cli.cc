@@ -75,7 +75,8 @@ commands:
 options:
   --plugin-path DIR  also load plugins from DIR (before the default folders;
                      NAVLAB_PLUGIN_PATH adds more, colon-separated)
-  -h, --help         help for navlab or for a command (navlab run --help)
+  -h, --help         help for navlab or for a command (navlab run --help,
+                     or navlab help run)
   --version          print the version
 
 exit codes: 0 success, 1 runtime failure, 2 bad input (usage, file, parameter),
@@ -1392,6 +1393,21 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
         {"bench", kBenchHelp},       {"export", kExportHelp},
         {"status", kStatusHelp},     {"slurm", kSlurmHelp},
         {"report", kReportHelp}};
+    // `navlab help [COMMAND]`: the same as `navlab [COMMAND] --help`.
+    bool help_asked = false;
+    if (command == "help") {
+      if (args.Done()) {
+        out << kMainHelp;
+        return 0;
+      }
+      command = args.Next();
+      if (!args.Done()) {
+        throw UsageError(fmt::format("navlab help takes one command, not \"{}\"\n"
+                                     "  hint: navlab help run",
+                                     args.Peek()));
+      }
+      help_asked = true;
+    }
     auto help = helps.find(command);
     if (help == helps.end()) {
       std::vector<std::string> names;
@@ -1403,7 +1419,7 @@ int RunCli(const std::vector<std::string>& argv, std::ostream& out,
     }
     // Help anywhere after the command.
     for (const auto& a : argv) {
-      if (IsHelp(a)) {
+      if (help_asked || IsHelp(a)) {
         out << help->second;
         if (command == "report") out << ReportPackageHelp();
         return 0;
