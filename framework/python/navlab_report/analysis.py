@@ -1,5 +1,6 @@
 """The comparison of arms per stratum and phase (the design and the tests),
 the summary per group and the evaluation tables, from a `rundir.Run`."""
+import itertools
 import math
 import os
 from collections import OrderedDict, defaultdict
@@ -273,11 +274,12 @@ def summary(run, last):
     learning = run.learning_phases()
     probes = run.probe_phases()
     rows = []
+    # (label of the `run` column, the one run folder whose trials count)
     parts = [("all", None)] + [(i["name"], i["name"]) for i in run.infos] if run.pooled \
         else [(None, None)]
-    for g, (label, only) in ((g, p) for g in run.groups for p in parts):
+    for g, (label, only) in itertools.product(run.groups, parts):
         trials = [t for t in run.trials if t.group == g and only in (None, t.run_name)]
-        if label is not None and only is not None and not trials:
+        if only is not None and not trials:
             continue
         done = [t for t in trials if t.complete]
         row = OrderedDict(group=g)

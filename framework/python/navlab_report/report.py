@@ -380,13 +380,17 @@ def gallery(run, options, notes):
     for gi, g in enumerate(run.groups):
         with_paths = [t for t in run.complete if t.group == g and t.trajectories() is not None]
         for label, sub in arenas_of(with_paths) if with_paths else []:
-            gallery_row(run, options, notes, gi, f"{g}, {label}" if label else g, sub[0],
-                        rows, table)
+            name = f"{g}, {label}" if label else g
+            panels, listed = gallery_row(run, options, notes, gi, name, sub[0])
+            if panels:
+                rows.append((name, panels))
+            table += listed
     return rows, pd.DataFrame(table)
 
 
-def gallery_row(run, options, notes, gi, g, trial, rows, table):
-    """Appends the gallery's row of one trial."""
+def gallery_row(run, options, notes, gi, g, trial):
+    """(panels, table rows) of the gallery's row `g`: one trial's paths."""
+    table = []
     tr = trial.trajectories()
     eps = trial.episodes.set_index("episode", drop=False)
     recorded = sorted(set(int(e) for e in tr["episode"].unique()))
@@ -433,8 +437,7 @@ def gallery_row(run, options, notes, gi, g, trial, rows, table):
                                  steps=int(row["steps"]) if row is not None else "",
                                  success=int(row["success"]) if row is not None and
                                  "success" in row else "", samples=len(path)))
-    if panels:
-        rows.append((g, panels))
+    return panels, table
 
 
 def arenas_of(trials):
