@@ -26,6 +26,7 @@ namespace {
 namespace fs = std::filesystem;
 using Result = test_support::CliResult;
 using test_support::Cli;
+using test_support::ReadFile;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 using ::testing::Not;
@@ -332,6 +333,30 @@ TEST_F(BenchTest, EveryPhaseRunsAndTheJsonHasThePeersKeys) {
     EXPECT_EQ((*gru_act)["flops"].number, 203776.0);
     EXPECT_THAT(r.out, HasSubstr("act drqn carried"));
   }
+}
+
+TEST_F(BenchTest, JsonReplacesOnlyAFileItWrote) {
+  const std::vector<std::string> quick = {"bench",    "--only",  "env",
+                                          "--filter", "square_mwm",
+                                          "--seconds", "0.01"};
+  auto with_json = [&](const fs::path& json) {
+    std::vector<std::string> args = quick;
+    args.insert(args.end(), {"--json", json.string()});
+    return Cli(args);
+  };
+  const fs::path mine = dir_ / "mine.json";
+  std::ofstream(mine) << "{\"notes\": 1}\n";
+  Result r = with_json(mine);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("not written by navlab bench"));
+  EXPECT_EQ(ReadFile(mine), "{\"notes\": 1}\n");
+  EXPECT_EQ(with_json(dir_).code, 2);  // a folder
+
+  const fs::path ours = dir_ / "bench.json";
+  ASSERT_EQ(with_json(ours).code, 0);
+  r = with_json(ours);  // its own file: replaced
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(ReadJson(ours).Has("results"));
 }
 
 TEST_F(BenchTest, OnlyAndFilterSelect) {

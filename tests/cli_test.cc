@@ -543,6 +543,105 @@ TEST_F(CliTest, OverwriteOnlyReplacesANavlabOutputFolder) {
   EXPECT_TRUE(fs::exists(out / "experiment.toml"));
 }
 
+TEST_F(CliTest, VariantNamesOfNavlabsOwnFilesAreRefusedBeforeAnythingIsWritten) {
+  for (const std::string name : {"trials.csv", "experiment.toml", "report",
+                                 "export_rtrack", ".navlab", ".x"}) {
+    const fs::path f =
+        Small("[[variant]]\nname = \"" + name + "\"\n[[variant]]\nname = \"b\"\n");
+    const fs::path out = dir_ / "out";
+    for (const char* command : {"validate", "run"}) {
+      const Result r = Cli({command, f.string(), "--out", out.string()});
+      EXPECT_EQ(r.code, 2) << command << " " << name;
+      EXPECT_THAT(r.err, AllOf(HasSubstr("small.toml:16:8:"),
+                               HasSubstr("variant name \"" + name + "\" is taken")))
+          << name;
+      EXPECT_FALSE(fs::exists(out)) << command << " " << name;
+    }
+  }
+}
+
+TEST_F(CliTest, AnEmptyOutputFolderNameIsRefusedNotTakenForTheDefault) {
+  const std::string small = Small().string();
+  const fs::path cwd = fs::current_path();
+  fs::current_path(dir_);
+  const std::vector<std::vector<std::string>> cases = {
+      {"run", small, "--out", ""},        {"run", small, "--out="},
+      {"validate", small, "--out", ""},   {"slurm", small, "--out", ""},
+      {"eval", "trial", "--out", ""},     {"eval", "trial", "--output", ""},
+      {"export", "run", "--out", ""},     {"report", "run", "--out", ""}};
+  for (const auto& args : cases) {
+    const Result r = Cli(args);
+    EXPECT_EQ(r.code, 2) << args[0];
+    EXPECT_THAT(r.err, HasSubstr("needs a folder name")) << args[0];
+  }
+  const bool wrote = fs::exists(dir_ / "runs");
+  fs::current_path(cwd);
+  EXPECT_FALSE(wrote);
+  // and in the file
+  const fs::path f = Write("empty.toml", R"([experiment]
+name = "empty"
+output = ""
+[env]
+plugin = "circular_mwm"
+[agent]
+plugin = "random"
+)");
+  const Result r = Cli({"validate", f.string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("empty.toml:3:"),
+                           HasSubstr("`experiment.output` is empty")));
+}
+
+TEST_F(CliTest, PhasesAreIndexedByNumberInOverrides) {
+  const fs::path phased = Write("phased.toml", R"([experiment]
+name = "phased"
+[env]
+plugin = "circular_mwm"
+[agent]
+plugin = "random"
+[[phase]]
+name = "acq"
+episodes = 2
+)");
+  Result r = Cli({"validate", phased.string(), "--set", "phase.acq.episodes=3"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("keys: acq"), HasSubstr("numbered from 0")));
+  r = Cli({"validate", phased.string(), "--set", "phase.0.episodes=3"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("3 episodes each"));
+  r = Cli({"validate", Small().string(), "--set", "phase.0.episodes=3"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("no [[phase]] list to index"));
+}
+
+TEST_F(CliTest, ValidateGivesTheRangeOfASweptEpisodeCount) {
+  const Result r = Cli({"validate",
+                        Small("[sweep]\n\"experiment.episodes\" = [3, 4]\n")
+                            .string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("4 trial(s), 3 to 4 episodes per trial"));
+}
+
+TEST_F(CliTest, CountsAndPathsOfOptionsAreChecked) {
+  for (const char* n : {"0", "1025", "4294967297"}) {
+    for (const char* option : {"--jobs", "--threads"}) {
+      const Result r = Cli({"run", Small().string(), option, n});
+      EXPECT_EQ(r.code, 2) << option << " " << n;
+      EXPECT_THAT(r.err, HasSubstr("must be between 1 and 1024")) << n;
+    }
+  }
+  const fs::path file = Write("plugins.txt", "");
+  Result r = Cli({"--plugin-path", file.string(), "plugins"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("is not a folder"));
+  r = Cli({"status", (dir_ / "nowhere").string()});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("does not exist"));
+  r = Cli({"run", Small().string(), "--set"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, HasSubstr("hint: --set VALUE or --set=VALUE"));
+}
+
 TEST_F(CliTest, TrialsCsvIsValidCsvWithSeveralSweepKeys) {
   const fs::path f = Write("sweep.toml", ReadFile(Small()) + R"(
 [sweep]
@@ -744,6 +843,10 @@ preset = "tiny"
       {"[[phase]]\nname = \"a\"\nepisodes = 2\n[[phase]]\nname = \"b\"\n"
        "episodes = 2\nenv.num_sight_lines = 4\n",
        {"bad.toml:11:", "phase \"b\"", "not the agent's inputs"}},
+      // a check of several parameters that only a phase's override fails
+      {"[[phase]]\nname = \"a\"\nepisodes = 2\n[[phase]]\nname = \"b\"\n"
+       "episodes = 2\nenv.radius = 3\n",
+       {"bad.toml:14:", "exceeds", "in phase \"b\", which sets env.radius"}},
   };
   for (const Case& c : cases) {
     const fs::path f = Write("bad.toml", head + c.phases);

@@ -405,6 +405,7 @@ TEST_F(EvalTest, AnAgentWithoutValuesGetsNoQColumnsAndAChangingCountFails) {
   ASSERT_EQ(Eval(trial, {"--episodes", "1"}).code, 0);
   const Csv trace = ReadCsv(trial / "eval/trace.csv");
   EXPECT_EQ(trace.header[7], "obs_d0");
+  const std::string before = ReadFile(trial / "eval/trace.csv");
 
   const Result r = Eval(trial, {"--episodes", "1", "--overwrite", "--set",
                                 "agent.action_values=change"});
@@ -412,7 +413,13 @@ TEST_F(EvalTest, AnAgentWithoutValuesGetsNoQColumnsAndAChangingCountFails) {
   EXPECT_THAT(r.err, AllOf(HasSubstr("`checkpoint_probe`"),
                            HasSubstr("returned 1 action values"),
                            HasSubstr("but 4 at the first step")));
-  EXPECT_FALSE(fs::exists(trial / "eval/trace.csv")) << "no half trace";
+  // The failed eval changed nothing: the earlier results are whole, and its
+  // own (a half trace) are gone with their temporary folder.
+  EXPECT_EQ(ReadFile(trial / "eval/trace.csv"), before);
+  for (const auto& e : fs::directory_iterator(trial)) {
+    EXPECT_EQ(e.path().filename().string().rfind(".eval.", 0), std::string::npos)
+        << e.path();
+  }
 }
 
 TEST_F(EvalTest, RepeatedObservationNamesAreMadeUnique) {
@@ -633,7 +640,7 @@ TEST_F(EvalTest, AnExistingOutputIsRefusedUnlessOverwrite) {
   std::ofstream(dir_ / "notes/thesis.txt") << "precious";
   r = Eval(trial, {"--output", (dir_ / "notes").string(), "--overwrite"});
   EXPECT_EQ(r.code, 2);
-  EXPECT_THAT(r.err, HasSubstr("not a navlab eval folder"));
+  EXPECT_THAT(r.err, HasSubstr("not made by navlab eval (no eval.toml)"));
   EXPECT_EQ(ReadFile(dir_ / "notes/thesis.txt"), "precious");
   // An eval folder that holds the trial is kept too.
   std::ofstream(dir_ / "train/eval.toml") << "";
@@ -641,6 +648,26 @@ TEST_F(EvalTest, AnExistingOutputIsRefusedUnlessOverwrite) {
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("it contains"));
   EXPECT_TRUE(fs::exists(trial / "resolved.toml"));
+}
+
+TEST_F(EvalTest, OverwriteReplacesOnlyWhatEvalWrote) {
+  const fs::path trial = Train("random");
+  ASSERT_EQ(Eval(trial, {"--episodes", "2"}).code, 0);
+  const std::string episodes = ReadFile(trial / "eval/episodes.csv");
+  // a file of the user's in the eval folder: nothing is replaced
+  std::ofstream(trial / "eval/notes.txt") << "mine";
+  Result r = Eval(trial, {"--episodes", "3", "--overwrite"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("notes.txt"),
+                           HasSubstr("navlab did not write")));
+  EXPECT_EQ(ReadFile(trial / "eval/notes.txt"), "mine");
+  EXPECT_EQ(ReadFile(trial / "eval/episodes.csv"), episodes);
+  fs::remove(trial / "eval/notes.txt");
+
+  r = Eval(trial, {"--episodes", "3", "--overwrite"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(ReadCsv(trial / "eval/episodes.csv").rows.size(), 3u);
+  EXPECT_THAT(r.out, HasSubstr("results in " + (trial / "eval").string()));
 }
 
 // --- eval --attention / --hidden
@@ -896,10 +923,11 @@ TEST_F(EvalTest, AnAgentThatReportsNoneOfWhatItDeclaresFails) {
   r = Eval(trial, {"--hidden", "--overwrite"});
   EXPECT_EQ(r.code, 1);
   EXPECT_THAT(r.err, HasSubstr("reported its hidden state 0 times"));
-  for (const auto& e : fs::directory_iterator(trial / "eval")) {
-    const std::string name = e.path().filename().string();
-    EXPECT_EQ(name.find("attention"), std::string::npos) << name;
-    EXPECT_EQ(name.find("hidden"), std::string::npos) << name;
+  // neither failed eval left a file: no eval folder, no temporary one
+  EXPECT_FALSE(fs::exists(trial / "eval"));
+  for (const auto& e : fs::directory_iterator(trial)) {
+    EXPECT_EQ(e.path().filename().string().rfind(".eval.", 0), std::string::npos)
+        << e.path();
   }
 }
 

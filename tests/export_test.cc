@@ -40,6 +40,7 @@ namespace fs = std::filesystem;
 using Result = test_support::CliResult;
 using test_support::Cli;
 using test_support::ReadFile;
+using ::testing::AllOf;
 using ::testing::HasSubstr;
 
 // --- independent readers -----------------------------------------------------
@@ -603,12 +604,13 @@ TEST_F(ExportTest, OverwriteReplacesOnlyAnExportFolder) {
   Write(o.output / "notes.txt", "not navlab's");
   EXPECT_THAT(ExpectUsageError(o), HasSubstr("not empty"));
   o.overwrite = true;
-  EXPECT_THAT(ExpectUsageError(o), HasSubstr("not a navlab export folder"));
+  EXPECT_THAT(ExpectUsageError(o),
+              HasSubstr("not made by navlab export (no navlab_export.toml)"));
   EXPECT_EQ(ReadFile(o.output / "notes.txt"), "not navlab's");
 
   // The run folder itself is never replaced.
   o.output = run_;
-  EXPECT_THAT(ExpectUsageError(o), HasSubstr("refuses to delete"));
+  EXPECT_THAT(ExpectUsageError(o), HasSubstr("refuses to replace"));
   EXPECT_TRUE(fs::exists(run_ / "trials.csv"));
 
   // An earlier export is: without --overwrite refused, with it replaced.
@@ -621,6 +623,19 @@ TEST_F(ExportTest, OverwriteReplacesOnlyAnExportFolder) {
   RunExport(o);
   EXPECT_TRUE(fs::exists(o.output / "index.csv"));
   EXPECT_FALSE(fs::exists(o.output / "experiment.csv"));
+
+  // Only what the marker lists: a file of the user's added to an export is
+  // kept, and so is the export.
+  Write(o.output / "tracks" / "analysis.R", "mine");
+  EXPECT_THAT(ExpectUsageError(o), AllOf(HasSubstr("navlab did not write"),
+                                         HasSubstr("tracks/analysis.R")));
+  EXPECT_EQ(ReadFile(o.output / "tracks" / "analysis.R"), "mine");
+  EXPECT_TRUE(fs::exists(o.output / "index.csv"));
+  // and the marker lists every file the export wrote, itself included
+  const std::string marker = ReadFile(o.output / "navlab_export.toml");
+  EXPECT_THAT(marker, AllOf(HasSubstr("  \"index.csv\",\n"),
+                            HasSubstr("  \"navlab_export.toml\",\n"),
+                            HasSubstr("  \"missing_tracks.csv\",\n")));
 }
 
 // --- the command line --------------------------------------------------------

@@ -32,6 +32,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using test_support::ReadFile;
+using ::testing::AllOf;
 using ::testing::HasSubstr;
 
 const fs::path kNavlab = fs::path(NAVLAB_BINARY_DIR) / "bin" / "navlab";
@@ -363,6 +364,31 @@ TEST_F(ResumeTest, OverwriteDeletesOnlyWhatNavlabWrote) {
   EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--overwrite", "--quiet"}, log),
             0)
       << ReadFile(log);
+
+  // What navlab eval and export wrote into the folder is navlab's too:
+  // an eval folder's attention.csv and hidden.csv, an export's listed files.
+  ASSERT_EQ(RunToEnd({"eval", (out / "seed_0").string(), "--episodes", "1"}, log), 0)
+      << ReadFile(log);
+  std::ofstream(out / "seed_0" / "eval" / "attention.csv") << "episode\n";
+  std::ofstream(out / "seed_0" / "eval" / "hidden.csv") << "episode\n";
+  ASSERT_EQ(RunToEnd({"export", out.string(), "--format", "rtrack"}, log), 0) << ReadFile(log);
+  ASSERT_TRUE(fs::exists(out / "export_rtrack" / "experiment.csv"));
+  std::ofstream(out / "export_rtrack" / "tracks" / "my_analysis.R") << "x";
+  EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--overwrite", "--quiet"}, log),
+            2);
+  EXPECT_THAT(ReadFile(log), AllOf(HasSubstr("1 file(s) navlab did not write"),
+                                   HasSubstr("export_rtrack/tracks/my_analysis.R")));
+  // export --overwrite keeps it too
+  EXPECT_EQ(RunToEnd({"export", out.string(), "--format", "rtrack", "--overwrite"}, log), 2);
+  EXPECT_EQ(ReadFile(out / "export_rtrack" / "tracks" / "my_analysis.R"), "x");
+  fs::remove(out / "export_rtrack" / "tracks" / "my_analysis.R");
+  ASSERT_EQ(RunToEnd({"export", out.string(), "--format", "rtrack", "--overwrite"}, log), 0)
+      << ReadFile(log);
+  EXPECT_EQ(RunToEnd({"run", file.string(), "--out", out.string(), "--overwrite", "--quiet"}, log),
+            0)
+      << ReadFile(log);
+  EXPECT_FALSE(fs::exists(out / "seed_0" / "eval"));
+  EXPECT_FALSE(fs::exists(out / "export_rtrack"));
 }
 
 }  // namespace

@@ -6,9 +6,11 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <cmath>
 #include <csignal>
 #include <cstdlib>
+#include <cstring>
 #include <limits>
 #include <charconv>
 #include <fstream>
@@ -346,7 +348,8 @@ machine and the build. Results and the command go into docs/PERFORMANCE.md.
                   thread, with the same results
   --json FILE     also write the results as JSON (machine, build, and per
                   benchmark: name, phase, model, B, L, median_ms, min_ms,
-                  flops, ...)
+                  flops, ...); an existing FILE is replaced only if
+                  navlab bench wrote it
 )";
 
 // Splits off the value of an option given as "--opt VALUE" or "--opt=VALUE".
@@ -363,7 +366,9 @@ class ArgReader {
     const std::string& a = args_[i_];
     if (a == name) {
       if (i_ + 1 >= args_.size()) {
-        throw UsageError(fmt::format("option {} needs a value", name));
+        throw UsageError(fmt::format(
+            "option {} needs a value\n  hint: {} VALUE or {}=VALUE", name,
+            name, name));
       }
       i_ += 2;
       return args_[i_ - 1];
@@ -373,6 +378,18 @@ class ArgReader {
       return a.substr(name.size() + 1);
     }
     return std::nullopt;
+  }
+  // An option naming an output folder: an empty value (an unset shell
+  // variable in --out "$DIR") is refused rather than taken for the default.
+  std::optional<std::string> FolderOption(const std::string& name) {
+    std::optional<std::string> v = Option(name);
+    if (v && v->empty()) {
+      throw UsageError(fmt::format(
+          "{} needs a folder name, got an empty string\n  hint: leave {} out "
+          "for the default folder",
+          name, name));
+    }
+    return v;
   }
   bool Flag(const std::string& name) {
     if (args_[i_] == name) {
@@ -395,6 +412,38 @@ int64_t ParseInt(const std::string& text, const std::string& what) {
     throw UsageError(fmt::format("{} must be an integer, got \"{}\"", what, text));
   }
   return v;
+}
+
+// A count of trials or threads (--jobs, --threads): in [1, 1024].
+int CountOption(const std::string& text, const std::string& what,
+                const char* unit) {
+  const int64_t v = ParseInt(text, what);
+  if (v < 1 || v > 1024) {
+    throw UsageError(fmt::format(
+        "{} ({}) must be between 1 and 1024, got {}\n  hint: this machine "
+        "has {} core(s)",
+        what, unit, v, std::max(1u, std::thread::hardware_concurrency())));
+  }
+  return static_cast<int>(v);
+}
+
+// Refuses, before minutes of benchmarks, a --json FILE that navlab bench
+// would replace without having written it.
+void CheckBenchJsonTarget(const fs::path& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) return;
+  std::string head(64, '\0');
+  std::ifstream in(path, std::ios::binary);
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<size_t>(in.gcount()));
+  // how BenchJson begins
+  if (!fs::is_regular_file(path, ec) ||
+      head.rfind("{\n  \"machine\": {\"cpu\": ", 0) != 0) {
+    throw UsageError(fmt::format(
+        "--json {} exists and was not written by navlab bench; nothing was "
+        "run\n  hint: name a new file, or move that one away",
+        path.string()));
+  }
 }
 
 [[noreturn]] void UnknownArgument(const std::string& command,
@@ -584,9 +633,8 @@ int CmdValidate(Registry& registry, ArgReader& args, std::ostream& out) {
   std::string out_dir;
   while (!args.Done()) {
     if (ReadSet(args, e.sets)) continue;
-    if (auto o = args.Option("--out")) {
+    if (auto o = args.FolderOption("--out")) {
       out_dir = *o;
-      if (out_dir.empty()) throw UsageError("--out needs a folder name");
       continue;
     }
     if (e.file.empty() && args.Peek().rfind("-", 0) != 0) {
@@ -603,9 +651,20 @@ int CmdValidate(Registry& registry, ArgReader& args, std::ostream& out) {
   ValidateTrials(registry, experiment);
   CheckOutputFolder(experiment, OutputFolder(experiment, out_dir),
                     !out_dir.empty());
-  out << fmt::format("{}: ok, experiment \"{}\": {} trial(s), {} episodes each\n",
+  // a sweep or variant may set experiment.episodes
+  int64_t fewest = experiment.settings.episodes, most = fewest;
+  if (!experiment.groups.empty()) {
+    fewest = most = experiment.groups.front().first.experiment.episodes;
+    for (const TrialGroup& g : experiment.groups) {
+      fewest = std::min(fewest, g.first.experiment.episodes);
+      most = std::max(most, g.first.experiment.episodes);
+    }
+  }
+  out << fmt::format("{}: ok, experiment \"{}\": {} trial(s), {} episodes {}\n",
                      e.file, experiment.settings.name, experiment.trial_count,
-                     experiment.settings.episodes);
+                     fewest == most ? fmt::format("{}", most)
+                                    : fmt::format("{} to {}", fewest, most),
+                     fewest == most ? "each" : "per trial");
   // written in pieces: a million trials make tens of megabytes of text
   std::string lines;
   for (const TrialGroup& group : experiment.groups) {
@@ -814,14 +873,12 @@ int CmdRun(Registry& registry, ArgReader& args,
   std::string out_dir;
   while (!args.Done()) {
     if (ReadSet(args, e.sets)) continue;
-    if (auto o = args.Option("--out")) {
+    if (auto o = args.FolderOption("--out")) {
       out_dir = *o;
     } else if (auto j = args.Option("--jobs")) {
-      options.jobs = static_cast<int>(ParseInt(*j, "--jobs"));
-      if (options.jobs < 1) throw UsageError("--jobs must be at least 1");
+      options.jobs = CountOption(*j, "--jobs", "trials at once");
     } else if (auto t = args.Option("--threads")) {
-      options.threads = static_cast<int>(ParseInt(*t, "--threads"));
-      if (options.threads < 1) throw UsageError("--threads must be at least 1");
+      options.threads = CountOption(*t, "--threads", "threads per trial");
     } else if (auto sh = args.Option("--shard")) {
       ParseShard(*sh, options);
     } else if (auto se = args.Option("--state-every")) {
@@ -886,8 +943,7 @@ int CmdReport(ArgReader& args, const std::vector<fs::path>& plugin_dirs,
   ReportOptions options;
   options.plugin_dirs = plugin_dirs;
   while (!args.Done()) {
-    if (auto o = args.Option("--out")) {
-      if (o->empty()) throw UsageError("--out needs a folder name");
+    if (auto o = args.FolderOption("--out")) {
       options.output = *o;
     } else if (options.run_dir.empty() && args.Peek().rfind("-", 0) != 0) {
       options.run_dir = args.Next();
@@ -925,6 +981,12 @@ int CmdStatus(ArgReader& args, std::ostream& out) {
   }
   if (dir.empty()) throw UsageError("status needs a run folder\n  hint: navlab status runs/quickstart");
   namespace rf = run_folder;
+  if (std::error_code ec; !fs::is_directory(dir, ec)) {
+    throw UsageError(fmt::format(
+        "{} {}\n  hint: pass the --out folder of a navlab run, e.g. navlab "
+        "status runs/quickstart",
+        dir, fs::exists(dir, ec) ? "is not a folder" : "does not exist"));
+  }
   const std::optional<rf::Marker> marker = rf::ReadMarker(dir);
   if (!marker) {
     throw UsageError(fmt::format(
@@ -999,7 +1061,7 @@ int CmdSlurm(Registry& registry, ArgReader& args,
   };
   while (!args.Done()) {
     if (ReadSet(args, options.sets)) continue;
-    if (auto o = args.Option("--out")) {
+    if (auto o = args.FolderOption("--out")) {
       options.output = *o;
     } else if (auto s = args.Option("--script")) {
       options.script = *s;
@@ -1048,9 +1110,9 @@ int CmdEval(Registry& registry, ArgReader& args, std::ostream& out) {
       options.checkpoint = *c;
     } else if (auto ph = args.Option("--phase")) {
       options.phase = *ph;
-    } else if (auto o = args.Option("--output")) {
+    } else if (auto o = args.FolderOption("--output")) {
       options.output = *o;
-    } else if (auto o2 = args.Option("--out")) {
+    } else if (auto o2 = args.FolderOption("--out")) {
       options.output = *o2;
     } else if (auto s = args.Option("--seed")) {
       const int64_t v = ParseInt(*s, "--seed");
@@ -1070,7 +1132,7 @@ int CmdEval(Registry& registry, ArgReader& args, std::ostream& out) {
   }
   if (options.trial_dir.empty()) {
     throw UsageError(
-        "eval needs a trial folder\n  hint: navlab eval runs/quickstart/seed_0");
+        "eval needs a trial folder\n  hint: navlab eval runs/quickstart/dtqn/seed_0");
   }
   const EvalSummary s = RunEval(registry, options);
   out << fmt::format(
@@ -1090,7 +1152,16 @@ std::vector<int> ParseActions(const std::string& spec, int num_actions) {
     source = spec.substr(1);
     std::ifstream in(source);
     if (!in || !fs::is_regular_file(source)) {
-      throw UsageError(fmt::format("cannot read actions file {}", source));
+      std::error_code ec;
+      throw UsageError(fmt::format(
+          "cannot read actions file {}: {}\n  hint: @FILE names a text file "
+          "of action indices separated by commas, spaces or new lines",
+          source,
+          !fs::exists(source, ec)     ? "it does not exist"
+          : fs::is_directory(source, ec) ? "it is a folder"
+          : !fs::is_regular_file(source, ec)
+              ? "it is not a regular file"
+              : std::strerror(errno)));
     }
     std::stringstream buffer;
     buffer << in.rdbuf();
@@ -1201,7 +1272,7 @@ int CmdExport(ArgReader& args, std::ostream& out) {
         throw UsageError(fmt::format(
             "--format must be rtrack or pathfinder, got \"{}\"", *f));
       }
-    } else if (auto o = args.Option("--out")) {
+    } else if (auto o = args.FolderOption("--out")) {
       options.output = *o;
     } else if (auto n = args.Option("--trials-per-day")) {
       const int64_t v = ParseInt(*n, "--trials-per-day");
@@ -1323,6 +1394,7 @@ int CmdBench(Registry& registry, ArgReader& args, std::ostream& out,
       UnknownArgument("bench", args.Peek());
     }
   }
+  if (!json.empty()) CheckBenchJsonTarget(json);
   // a full run takes minutes: say what is done
   options.progress = [&err](const BenchResult& r) {
     err << (r.phase == "env" ? fmt::format("bench: {}: {:.2f} M steps/s\n",

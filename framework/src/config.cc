@@ -14,6 +14,7 @@
 #include <unordered_set>
 
 #include "navlab/random.h"
+#include "run_folder.h"
 
 namespace navlab {
 
@@ -575,6 +576,17 @@ bool AllIndexKeys(const Node& table) {
   size_t unused = 0;
   return std::all_of(table.members.begin(), table.members.end(),
                      [&](const Node& m) { return ParseIndex(m.key, unused); });
+}
+
+// The keys of `table`, comma-separated (the first few).
+std::string KeyList(const Node& table) {
+  std::string out;
+  size_t shown = 0;
+  for (const Node& m : table.members) {
+    if (++shown > 5) return out + ", ...";
+    out += (out.empty() ? "" : ", ") + m.key;
+  }
+  return out;
 }
 
 std::string Child(const std::string& prefix, const std::string& key) {
@@ -1145,6 +1157,12 @@ ExperimentSettings ExtractSettings(const Node* table,
       } else if (m.key == "description") {
         out.description = m.s;
       } else {
+        if (m.s.empty()) {
+          throw ConfigError(m.where, key, "`experiment.output` is empty",
+                            "name the results' folder, e.g. output = "
+                            "\"runs/baseline\", or leave the key out for "
+                            "runs/<name>");
+        }
         out.output = m.s;
       }
     } else if (m.key == "episodes" || m.key == "trajectory_every" ||
@@ -1271,6 +1289,24 @@ std::vector<PhaseConfig> ExtractPhases(const Node& list, const Node* episodes,
   const char* example =
       "[[phase]] name = \"acquisition\" episodes = 3000 (one [[phase]] per "
       "phase, in order)";
+  if (list.IsTable() && AllIndexKeys(list)) {
+    throw ConfigError(
+        list.where, "phase",
+        "an override indexes `phase` by number, but there is no [[phase]] "
+        "list to index",
+        "the experiment has one phase unless it declares [[phase]] tables; "
+        "change its length with experiment.episodes, or add [[phase]] "
+        "tables to the file");
+  }
+  if (list.IsTable()) {
+    throw ConfigError(
+        list.where, "phase",
+        fmt::format("`phase` must be an array of tables, got a table (keys: "
+                    "{})",
+                    KeyList(list)),
+        "phases are numbered from 0, not named: e.g. phase.1.episodes = 10 "
+        "for the second [[phase]]");
+  }
   if (!list.IsArray()) TypeError(list, "phase", "an array of tables", example);
   std::vector<PhaseConfig> out;
   std::set<std::string> names;
@@ -1490,6 +1526,13 @@ std::vector<Variant> ParseVariants(const Node* list) {
           fmt::format("variant name {} is not a valid folder name",
                       FormatValue(ParamValue(name->s))),
           "use letters, digits, '_', '-' and '.' only");
+    }
+    if (const char* use = run_folder::ReservedName(name->s)) {
+      throw ConfigError(
+          name->where, key + ".name",
+          fmt::format("variant name \"{}\" is taken: {}", name->s, use),
+          "choose another name (a variant's trials go into a folder of its "
+          "name)");
     }
     if (auto it = seen.find(name->s); it != seen.end()) {
       throw ConfigError(

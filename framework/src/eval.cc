@@ -43,7 +43,7 @@ namespace {
 
 constexpr const char* kTrialHint =
     "name a trial folder of a `navlab run` output (one holding "
-    "resolved.toml), e.g. runs/quickstart/seed_0";
+    "resolved.toml), e.g. runs/quickstart/dtqn/seed_0";
 
 // Streams trace.csv. The header waits for the first step, which decides
 // whether there are q columns.
@@ -492,19 +492,16 @@ EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
   }
   agent.SetMode(Agent::Mode::kEval);
 
-  const fs::path out =
-      options.output.empty() ? trial_dir / "eval" : options.output;
-  OutputFolderPolicy policy;
-  policy.marker = "eval.toml";
-  policy.kind = "navlab eval folder";
-  policy.option = "--output DIR";
+  run_folder::StagedFolderPolicy policy;
+  policy.marker = run_folder::kEvalMarker;
+  policy.overwrite = options.overwrite;
   policy.keep = {trial_dir, checkpoint};
-  PrepareOutputFolder(out, options.overwrite, policy);
+  run_folder::StagedFolder staged(
+      options.output.empty() ? trial_dir / "eval" : options.output, policy);
+  const fs::path& out = staged.dir();
 
   const uint64_t seed = options.seed.value_or(trial.config.seed);
-  // First, like the runner's experiment.toml: it marks the folder as an eval
-  // folder, which --overwrite may replace even after a failed eval.
-  WriteFileAtomic(out / "eval.toml",
+  WriteFileAtomic(out / run_folder::kEvalMarker,
                   EvalToml(trial, options, trial.phases[phase].name,
                            checkpoint, seed));
 
@@ -521,7 +518,7 @@ EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
   };
   std::string episodes_csv = EpisodesCsvHeader(objects.metric_names());
   EvalSummary summary;
-  summary.output = out;
+  summary.output = staged.out();
   int64_t steps = 0;
   for (; episode < options.episodes; ++episode) {
     const EpisodeStats stats = RunEpisode(
@@ -538,6 +535,7 @@ EvalSummary RunEval(Registry& registry, const EvalOptions& options) {
   trace.Commit();
   internals.Commit();
   WriteFileAtomic(out / "episodes.csv", episodes_csv);
+  staged.Commit();
   summary.mean_steps =
       static_cast<double>(steps) / static_cast<double>(summary.episodes);
   return summary;

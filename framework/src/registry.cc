@@ -62,8 +62,10 @@ Registry Registry::FindDefault(const std::vector<fs::path>& extra_dirs) {
     std::error_code ec;
     if (!fs::is_directory(dir, ec)) {
       throw UsageError(fmt::format(
-          "plugin folder {} does not exist (given with --plugin-path)",
-          dir.string()));
+          "plugin folder {} {} (given with --plugin-path)\n  hint: "
+          "--plugin-path names a folder of navlab_*.so files, e.g. build/lib",
+          dir.string(),
+          fs::exists(dir, ec) ? "is not a folder" : "does not exist"));
     }
     registry.AddDirectory(dir);
   }

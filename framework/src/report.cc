@@ -168,20 +168,6 @@ void CheckPython(const std::string& python, const std::vector<std::string>& env,
   }
 }
 
-// Every file under `dir` (relative, '/'-separated).
-std::vector<std::string> ListFiles(const fs::path& dir) {
-  std::vector<std::string> files;
-  std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(dir, ec);
-       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
-    if (it->is_directory() && !it->is_symlink()) continue;
-    files.push_back(it->path().lexically_relative(dir).generic_string());
-  }
-  if (ec)
-    throw Error(fmt::format("cannot list {}: {}", dir.string(), ec.message()));
-  return files;
-}
-
 }  // namespace
 
 fs::path ReportOutput(const ReportOptions& options) {
@@ -248,17 +234,13 @@ int MakeReport(const ReportOptions& options, std::ostream& out,
         "folder of a navlab run, e.g. navlab report runs/quickstart",
         run_dir.string()));
   }
-  const fs::path output = ReportOutput(options);
-  if (fs::exists(output, ec)) {
-    if (!fs::is_directory(output, ec)) {
-      throw UsageError(fmt::format(
-          "the report's folder {} exists and is not a folder; nothing was "
-          "written\n  hint: --out DIR names another folder",
-          output.string()));
-    }
-    if (!fs::is_empty(output, ec))
-      rf::CheckReportRemovable(output, "navlab report");
-  }
+  // The package writes into a new folder beside the output folder, at the
+  // same depth (relative links stay right).
+  rf::StagedFolderPolicy policy;
+  policy.marker = rf::kReportMarker;
+  policy.overwrite = true;  // a report replaces the report it made before
+  rf::StagedFolder staged(ReportOutput(options), policy);
+  const fs::path& temp = staged.dir();
 
   const fs::path package = ReportPackageDir();
   std::string plugin_path;
@@ -275,23 +257,6 @@ int MakeReport(const ReportOptions& options, std::ostream& out,
   const std::string python = Python();
   CheckPython(python, env, err);
 
-  // The package writes into a new folder beside the output folder, at the
-  // same depth (relative links stay right), named as navlab's temporary
-  // files are, so that --overwrite and the next run clean up after a crash.
-  const fs::path parent =
-      output.parent_path().empty() ? fs::path(".") : output.parent_path();
-  fs::create_directories(parent, ec);
-  static std::atomic<unsigned> counter{0};
-  const fs::path temp =
-      parent / fmt::format(".{}.{}.{}.tmp", output.filename().string(),
-                           getpid(), counter.fetch_add(1));
-  fs::create_directory(temp, ec);
-  if (ec) {
-    throw UsageError(
-        fmt::format("cannot create {}: {}\n  hint: --out DIR names a folder "
-                    "you can write to",
-                    temp.string(), ec.message()));
-  }
   // --quiet: the package would name the temporary folder; navlab says
   // where the report is once it has its name
   std::vector<std::string> argv = {
@@ -300,39 +265,21 @@ int MakeReport(const ReportOptions& options, std::ostream& out,
       "--quiet"};
   argv.insert(argv.end(), options.extra_args.begin(), options.extra_args.end());
   const Child child = RunChild(argv, env, out, err);
-  auto discard = [&] { fs::remove_all(temp, ec); };
   if (child.spawn_error != 0) {
-    discard();
     throw UsageError(fmt::format("cannot run {}: {}\n  hint: {}", python,
                                  std::strerror(child.spawn_error),
                                  kReportPackagesHint));
   }
-  if (child.exit_code != 0) {
-    discard();
-    return child.exit_code;
-  }
+  if (child.exit_code != 0) return child.exit_code;
   if (!fs::is_regular_file(temp / "index.html", ec)) {
-    discard();
     err << fmt::format(
         "error: the report package ({}) ended without writing "
         "index.html\n",
         (package / kPackage).string());
     return 1;
   }
-  try {
-    rf::WriteReportMarker(temp, run_dir, ListFiles(temp));
-    if (fs::exists(output, ec)) {
-      if (fs::is_empty(output, ec)) {
-        fs::remove(output, ec);
-      } else {
-        rf::RemoveReport(output, "navlab report");
-      }
-    }
-    fs::rename(temp, output);
-  } catch (...) {
-    discard();
-    throw;
-  }
+  rf::WriteReportMarker(temp, run_dir, rf::ListFiles(temp));
+  staged.Commit();
   return 0;
 }
 

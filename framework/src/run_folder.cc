@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
@@ -78,6 +79,9 @@ struct Plan {
   std::vector<std::string> foreign;
 };
 
+void PlanMade(const fs::path& dir, const std::string& marker,
+              const fs::path& report_base, Plan& plan);
+
 // Plans the removal of trial folder `dir`'s navlab files.
 // `legacy`: a folder of a navlab from before status.toml, whose trials wrote
 // these names only.
@@ -104,18 +108,9 @@ void PlanTrial(const fs::path& dir, const fs::path& report_base, Plan& plan,
         plan.foreign.push_back(Relative(p, report_base));
       }
     } else if (it->is_directory()) {
-      if (fs::is_regular_file(p / "eval.toml")) {
+      if (fs::is_regular_file(p / kEvalMarker)) {
         // a `navlab eval` folder (by default <trial>/eval): its own files
-        for (const auto& e : fs::directory_iterator(p)) {
-          const std::string n = e.path().filename().string();
-          if (e.is_regular_file() && !e.is_symlink() &&
-              (n == "eval.toml" || n == "episodes.csv" || n == "trace.csv" || IsNavlabTemp(n))) {
-            plan.files.push_back(e.path());
-          } else {
-            plan.foreign.push_back(Relative(e.path(), report_base));
-          }
-        }
-        plan.folders.push_back(p);
+        PlanMade(p, kEvalMarker, report_base, plan);
         it.disable_recursion_pending();
       } else if (IsNavlabTemp(name)) {
         plan.trees.push_back(p);
@@ -136,11 +131,24 @@ void PlanTrial(const fs::path& dir, const fs::path& report_base, Plan& plan,
   plan.folders.push_back(dir);
 }
 
-// Plans the removal of report folder `dir`: the files its marker lists.
-void PlanReport(const fs::path& dir, const fs::path& report_base, Plan& plan) {
-  std::set<std::string> known = {kReportMarker};
-  if (auto files = ReadReportMarker(dir))
-    known.insert(files->begin(), files->end());
+// What made a folder with `marker` (for messages).
+const char* MakerOf(const std::string& marker) {
+  if (marker == kEvalMarker) return "navlab eval";
+  if (marker == kExportMarker) return "navlab export";
+  return "navlab report";
+}
+
+// Plans the removal of folder `dir` made by eval, export or report (its
+// `marker`): the files its maker wrote.
+void PlanMade(const fs::path& dir, const std::string& marker,
+              const fs::path& report_base, Plan& plan) {
+  std::set<std::string> known = {marker};
+  if (marker == kEvalMarker) {
+    known.insert({"episodes.csv", "trace.csv", "attention.csv", "hidden.csv"});
+  } else if (fs::is_regular_file(dir / marker)) {
+    for (auto& f : StringList(ParseFile(dir / marker, MakerOf(marker)), "files"))
+      known.insert(f);
+  }
   std::error_code ec;
   for (auto it = fs::recursive_directory_iterator(dir, ec);
        !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
@@ -292,6 +300,37 @@ bool RunFolderInUse(const fs::path& out) {
   return !FileLock::TryAcquire(path, false).has_value();
 }
 
+const char* ReservedName(const std::string& name) {
+  if (name == "experiment.toml" || name == "trials.csv") {
+    return "navlab run writes experiment.toml and trials.csv beside the "
+           "trial folders";
+  }
+  if (name == "report") return "navlab report writes into report/";
+  if (name.rfind("export_", 0) == 0) {
+    return "navlab export writes into export_<format>/";
+  }
+  if (!name.empty() && name[0] == '.') {
+    return "names starting with '.' are navlab's own (.navlab/, temporary "
+           "files)";
+  }
+  return nullptr;
+}
+
+std::vector<std::string> ListFiles(const fs::path& dir) {
+  std::vector<std::string> files;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (it->is_directory() && !it->is_symlink()) continue;
+    files.push_back(Relative(it->path(), dir));
+  }
+  if (ec) {
+    throw Error(fmt::format("cannot list {}: {}", dir.string(), ec.message()));
+  }
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
 // --- trial status ---------------------------------------------------------------------
 
 const char* StateName(TrialStatus::State state) {
@@ -440,7 +479,10 @@ void RemoveRunOutputs(const fs::path& out, const std::vector<fs::path>& keep) {
         PlanTrial(p, out, plan, legacy);
       } else if (dir == out && is_dir &&
                  fs::is_regular_file(p / kReportMarker, ec)) {
-        PlanReport(p, out, plan);
+        PlanMade(p, kReportMarker, out, plan);
+      } else if (dir == out && is_dir &&
+                 fs::is_regular_file(p / kExportMarker, ec)) {
+        PlanMade(p, kExportMarker, out, plan);
       } else if (dir == out && is_dir && IsNavlabTemp(name)) {
         plan.trees.push_back(p);  // a report being made when its process died
       } else if (is_dir && ancestors.count(p) > 0) {
@@ -458,13 +500,6 @@ void RemoveRunOutputs(const fs::path& out, const std::vector<fs::path>& keep) {
 
 // --- report folders --------------------------------------------------------
 
-std::optional<std::vector<std::string>> ReadReportMarker(const fs::path& dir) {
-  const fs::path path = dir / kReportMarker;
-  std::error_code ec;
-  if (!fs::is_regular_file(path, ec)) return std::nullopt;
-  return StringList(ParseFile(path, "report marker"), "files");
-}
-
 void WriteReportMarker(const fs::path& dir, const fs::path& run_dir,
                        const std::vector<std::string>& files) {
   std::vector<std::string> sorted = files;
@@ -480,30 +515,121 @@ void WriteReportMarker(const fs::path& dir, const fs::path& run_dir,
 
 namespace {
 
-// What deleting report folder `dir` would delete; refuses as RemoveReport.
-Plan PlanReportRemoval(const fs::path& dir, const char* what) {
+// What deleting folder `dir` of `marker`'s kind would delete; refuses as
+// RemoveMadeFolder.
+Plan PlanMadeRemoval(const fs::path& dir, const std::string& marker,
+                     const char* what) {
   std::error_code ec;
-  if (!fs::is_regular_file(dir / kReportMarker, ec)) {
+  if (!fs::is_regular_file(dir / marker, ec)) {
     throw UsageError(fmt::format(
-        "{} refuses to replace {}: it was not made by navlab report (no {}); "
-        "nothing was deleted\n  hint: move it away, or choose another folder "
-        "with --out DIR",
-        what, dir.string(), kReportMarker));
+        "{} refuses to replace {}: it was not made by {} (no {}); nothing "
+        "was deleted\n  hint: move it away, or choose another folder with "
+        "--out DIR",
+        what, dir.string(), MakerOf(marker), marker));
   }
   Plan plan;
-  PlanReport(dir, dir, plan);
+  PlanMade(dir, marker, dir, plan);
   if (!plan.foreign.empty()) RefuseForeign(dir, plan, what);
   return plan;
 }
 
 }  // namespace
 
-void CheckReportRemovable(const fs::path& dir, const char* what) {
-  PlanReportRemoval(dir, what);
+void CheckMadeFolderRemovable(const fs::path& dir, const std::string& marker,
+                              const char* what) {
+  PlanMadeRemoval(dir, marker, what);
 }
 
-void RemoveReport(const fs::path& dir, const char* what) {
-  Execute(PlanReportRemoval(dir, what));
+void RemoveMadeFolder(const fs::path& dir, const std::string& marker,
+                      const char* what) {
+  Execute(PlanMadeRemoval(dir, marker, what));
+}
+
+// --- staged output folders -------------------------------------------------
+
+StagedFolder::StagedFolder(fs::path out, StagedFolderPolicy policy)
+    : out_(std::move(out)), policy_(std::move(policy)) {
+  std::error_code ec;
+  if (out_.empty()) throw UsageError("the output folder name is empty");
+  out_ = out_.lexically_normal();
+  // "DIR/" names DIR: the new folder goes beside it
+  if (out_.filename().empty() && out_.has_parent_path()) {
+    out_ = out_.parent_path();
+  }
+  // A link to a folder stands for the folder: the results go where it points.
+  if (fs::is_symlink(out_, ec) && fs::is_directory(out_, ec)) {
+    out_ = fs::canonical(out_, ec);
+  }
+  CheckOut();
+  const fs::path parent =
+      out_.parent_path().empty() ? fs::path(".") : out_.parent_path();
+  fs::create_directories(parent, ec);
+  static std::atomic<unsigned> counter{0};
+  dir_ = parent / fmt::format(".{}.{}.{}.tmp", out_.filename().string(),
+                              getpid(), counter.fetch_add(1));
+  if (!fs::create_directory(dir_, ec) || ec) {
+    throw UsageError(fmt::format(
+        "cannot create output folder {}: {}; nothing was written\n  hint: {} "
+        "names a folder you can write to",
+        out_.string(), ec ? ec.message() : "a file of its temporary name exists",
+        policy_.option));
+  }
+}
+
+StagedFolder::~StagedFolder() {
+  if (committed_ || dir_.empty()) return;
+  std::error_code ec;
+  fs::remove_all(dir_, ec);
+}
+
+void StagedFolder::CheckOut() const {
+  std::error_code ec;
+  const char* maker = MakerOf(policy_.marker);
+  if (!fs::exists(out_, ec)) return;
+  if (!fs::is_directory(out_, ec)) {
+    throw UsageError(fmt::format(
+        "output path {} exists and is not a folder; nothing was written\n"
+        "  hint: {} names a folder for the results",
+        out_.string(), policy_.option));
+  }
+  if (fs::is_empty(out_, ec)) return;
+  if (!policy_.overwrite) {
+    throw UsageError(fmt::format(
+        "output folder {} exists and is not empty; nothing was written\n"
+        "  hint: pass --overwrite to replace it, or {} for another folder",
+        out_.string(), policy_.option));
+  }
+  if (IsWithin(fs::current_path(ec), out_)) {
+    throw UsageError(fmt::format(
+        "{} refuses to replace {}: it contains the working folder", maker,
+        out_.string()));
+  }
+  for (const fs::path& keep : policy_.keep) {
+    if (IsWithin(keep, out_)) {
+      throw UsageError(fmt::format("{} refuses to replace {}: it contains {}\n"
+                                   "  hint: choose another folder with {}",
+                                   maker, out_.string(), keep.string(),
+                                   policy_.option));
+    }
+  }
+  CheckMadeFolderRemovable(out_, policy_.marker, maker);
+}
+
+void StagedFolder::Commit() {
+  CheckOut();  // what is there may have changed while the results were made
+  std::error_code ec;
+  if (fs::exists(out_, ec)) {
+    if (!fs::is_empty(out_, ec)) {
+      RemoveMadeFolder(out_, policy_.marker, MakerOf(policy_.marker));
+    }
+    fs::remove(out_, ec);  // empty now
+  }
+  fs::rename(dir_, out_, ec);
+  if (ec) {
+    throw Error(fmt::format("cannot rename {} to {}: {}", dir_.string(),
+                            out_.string(), ec.message()));
+  }
+  committed_ = true;
 }
 
 void RemoveTempFiles(const fs::path& dir) {

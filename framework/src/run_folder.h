@@ -42,6 +42,17 @@ inline constexpr const char* kStateFile = "state.navlab";
 inline constexpr const char* kPartialEpisodes = "episodes.partial.csv";
 inline constexpr const char* kPartialTrajectories = ".trajectories.csv.partial";
 inline constexpr const char* kReportMarker = "navlab_report.toml";
+inline constexpr const char* kEvalMarker = "eval.toml";
+inline constexpr const char* kExportMarker = "navlab_export.toml";
+
+// Why a variant may not be named `name`, or nullptr: its trials go into a
+// folder of its name, beside the experiment files, the report and export
+// folders and navlab's hidden files (the marker folder, temporary files).
+NAVLAB_API const char* ReservedName(const std::string& name);
+
+// Every file under `dir`, relative, '/'-separated, sorted (a symbolic link
+// counts as a file).
+NAVLAB_API std::vector<std::string> ListFiles(const std::filesystem::path& dir);
 
 // What marks a folder as a navlab run's output.
 struct NAVLAB_API Marker {
@@ -112,24 +123,70 @@ NAVLAB_API void WriteTrialStatus(const std::filesystem::path& dir,
 NAVLAB_API bool IsWithin(const std::filesystem::path& inner,
                          const std::filesystem::path& outer);
 
-// The files of a `navlab report` folder (paths relative to it, '/'-separated)
-// as its marker lists them; nothing when `dir` has no marker. Throws Error
-// for a marker that cannot be read.
-NAVLAB_API std::optional<std::vector<std::string>> ReadReportMarker(
-    const std::filesystem::path& dir);
 // Writes `dir`'s marker: the report of run folder `run_dir`, made of `files`.
 NAVLAB_API void WriteReportMarker(const std::filesystem::path& dir,
                                   const std::filesystem::path& run_dir,
                                   const std::vector<std::string>& files);
-// Deletes report folder `dir`: the files its marker lists, the marker, and
-// the folders that are empty afterwards. Refuses, deleting nothing, with
-// UsageError when `dir` has no marker or holds anything else; `what` names
-// the caller in the message.
-NAVLAB_API void RemoveReport(const std::filesystem::path& dir,
-                             const char* what);
-// Throws as RemoveReport would, deleting nothing.
-NAVLAB_API void CheckReportRemovable(const std::filesystem::path& dir,
-                                     const char* what);
+
+// The folders that `navlab eval`, `navlab export` and `navlab report` make
+// are known by their marker: eval.toml (with episodes.csv, trace.csv,
+// attention.csv and hidden.csv beside it), navlab_export.toml and
+// navlab_report.toml (which list their files under `files`).
+//
+// Deletes such a folder `dir` (of `marker`'s kind): the files its maker
+// wrote, the marker, and the folders that are empty afterwards. Refuses,
+// deleting nothing, with UsageError when `dir` has no such marker or holds
+// anything else; `what` names the caller in the message.
+NAVLAB_API void RemoveMadeFolder(const std::filesystem::path& dir,
+                                 const std::string& marker, const char* what);
+// Throws as RemoveMadeFolder would, deleting nothing.
+NAVLAB_API void CheckMadeFolderRemovable(const std::filesystem::path& dir,
+                                         const std::string& marker,
+                                         const char* what);
+
+// What a StagedFolder may replace, and how its messages name things.
+struct StagedFolderPolicy {
+  std::string marker = kEvalMarker;  // the kind of folder, as above
+  // Whether an existing non-empty folder of that kind is replaced (eval and
+  // export: --overwrite; report: always).
+  bool overwrite = false;
+  // Never deleted, nor any folder that contains one of them (besides the
+  // working folder, which is always kept).
+  std::vector<std::filesystem::path> keep;
+  std::string option = "--out DIR";  // for hints
+};
+
+// An output folder of eval, export or report, written whole or not at all:
+// the results go into a new folder beside `out`, named as navlab's temporary
+// files are (".<name>.<pid>.<n>.tmp": --overwrite and a resumed run delete
+// it after a crash), and Commit puts it in `out`'s place. A failed command
+// leaves `out` as it was.
+class NAVLAB_API StagedFolder {
+ public:
+  // Checks `out` and creates the new folder. Refuses (UsageError, exit code
+  // 2, nothing written) a path that is not a folder, and a non-empty folder
+  // unless `policy.overwrite` allows it and the folder is of the policy's
+  // kind, holds nothing else, and contains neither the working folder nor a
+  // path of `policy.keep`.
+  StagedFolder(std::filesystem::path out, StagedFolderPolicy policy);
+  ~StagedFolder();  // deletes the new folder unless committed
+  StagedFolder(const StagedFolder&) = delete;
+  StagedFolder& operator=(const StagedFolder&) = delete;
+
+  const std::filesystem::path& dir() const { return dir_; }  // where to write
+  const std::filesystem::path& out() const { return out_; }
+  // Checks `out` again, deletes what the old folder held (as
+  // RemoveMadeFolder) and renames the new folder to `out`.
+  void Commit();
+
+ private:
+  void CheckOut() const;
+
+  std::filesystem::path out_;
+  std::filesystem::path dir_;
+  StagedFolderPolicy policy_;
+  bool committed_ = false;
+};
 
 // Deletes every file navlab wrote into run folder `out` (the marker's trials'
 // files as their status lists them, navlab's temporary files, the experiment

@@ -27,6 +27,32 @@ namespace navlab {
 
 namespace fs = std::filesystem;
 
+namespace {
+
+// Throws `e`, an error about a phase's component (`section`: "env" or
+// "agent") built with the phase's `overrides`. The base configuration is
+// valid (it was resolved first), so the overrides made the difference: an
+// error that does not point at one of them (a check of several parameters,
+// located at the plugin's name or nowhere) is pointed at them.
+[[noreturn]] void ThrowInPhase(const ConfigError& e, const PhaseConfig& phase,
+                               const std::map<std::string, UserValue>& overrides,
+                               const char* section) {
+  if (overrides.empty()) throw e;
+  std::vector<std::string> keys;
+  for (const auto& [key, value] : overrides) {
+    if (e.where().Known() && e.where().ToString() == value.where.ToString()) {
+      throw e;
+    }
+    keys.push_back(fmt::format("{}.{}", section, key));
+  }
+  throw ConfigError(overrides.begin()->second.where, e.key(),
+                    fmt::format("{} (in phase \"{}\", which sets {})",
+                                e.message(), phase.name, fmt::join(keys, ", ")),
+                    e.hint());
+}
+
+}  // namespace
+
 ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial) {
   ResolvedTrial out;
   out.config = trial;
@@ -72,13 +98,21 @@ ResolvedTrial ResolveTrial(const Registry& registry, const TrialConfig& trial) {
       for (const auto& [key, value] : overrides) params[key] = value;
       return params;
     };
-    phase.env = ResolvePluginParams(registry, trial.env.plugin, PluginKind::kEnv,
-                                    merged(trial.env, p.env),
-                                    trial.env.plugin_where);
-    phase.agent = ResolvePluginParams(registry, trial.agent.plugin,
-                                      PluginKind::kAgent,
-                                      merged(trial.agent, p.agent),
-                                      trial.agent.plugin_where);
+    // An error that only a phase's overrides cause (a check of several
+    // parameters, located at the plugin's name) points at the overrides.
+    auto resolve_phase = [&](const ComponentConfig& c, PluginKind kind,
+                             const std::map<std::string, UserValue>& overrides,
+                             const char* section) {
+      try {
+        return ResolvePluginParams(registry, c.plugin, kind,
+                                   merged(c, overrides), c.plugin_where);
+      } catch (const ConfigError& e) {
+        ThrowInPhase(e, p, overrides, section);
+      }
+    };
+    phase.env = resolve_phase(trial.env, PluginKind::kEnv, p.env, "env");
+    phase.agent =
+        resolve_phase(trial.agent, PluginKind::kAgent, p.agent, "agent");
     // Only per-phase agent parameters may change: the others shape what
     // was learned (the network, the replay) and cannot change mid-trial.
     std::vector<std::string> per_phase;
@@ -119,8 +153,17 @@ TrialObjects::TrialObjects(const Registry& registry, const ResolvedTrial& trial,
   const EnvContext env_context{DeriveSeed(seed, "env")};
   for (size_t k = 0; k < trial.phases.size(); ++k) {
     const ResolvedPhase& phase = trial.phases[k];
-    envs_.push_back(
-        registry.MakeEnv(trial.env.plugin, phase.env, env_context));
+    try {
+      envs_.push_back(
+          registry.MakeEnv(trial.env.plugin, phase.env, env_context));
+    } catch (const ConfigError& e) {
+      // the overrides made the difference if the first phase, built, has none
+      if (k == 0 || k >= trial.config.phases.size() ||
+          !trial.config.phases[0].env.empty()) {
+        throw;
+      }
+      ThrowInPhase(e, trial.config.phases[k], trial.config.phases[k].env, "env");
+    }
     phase_names_.push_back(phase.name);
     const EnvSpec& first = envs_.front()->spec();
     const EnvSpec& spec = envs_.back()->spec();
@@ -776,60 +819,6 @@ std::string TrialsCsv(const Experiment& experiment) {
   return out;
 }
 
-
-}  // namespace
-
-void PrepareOutputFolder(const fs::path& out, bool overwrite,
-                         const OutputFolderPolicy& policy) {
-  std::error_code ec;
-  if (out.empty()) throw UsageError("the output folder name is empty");
-  if (fs::exists(out, ec) && !fs::is_directory(out, ec)) {
-    throw UsageError(fmt::format(
-        "output path {} exists and is not a folder; nothing was run\n"
-        "  hint: {} names a folder for the results",
-        out.string(), policy.option));
-  }
-  if (fs::exists(out, ec) && !fs::is_empty(out, ec)) {
-    if (!overwrite) {
-      throw UsageError(fmt::format(
-          "output folder {} exists and is not empty; nothing was run\n"
-          "  hint: pass --overwrite to replace it, or {} for another "
-          "folder",
-          out.string(), policy.option));
-    }
-    if (run_folder::IsWithin(fs::current_path(ec), out)) {
-      throw UsageError(fmt::format(
-          "--overwrite refuses to delete {}: it contains the working folder",
-          out.string()));
-    }
-    for (const fs::path& keep : policy.keep) {
-      if (run_folder::IsWithin(keep, out)) {
-        throw UsageError(fmt::format(
-            "--overwrite refuses to delete {}: it contains {}", out.string(),
-            keep.string()));
-      }
-    }
-    if (!fs::exists(out / policy.marker, ec)) {
-      throw UsageError(fmt::format(
-          "--overwrite refuses to delete {}: it is not a {} (no {})\n"
-          "  hint: choose another folder with {}",
-          out.string(), policy.kind, policy.marker, policy.option));
-    }
-    fs::remove_all(out, ec);
-    if (ec) {
-      throw Error(fmt::format("cannot remove {}: {}", out.string(), ec.message()));
-    }
-  }
-  fs::create_directories(out, ec);
-  if (ec || !fs::is_directory(out)) {
-    throw UsageError(fmt::format(
-        "cannot create output folder {}: {}; nothing was run\n"
-        "  hint: {} names a folder you can write to",
-        out.string(), ec ? ec.message() : "not a folder", policy.option));
-  }
-}
-
-namespace {
 // Set by RequestStop, possibly from a signal handler.
 std::atomic<bool> g_stop{false};
 static_assert(std::atomic<bool>::is_always_lock_free);

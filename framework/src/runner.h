@@ -255,26 +255,6 @@ NAVLAB_API RunReport RunExperiment(const Registry& registry,
                                    const Experiment& experiment,
                                    const RunOptions& options);
 
-// What PrepareOutputFolder may replace, and how its messages name things.
-struct OutputFolderPolicy {
-  // A non-empty folder is replaced (with `overwrite`) only if it holds this
-  // file, which marks it as made by navlab.
-  std::string marker = "experiment.toml";
-  std::string kind = "navlab output folder";  // for messages
-  std::string option = "--out DIR";           // for hints
-  // Never deleted, nor any folder that contains one of them (besides the
-  // working folder, which is always kept).
-  std::vector<std::filesystem::path> keep;
-};
-
-// Makes `out` an empty folder. An existing non-empty folder is replaced only
-// with `overwrite`, and only if it holds `policy.marker` and contains neither
-// the working folder nor a path of `policy.keep`: --overwrite never deletes
-// anything else. Throws UsageError (exit code 2) when it refuses.
-NAVLAB_API void PrepareOutputFolder(const std::filesystem::path& out,
-                                    bool overwrite,
-                                    const OutputFolderPolicy& policy = {});
-
 // The resolved configuration of a trial as TOML: an experiment file that
 // reruns exactly this trial (`navlab run <trial>/resolved.toml`), every
 // parameter written out, defaults included. ResolvedTomlTables is the same

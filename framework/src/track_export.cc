@@ -15,6 +15,7 @@
 #include "navlab/error.h"
 #include "navlab/io.h"
 #include "navlab/params.h"
+#include "run_folder.h"
 #include "runner.h"
 
 namespace navlab {
@@ -23,7 +24,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr const char* kMarker = "navlab_export.toml";
 constexpr const char* kOldRunHint =
     "runs of a navlab that did not yet write it lack it; rerun the "
     "experiment with a current navlab: navlab run {}/experiment.toml --out DIR";
@@ -428,20 +428,17 @@ class Exporter {
   }
 
   void Write() {
-    out_ =
+    run_folder::StagedFolderPolicy policy;
+    policy.marker = run_folder::kExportMarker;
+    policy.overwrite = o_.overwrite;
+    policy.keep = {o_.run_dir};
+    run_folder::StagedFolder staged(
         o_.output.empty()
             ? o_.run_dir / fmt::format("export_{}", ExportFormatName(o_.format))
-            : o_.output;
-    summary_.output = out_;
-    OutputFolderPolicy policy;
-    policy.marker = kMarker;
-    policy.kind = "navlab export folder";
-    policy.option = "--out DIR";
-    policy.keep = {o_.run_dir};
-    PrepareOutputFolder(out_, o_.overwrite, policy);
-    // First, like eval.toml: it marks the folder as ours, so --overwrite may
-    // replace it even after a failed export.
-    WriteFileAtomic(out_ / kMarker, Marker(false));
+            : o_.output,
+        policy);
+    out_ = staged.dir();
+    summary_.output = staged.out();
 
     const bool rtrack = o_.format == ExportFormat::kRtrack;
     fs::create_directories(out_ / "tracks");
@@ -467,7 +464,10 @@ class Exporter {
                              CsvField(m.reason));
     }
     WriteFileAtomic(out_ / "missing_tracks.csv", missing);
-    WriteFileAtomic(out_ / kMarker, Marker(true));
+    // Last: it lists the files, which --overwrite may then replace.
+    WriteFileAtomic(out_ / run_folder::kExportMarker,
+                    Marker(run_folder::ListFiles(out_)));
+    staged.Commit();
   }
 
   // Streams the trial's trajectories.csv, one episode's poses at a time.
@@ -654,7 +654,8 @@ class Exporter {
     return out;
   }
 
-  std::string Marker(bool complete) const {
+  // navlab_export.toml, listing `files` (and itself).
+  std::string Marker(std::vector<std::string> files) const {
     auto quoted = [](const std::string& s) {
       return FormatValue(ParamValue(s));
     };
@@ -663,20 +664,23 @@ class Exporter {
     std::string out = fmt::format(
         "# Written by `navlab export`: this folder holds an export of a "
         "navlab\n"
-        "# run; `navlab export --overwrite` may replace it, nothing else.\n"
+        "# run, made of the files below; `navlab export --overwrite` and\n"
+        "# `navlab run --overwrite` replace or delete only them.\n"
         "format = {}\n"
         "run = {}\n"
         "seconds_per_step = {}\n"
-        "trials_per_day = {}\n"
-        "complete = {}\n",
+        "trials_per_day = {}\n",
         quoted(std::string(ExportFormatName(o_.format))),
         quoted((ec ? o_.run_dir : run).generic_string()),
-        FormatValue(ParamValue(o_.seconds_per_step)), o_.trials_per_day,
-        complete ? "true" : "false");
-    if (!complete) return out;
+        FormatValue(ParamValue(o_.seconds_per_step)), o_.trials_per_day);
     out +=
         fmt::format("tracks = {}\nepisodes_without_track = {}\narenas = {}\n",
                     summary_.tracks, summary_.missing.size(), summary_.arenas);
+    files.push_back(run_folder::kExportMarker);
+    std::sort(files.begin(), files.end());
+    out += "files = [\n";
+    for (const std::string& f : files) out += "  " + quoted(f) + ",\n";
+    out += "]\n";
     if (o_.format == ExportFormat::kRtrack && !trials_.sweep_keys.empty()) {
       out +=
           "\n# experiment.csv's factor column of each sweep key\n[columns]\n";

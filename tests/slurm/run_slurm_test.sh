@@ -245,32 +245,36 @@ task_state() { scontrol -o show job "${array}_$1" 2>/dev/null | sed -n 's/.*JobS
 # and exits 75; SLURM runs the task again). Task 2 gets the shell's warning
 # that SLURM sends before a time limit (USR1, passed on to navlab as TERM;
 # navlab saves and exits 75; the task requeues itself).
-while :; do
+#
+# navlab catches TERM from when its trials start (the trial's status.toml;
+# task k runs trial k - 1, seed k - 1); a task that SLURM shows RUNNING may
+# still be loading, and a TERM then ends it unsaved. The files are watched
+# closely and SLURM is asked about the tasks once a second: on a loaded
+# machine an scontrol call takes a large part of a second, and the trials
+# last a few seconds.
+asked=-1
+until [ -f "$run/seed_0/status.toml" ] && [ -f "$run/seed_1/status.toml" ]; do
   ((SECONDS - start < 90)) ||
     fail "the trials of tasks 1 and 2 did not run together within 90 s ($(task_state 1), $(task_state 2))"
-  both=1
-  for k in 1 2; do
-    state=$(task_state "$k")
-    case $state in
-      RUNNING) ;;
-      PENDING | CONFIGURING) both= ;;
-      *) fail "task $k ended ($state) before it could be stopped: see its log below" ;;
-    esac
-    # navlab catches TERM from when its trials start (the trial's
-    # status.toml; task k runs trial k - 1, seed k - 1); a task that SLURM
-    # shows RUNNING may still be loading, and a TERM then ends it unsaved
-    [ -f "$run/seed_$((k - 1))/status.toml" ] || both=
-  done
-  [ -n "$both" ] && break
-  sleep 0.2
+  if ((SECONDS != asked)); then
+    asked=$SECONDS
+    for k in 1 2; do
+      state=$(task_state "$k")
+      case $state in
+        RUNNING | PENDING | CONFIGURING | "") ;;
+        *) fail "task $k ended ($state) before it could be stopped: see its log below" ;;
+      esac
+    done
+  fi
+  sleep 0.05
 done
+scontrol requeue "${array}_1" || fail "scontrol requeue ${array}_1 failed"
 # SLURM 22.05 signals the task of an array that has pending tasks, but
 # answers "try again later", and scancel retries every few seconds, signalling
 # the task again each time (also once it runs again): one attempt only.
 timeout 2 scancel --batch --signal=USR1 "${array}_2"
 rc=$?
 ((rc == 0 || rc == 124)) || fail "scancel --signal=USR1 ${array}_2 failed"
-scontrol requeue "${array}_1" || fail "scontrol requeue ${array}_1 failed"
 say "warned task 2 and requeued task 1 while they ran"
 
 # --- until the check job has ended ---------------------------------------------
