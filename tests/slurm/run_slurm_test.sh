@@ -199,8 +199,8 @@ cat >"$exp" <<'EOF'
 [experiment]
 name = "slurm-test"
 seeds = [0, 1, 2, 3]
-episodes = 15000
-trajectory_every = 3750
+episodes = 30000
+trajectory_every = 7500
 
 [env]
 plugin = "circular_mwm"
@@ -215,11 +215,11 @@ plugin = "random"
 
 [[phase]]
 name = "acquisition"
-episodes = 12000
+episodes = 24000
 
 [[phase]]
 name = "probe"
-episodes = 3000
+episodes = 6000
 env.platform_present = false
 EOF
 sets=(--set env.max_steps=5000)
@@ -234,7 +234,7 @@ check=$(sed -n 's/^submitted the check job \([0-9]*\).*/\1/p' "$tmp/submit.out")
 say "submitted the array $array and the check job $check"
 
 # the local run meanwhile, on what the cluster leaves of this machine
-"$navlab" run "$exp" --out "$local_run" "${sets[@]}" --jobs 1 >"$tmp/local.out" 2>&1 &
+"$navlab" run "$exp" --out "$local_run" "${sets[@]}" --jobs 2 >"$tmp/local.out" 2>&1 &
 local_pid=$!
 
 task_state() { scontrol -o show job "${array}_$1" 2>/dev/null | sed -n 's/.*JobState=\([A-Z_]*\).*/\1/p'; }
@@ -248,24 +248,12 @@ task_state() { scontrol -o show job "${array}_$1" 2>/dev/null | sed -n 's/.*JobS
 #
 # navlab catches TERM from when its trials start (the trial's status.toml;
 # task k runs trial k - 1, seed k - 1); a task that SLURM shows RUNNING may
-# still be loading, and a TERM then ends it unsaved. The files are watched
-# closely and SLURM is asked about the tasks once a second: on a loaded
-# machine an scontrol call takes a large part of a second, and the trials
-# last a few seconds.
-asked=-1
+# still be loading, and a TERM then ends it unsaved. Only the files are
+# watched: on a loaded machine one scontrol call can take seconds, longer
+# than a slice of these trials.
 until [ -f "$run/seed_0/status.toml" ] && [ -f "$run/seed_1/status.toml" ]; do
   ((SECONDS - start < 90)) ||
     fail "the trials of tasks 1 and 2 did not run together within 90 s ($(task_state 1), $(task_state 2))"
-  if ((SECONDS != asked)); then
-    asked=$SECONDS
-    for k in 1 2; do
-      state=$(task_state "$k")
-      case $state in
-        RUNNING | PENDING | CONFIGURING | "") ;;
-        *) fail "task $k ended ($state) before it could be stopped: see its log below" ;;
-      esac
-    done
-  fi
   sleep 0.05
 done
 scontrol requeue "${array}_1" || fail "scontrol requeue ${array}_1 failed"
