@@ -239,6 +239,26 @@ local_pid=$!
 
 task_state() { scontrol -o show job "${array}_$1" 2>/dev/null | sed -n 's/.*JobState=\([A-Z_]*\).*/\1/p'; }
 
+# The process id of task $1's batch shell: the parent of its navlab (the
+# script starts navlab in the background). Found through /proc/PID/stat and
+# the shells' environment: reading a busy navlab's cmdline or environ waits
+# for its memory map's lock, and under load took seconds.
+batch_shell() {
+  local proc comm stat ppid env
+  for proc in /proc/[0-9]*; do
+    read -r comm <"$proc/comm" 2>/dev/null || continue
+    [ "$comm" = navlab ] || continue
+    read -r stat <"$proc/stat" 2>/dev/null || continue
+    read -r _ ppid _ <<<"${stat##*) }"
+    env=$(tr '\0' '\n' <"/proc/$ppid/environ" 2>/dev/null) || continue
+    grep -qx "SLURM_CONF=$SLURM_CONF" <<<"$env" || continue
+    grep -qx "SLURM_ARRAY_JOB_ID=$array" <<<"$env" || continue
+    grep -qx "SLURM_ARRAY_TASK_ID=$1" <<<"$env" || continue
+    echo "$ppid"
+    return
+  done
+}
+
 # --- tasks 1 and 2 stopped while they run -------------------------------------
 
 # Task 1 is requeued (SLURM sends TERM to each of its processes; navlab saves
@@ -251,18 +271,26 @@ task_state() { scontrol -o show job "${array}_$1" 2>/dev/null | sed -n 's/.*JobS
 # still be loading, and a TERM then ends it unsaved. Only the files are
 # watched: on a loaded machine one scontrol call can take seconds, longer
 # than a slice of these trials.
+# From here this shell runs before the tasks' trials (root may raise its
+# priority; the tasks, slurmd and the local run keep theirs): on a loaded
+# machine a shell at their priority waited seconds for each command it ran.
+renice -n -10 -p $$ >/dev/null 2>&1 || true
 until [ -f "$run/seed_0/status.toml" ] && [ -f "$run/seed_1/status.toml" ]; do
   ((SECONDS - start < 90)) ||
     fail "the trials of tasks 1 and 2 did not run together within 90 s ($(task_state 1), $(task_state 2))"
   sleep 0.05
 done
+say "the trials of tasks 1 and 2 run"
+# Task 2's warning first, sent as slurmstepd sends --signal=B:USR1@T: to the
+# task's batch shell. Not through `scancel --batch --signal=USR1`: SLURM
+# 22.05 answers it "try again later" for an array with pending tasks, and
+# scancel retries every few seconds, signalling the task again each time (also
+# once it runs again), while under load its first attempt can take seconds.
+shell=$(batch_shell 2)
+[ -n "$shell" ] || fail "no batch shell of task 2 found"
+kill -USR1 "$shell" || fail "kill -USR1 of task 2's batch shell ($shell) failed"
+# then task 1's requeue, which can take seconds under load
 scontrol requeue "${array}_1" || fail "scontrol requeue ${array}_1 failed"
-# SLURM 22.05 signals the task of an array that has pending tasks, but
-# answers "try again later", and scancel retries every few seconds, signalling
-# the task again each time (also once it runs again): one attempt only.
-timeout 2 scancel --batch --signal=USR1 "${array}_2"
-rc=$?
-((rc == 0 || rc == 124)) || fail "scancel --signal=USR1 ${array}_2 failed"
 say "warned task 2 and requeued task 1 while they ran"
 
 # --- until the check job has ended ---------------------------------------------
