@@ -668,6 +668,25 @@ TEST_F(EvalTest, OverwriteReplacesOnlyWhatEvalWrote) {
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(ReadCsv(trial / "eval/episodes.csv").rows.size(), 3u);
   EXPECT_THAT(r.out, HasSubstr("results in " + (trial / "eval").string()));
+
+  // The working folder is never the output folder, even when empty: the
+  // new folder is made beside the output folder.
+  const fs::path empty = dir_ / "empty";
+  fs::create_directories(empty);
+  const fs::path cwd = fs::current_path();
+  fs::current_path(empty);
+  const Result dot = Eval(trial, {"--episodes", "1", "--out", "."});
+  const Result named = Eval(trial, {"--episodes", "1", "--out", empty.string()});
+  fs::current_path(cwd);
+  for (const Result& e : {dot, named}) {
+    EXPECT_EQ(e.code, 2);
+    EXPECT_THAT(e.err, HasSubstr("is the working folder or contains it"));
+  }
+  EXPECT_TRUE(fs::is_empty(empty));
+  for (const auto& e : fs::directory_iterator(dir_)) {
+    EXPECT_EQ(e.path().filename().string().rfind(".empty.", 0), std::string::npos)
+        << e.path();
+  }
 }
 
 // --- eval --attention / --hidden

@@ -636,6 +636,18 @@ TEST_F(ExportTest, OverwriteReplacesOnlyAnExportFolder) {
   EXPECT_THAT(marker, AllOf(HasSubstr("  \"index.csv\",\n"),
                             HasSubstr("  \"navlab_export.toml\",\n"),
                             HasSubstr("  \"missing_tracks.csv\",\n")));
+
+  // An export of a navlab whose marker did not list the files yet is
+  // replaced by the names such an export wrote.
+  fs::remove(o.output / "tracks" / "analysis.R");
+  const size_t files = marker.find("files = [");
+  ASSERT_NE(files, std::string::npos);
+  Write(o.output / "navlab_export.toml",
+        marker.substr(0, files) + marker.substr(marker.find("]\n", files) + 2));
+  o.format = ExportFormat::kRtrack;
+  RunExport(o);
+  EXPECT_TRUE(fs::exists(o.output / "experiment.csv"));
+  EXPECT_FALSE(fs::exists(o.output / "index.csv"));
 }
 
 // --- the command line --------------------------------------------------------

@@ -143,11 +143,17 @@ const char* MakerOf(const std::string& marker) {
 void PlanMade(const fs::path& dir, const std::string& marker,
               const fs::path& report_base, Plan& plan) {
   std::set<std::string> known = {marker};
+  // an export of a navlab from before its marker listed the files: the
+  // names such an export wrote
+  bool legacy_export = false;
+  static const std::regex legacy_export_file(
+      R"((experiment|index|missing_tracks)\.csv|arenas/[^/]+\.txt|tracks/[^/]+\.tab|tracks/[^/]+/([^/]+\.csv|settings\.txt))");
   if (marker == kEvalMarker) {
     known.insert({"episodes.csv", "trace.csv", "attention.csv", "hidden.csv"});
   } else if (fs::is_regular_file(dir / marker)) {
-    for (auto& f : StringList(ParseFile(dir / marker, MakerOf(marker)), "files"))
-      known.insert(f);
+    const toml::table t = ParseFile(dir / marker, MakerOf(marker));
+    legacy_export = marker == kExportMarker && !t.contains("files");
+    for (auto& f : StringList(t, "files")) known.insert(f);
   }
   std::error_code ec;
   for (auto it = fs::recursive_directory_iterator(dir, ec);
@@ -156,7 +162,9 @@ void PlanMade(const fs::path& dir, const std::string& marker,
     if (it->is_directory() && !it->is_symlink()) {
       plan.folders.push_back(p);
     } else if (known.count(Relative(p, dir)) > 0 ||
-               IsNavlabTemp(p.filename().string())) {
+               IsNavlabTemp(p.filename().string()) ||
+               (legacy_export &&
+                std::regex_match(Relative(p, dir), legacy_export_file))) {
       plan.files.push_back(p);
     } else {
       plan.foreign.push_back(Relative(p, report_base));
@@ -547,6 +555,19 @@ void RemoveMadeFolder(const fs::path& dir, const std::string& marker,
 
 // --- staged output folders -------------------------------------------------
 
+namespace {
+
+// A new name beside `path`, as navlab's temporary files are named.
+fs::path TempSibling(const fs::path& path) {
+  static std::atomic<unsigned> counter{0};
+  const fs::path parent =
+      path.parent_path().empty() ? fs::path(".") : path.parent_path();
+  return parent / fmt::format(".{}.{}.{}.tmp", path.filename().string(),
+                              getpid(), counter.fetch_add(1));
+}
+
+}  // namespace
+
 StagedFolder::StagedFolder(fs::path out, StagedFolderPolicy policy)
     : out_(std::move(out)), policy_(std::move(policy)) {
   std::error_code ec;
@@ -560,13 +581,18 @@ StagedFolder::StagedFolder(fs::path out, StagedFolderPolicy policy)
   if (fs::is_symlink(out_, ec) && fs::is_directory(out_, ec)) {
     out_ = fs::canonical(out_, ec);
   }
+  // The new folder goes beside the output folder, so the output folder is
+  // never the working folder ("." or its absolute name), nor contains it.
+  if (IsWithin(fs::current_path(ec), out_)) {
+    throw UsageError(fmt::format(
+        "output folder {} is the working folder or contains it; nothing was "
+        "written\n  hint: {} names a folder inside the working folder or "
+        "beside it",
+        out_.string(), policy_.option));
+  }
   CheckOut();
-  const fs::path parent =
-      out_.parent_path().empty() ? fs::path(".") : out_.parent_path();
-  fs::create_directories(parent, ec);
-  static std::atomic<unsigned> counter{0};
-  dir_ = parent / fmt::format(".{}.{}.{}.tmp", out_.filename().string(),
-                              getpid(), counter.fetch_add(1));
+  dir_ = TempSibling(out_);
+  fs::create_directories(dir_.parent_path(), ec);
   if (!fs::create_directory(dir_, ec) || ec) {
     throw UsageError(fmt::format(
         "cannot create output folder {}: {}; nothing was written\n  hint: {} "
@@ -618,18 +644,37 @@ void StagedFolder::CheckOut() const {
 void StagedFolder::Commit() {
   CheckOut();  // what is there may have changed while the results were made
   std::error_code ec;
+  // The old folder is moved aside, the new one put in its place, and only
+  // then the old one deleted: a failed rename loses neither.
+  fs::path old;
   if (fs::exists(out_, ec)) {
-    if (!fs::is_empty(out_, ec)) {
-      RemoveMadeFolder(out_, policy_.marker, MakerOf(policy_.marker));
+    if (fs::is_empty(out_, ec)) {
+      fs::remove(out_, ec);
+    } else {
+      old = TempSibling(out_);
+      fs::rename(out_, old, ec);
+      if (ec) {
+        throw Error(fmt::format("cannot move {} aside to replace it: {}",
+                                out_.string(), ec.message()));
+      }
     }
-    fs::remove(out_, ec);  // empty now
   }
   fs::rename(dir_, out_, ec);
   if (ec) {
+    std::error_code back;
+    if (!old.empty()) fs::rename(old, out_, back);
     throw Error(fmt::format("cannot rename {} to {}: {}", dir_.string(),
                             out_.string(), ec.message()));
   }
   committed_ = true;
+  if (!old.empty()) {
+    try {
+      RemoveMadeFolder(old, policy_.marker, MakerOf(policy_.marker));
+    } catch (const Error&) {
+      // left under its temporary name, which --overwrite and a resumed run
+      // delete; the results are in place
+    }
+  }
 }
 
 void RemoveTempFiles(const fs::path& dir) {
