@@ -625,11 +625,7 @@ void StagedFolder::CheckOut() const {
         "  hint: pass --overwrite to replace it, or {} for another folder",
         out_.string(), policy_.option));
   }
-  if (IsWithin(fs::current_path(ec), out_)) {
-    throw UsageError(fmt::format(
-        "{} refuses to replace {}: it contains the working folder", maker,
-        out_.string()));
-  }
+  // (the working folder: refused by the constructor)
   for (const fs::path& keep : policy_.keep) {
     if (IsWithin(keep, out_)) {
       throw UsageError(fmt::format("{} refuses to replace {}: it contains {}\n"
